@@ -1,0 +1,3 @@
+from aoibench.cli import main
+
+main()

@@ -1,0 +1,68 @@
+"""One cell of a benchmark: run one solver on one instance with one seed, then re-simulate its
+plan and score it. Used in-process by `aoibench solve` and inside the harness's workers."""
+
+from __future__ import annotations
+
+import time
+import traceback
+from typing import Any
+
+from aoibench import __version__
+from aoibench.problem import Instance, evaluate, extra_metrics, validate_plan
+from aoibench.problem.scoring import simulate_plan
+from aoibench.solvers.base import NotApplicable
+from aoibench.solvers.registry import make_solver
+
+
+def solve_cell(
+    inst: Instance,
+    solver_name: str,
+    *,
+    seed: int = 0,
+    time_limit_s: float | None = None,
+    options: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run and score one cell; never raises for a solver's failure (status `error`, `n/a`).
+
+    Returns a JSON-ready dict: `solver`, `seed`, `status`, `message`, `wall_s`, `time_limit_s`,
+    `meta`, `config`, and when a plan exists, `plan` plus every SPEC section 5 score and the
+    extra metrics.
+    """
+    row: dict[str, Any] = {
+        "instance": inst.name,
+        "instance_hash": inst.hash,
+        "solver": solver_name,
+        "seed": seed,
+        "time_limit_s": time_limit_s,
+        "status": "error",
+        "message": "",
+        "wall_s": 0.0,
+        "meta": {},
+        "config": dict(options or {}),
+        "version": __version__,
+    }
+    t0 = time.perf_counter()
+    try:
+        solver = make_solver(solver_name, **(options or {}))
+        row["config"] = solver.config()
+        reason = solver.applicable(inst)
+        if reason is not None:
+            raise NotApplicable(reason)
+        res = solver.solve(inst, seed=seed, time_limit_s=time_limit_s)
+        row["wall_s"] = time.perf_counter() - t0
+        # Re-validate: a plugin's plan is user input as far as scoring is concerned.
+        plan = validate_plan(inst, res.plan.to_json(), source=f"<{solver_name} plan>")
+        score = evaluate(inst, plan)
+        row.update(status=res.status, meta=dict(res.meta), plan=plan.to_json())
+        row.update(score.to_json())
+        row.update(extra_metrics(inst, simulate_plan(inst, plan)))
+    except NotApplicable as exc:
+        row.update(status="n/a", message=str(exc), wall_s=time.perf_counter() - t0)
+    except Exception as exc:  # a failing solver never takes the run down
+        row.update(
+            status="error",
+            message=f"{type(exc).__name__}: {exc}",
+            traceback=traceback.format_exc(limit=20),
+            wall_s=time.perf_counter() - t0,
+        )
+    return row

@@ -1,0 +1,63 @@
+"""The solver interface: a solver gets an instance, a seed and a time budget, and returns a plan.
+
+Like benchopt, a solver is one small class in one file with a kebab-case `name`; it never scores
+its own plan (the harness re-simulates every plan with `aoibench.problem.evaluate`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+from aoibench.problem import Instance, Plan
+
+# Statuses a solve can end in. `optimal` only when proven; an exact solver stopped at its
+# limit with an incumbent says `feasible` and reports its `gap`.
+STATUSES = ("optimal", "feasible", "timeout", "error", "n/a", "killed")
+
+
+class NotApplicable(Exception):
+    """Raised by a solver that does not apply to an instance (the harness records `n/a`)."""
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """A solver's answer: the plan, its status and metadata (bound, gap, objective, ...)."""
+
+    plan: Plan
+    status: str = "feasible"
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.status not in ("optimal", "feasible", "timeout"):
+            raise ValueError(f"a returned plan has status optimal, feasible or timeout, not "
+                             f"{self.status!r}")
+
+
+class Solver:
+    """Base class of every solver. Subclasses set `name`, `summary` and implement `solve`.
+
+    Options are keyword arguments of the constructor (e.g. `Dqn(steps=20000)`); `config()`
+    returns them so that the harness can key cached results on the solver's configuration.
+    """
+
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    #: True when the same seed always gives the same plan on the same machine.
+    deterministic: ClassVar[bool] = True
+    #: True for solvers whose result depends on the seed (the harness runs several seeds).
+    uses_seed: ClassVar[bool] = False
+
+    def __init__(self, **options: Any) -> None:
+        self.options = dict(options)
+
+    def config(self) -> dict[str, Any]:
+        return dict(self.options)
+
+    def applicable(self, inst: Instance) -> str | None:
+        """Why this solver does not apply to `inst`, or None when it does."""
+        return None
+
+    def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
+              ) -> SolveResult:
+        raise NotImplementedError
