@@ -305,7 +305,8 @@ def parse_instance(data: Any, *, source: str = "<instance>", default_name: str =
             msg = "unknown key"
         more = f" (and {exc.error_count() - 1} more problems)" if exc.error_count() > 1 else ""
         got = err.get("input")
-        shown = "" if err["type"] == "extra_forbidden" or isinstance(got, dict) else f"; got {got!r}"
+        hide = err["type"] == "extra_forbidden" or isinstance(got, dict)
+        shown = "" if hide else f"; got {got!r}"
         raise InputError(f"{msg}{shown}{more}", source=source, field=_loc(err["loc"])) from None
     return _resolve(f, source, default_name)
 
@@ -325,7 +326,7 @@ def _per_device(value: float | list[float], d: int, fieldname: str, source: str)
 def _resolve(f: InstanceFile, source: str, default_name: str) -> Instance:
     n = f.grid.size
 
-    def check_cell(cell: Cell, where: str) -> Cell:
+    def check_cell(cell: list[int], where: str) -> Cell:
         i, j = cell
         if not (0 <= i < n and 0 <= j < n):
             raise InputError(
@@ -342,7 +343,7 @@ def _resolve(f: InstanceFile, source: str, default_name: str) -> Instance:
         if not f.depots:
             raise InputError("expected at least one depot", source=source, field="depots")
         depots = tuple(check_cell(c, f"depots[{k}]") for k, c in enumerate(f.depots))
-        if len(set(depots)) != len(depots):
+        if len(set(depots)) != len(depots):  # noqa: SIM102
             raise InputError("duplicate depot cells", source=source, field="depots")
 
     n_dep = len(depots)
@@ -408,7 +409,9 @@ def _resolve(f: InstanceFile, source: str, default_name: str) -> Instance:
         raise InputError("weights must be positive", source=source, field="devices.weights")
     tx = _per_device(dv.tx_power_w, d, "devices.tx_power_w", source)
     if any(p <= 0 for p in tx):
-        raise InputError("transmit power must be positive", source=source, field="devices.tx_power_w")
+        raise InputError(
+            "transmit power must be positive", source=source, field="devices.tx_power_w"
+        )
     radio = Radio(**f.radio.model_dump())
     rotor = Rotor(**f.rotor.model_dump())
     if dv.coverage_radius_m is not None:

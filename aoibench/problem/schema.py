@@ -7,11 +7,12 @@ which turns a validated `InstanceFile` into the frozen `Instance` the rest of th
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-Cell = tuple[int, int]
+# A cell [i, j] in YAML: exactly two integers.
+Cell = Annotated[list[int], Field(min_length=2, max_length=2)]
 
 
 class _Strict(BaseModel):

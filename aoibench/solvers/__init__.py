@@ -1,7 +1,7 @@
 """Solver plugins. `registry` lists them; `check_solver` is the conformance check every
 solver (built-in or third-party) must pass."""
 
-from aoibench.solvers.base import STATUSES, NotApplicable, SolveResult, Solver
+from aoibench.solvers.base import STATUSES, NotApplicable, Solver, SolveResult
 from aoibench.solvers.registry import (
     ENTRY_POINT_GROUP,
     get_solver,

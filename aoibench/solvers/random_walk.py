@@ -7,7 +7,7 @@ from typing import ClassVar
 import numpy as np
 
 from aoibench.problem import Instance, SimState, make_plan, rollout
-from aoibench.solvers.base import SolveResult, Solver
+from aoibench.solvers.base import Solver, SolveResult
 from aoibench.solvers.common import schedule_by_index, valid_moves, weighted_age
 
 
@@ -20,7 +20,7 @@ class RandomWalk(Solver):
     """
 
     name: ClassVar[str] = "random-walk"
-    summary: ClassVar[str] = "uniform random moves; schedules the covered device of max weighted age"
+    summary: ClassVar[str] = "uniform random moves; schedules the covered device of max theta*A"
     uses_seed: ClassVar[bool] = True
 
     def _schedule(self, inst: Instance, state: SimState, rng: np.random.Generator) -> np.ndarray:

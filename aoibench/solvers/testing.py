@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from aoibench.problem import Instance, evaluate, validate_plan
-from aoibench.solvers.base import NotApplicable, SolveResult, Solver
+from aoibench.solvers.base import NotApplicable, Solver, SolveResult
 from aoibench.solvers.registry import SOLVER_ID
 
 # A solver never reports its own score: the harness re-simulates every plan.

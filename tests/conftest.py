@@ -1,0 +1,31 @@
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from aoibench.problem import Instance, load_instance
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def write_instance(tmp_path: Path, data: dict, name: str = "inst") -> Path:
+    p = tmp_path / f"{name}.yaml"
+    p.write_text(yaml.safe_dump({"name": name, **data}, sort_keys=False))
+    return p
+
+
+@pytest.fixture
+def make_instance(tmp_path: Path):
+    def _make(**data) -> Instance:
+        name = data.pop("name", "inst")
+        return load_instance(write_instance(tmp_path, data, name))
+
+    return _make
+
+
+@pytest.fixture
+def aoibench_cmd() -> list[str]:
+    return [sys.executable, "-m", "aoibench"]
