@@ -1,0 +1,468 @@
+"""`milp`: the small-instance integer program of P1, built with Pyomo and solved with HiGHS.
+
+Why this model has the simulator's optimum (the safety rule and landing).
+Under the simulator every plan is feasible: the safety rule overrides a move that would leave
+too little energy to fly home. The model instead only allows *voluntary* trajectories, whose
+every step keeps e(t+1) >= reserve(next cell), plus a voluntary landing on a depot. Both
+optima coincide:
+- Every simulated trajectory is one of the model's. A flying step that does not switch has
+  e(t) - cost >= reserve(next) by the rule itself. A returning step from c (home h) has
+  e(t) >= h*c_fly (true for every UAV at all times, by induction: it holds at the depot at
+  t = 1, after each non-switching step by the rule, and after a returning step because the step
+  costs at most c_fly and lowers home by one), so it also leaves e(t+1) >= reserve(next): the
+  forced return is a voluntary path the model can take, schedule included. Landing happens
+  only on a depot: the model's landing arc. A schedule that delivers nothing pays the relay
+  energy in the simulator but not in the model, which leaves the model more energy, so every
+  reserve constraint still holds. The deliveries, hence the ages, are the same.
+- Every model solution is a plan with the same ages. Its steps satisfy the reserve, so the
+  simulator never switches and spends exactly the model's costs (the relay term is linearised
+  exactly). After the model lands, the plan hovers on the depot with w = 0: the simulator
+  either keeps hovering or lands there when the battery runs low; either way the UAV delivers
+  nothing, exactly like the landed UAV. The slot in which the model lands carries no schedule
+  (`schedule_needs_a_flight_arc`), because a simulated UAV that lands delivers nothing in that
+  slot. The simulator delivers at least what the model counts as delivered, and ages only fall
+  with deliveries, so its score is <= the model's objective, with equality at the optimum.
+Energy is not in the objective, so nothing else differs.
+
+Model (slots t = 1..T, UAV states at the start of slot t, t = 1..T+1): a time-expanded network
+of cells per UAV (only cells reachable from the start in t-1 moves), arcs for the moves of the
+direction model (moves that would leave the grid equal hovering and are charged as such), an
+absorbing landed state entered from a depot, the battery with the per-slot ceil costs
+cost[c, moved, scheduled], schedules tied to coverage from the cell before the move, and the
+exact AoI recursion with cap A_max through one-hot age levels. The objective is
+sum_t sum_d theta_d A_d(t) (the reported objective divides it by T).
+
+The search starts from a warm-start plan (default: the `greedy-max-age` planner's), mapped
+into the model's variables by `solution_from_plan` along the first bullet above; so a solve
+stopped at its limit always has an incumbent at least as good as that plan.
+
+`Network`, `plan_from_solution` and `solution_from_plan` are shared with `cpsat.py`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from aoibench.problem import Instance, Plan, make_plan
+from aoibench.solvers.base import NotApplicable, Solver, SolveResult
+
+DEFAULT_TIME_LIMIT_S = 600.0  # when the caller gives none: an exact solver never hangs
+
+
+@dataclass(frozen=True)
+class Network:
+    """The data of the model: reachable cells per UAV and slot, arcs, costs, coverage."""
+
+    slots: int  # T
+    uavs: tuple[int, ...]
+    devices: tuple[int, ...]  # 0-based device indices
+    reach: tuple[tuple[frozenset[int], ...], ...]  # reach[u][t-1]: cells possible at slot t
+    arcs: dict[int, tuple[int, ...]]  # cell -> distinct next cells of the allowed moves
+    move_of_arc: dict[tuple[int, int], int]  # (c, c') -> lowest move flying it
+    depots: frozenset[int]
+    start: tuple[int, ...]  # start cell per UAV
+    cost: dict[tuple[int, int], int]  # (c, c') -> quanta without a schedule
+    relay_extra: dict[tuple[int, int], int]  # (c, c') -> extra quanta when scheduling
+    reserve: dict[int, int]
+    covers: dict[int, frozenset[int]]  # device -> cells covering it
+    weights: tuple[float, ...]
+    battery: int
+    levels: tuple[int, ...]  # levels[t-1] = number of age levels at slot t: min(t, A_max)
+
+    def n_variables(self) -> int:
+        """Variables of the model (for the size check; schedules counted for every device)."""
+        u, d, horizon = len(self.uavs), len(self.devices), self.slots
+        x = sum(len(r) for ru in self.reach for r in ru)
+        flown = [(c, c2) for ru in self.reach for r in ru[:-1] for c in r for c2 in self.arcs[c]]
+        ys = sum(1 for a in flown if self.relay_extra[a] > 0)
+        land = sum(len(r & self.depots) for ru in self.reach for r in ru[:-1])
+        return (x + len(flown) + ys + land + 2 * u * (horizon + 1) + u * d * horizon
+                + d * (horizon - 1) + d * sum(self.levels))
+
+
+def build_network(inst: Instance) -> Network:
+    tb = inst.tables
+    horizon = inst.horizon
+    dirs = inst.directions
+    arcs: dict[int, tuple[int, ...]] = {}
+    move_of_arc: dict[tuple[int, int], int] = {}
+    cost: dict[tuple[int, int], int] = {}
+    relay_extra: dict[tuple[int, int], int] = {}
+    for c in range(inst.n_cells):
+        nxt: list[int] = []
+        for v in range(dirs):
+            c2 = int(tb.move_next[c, v])
+            if c2 not in nxt:
+                nxt.append(c2)
+                move_of_arc[(c, c2)] = v
+            moved = int(c2 != c)
+            cost[(c, c2)] = int(tb.cost[c, moved, 0])
+            relay_extra[(c, c2)] = int(tb.cost[c, moved, 1] - tb.cost[c, moved, 0])
+        arcs[c] = tuple(nxt)
+    reach = []
+    for u in range(inst.n_uav):
+        layer = frozenset({int(tb.start_cell[u])})
+        ru = [layer]
+        for _ in range(horizon):
+            layer = frozenset(c2 for c in layer for c2 in arcs[c])
+            ru.append(layer)
+        reach.append(tuple(ru))
+    covers = {
+        d: frozenset(int(c) for c in np.flatnonzero(tb.cover[:, d]))
+        for d in range(inst.n_devices)
+    }
+    return Network(
+        slots=horizon,
+        uavs=tuple(range(inst.n_uav)),
+        devices=tuple(range(inst.n_devices)),
+        reach=tuple(reach),
+        arcs=arcs,
+        move_of_arc=move_of_arc,
+        depots=frozenset(int(c) for c in tb.depot_cell),
+        start=tuple(int(c) for c in tb.start_cell),
+        cost=cost,
+        relay_extra=relay_extra,
+        reserve={c: int(tb.reserve[c]) for c in range(inst.n_cells)},
+        covers=covers,
+        weights=tuple(float(w) for w in tb.weights),
+        battery=int(inst.quanta),
+        levels=tuple(min(t, inst.aoi_max) for t in range(1, horizon + 1)),
+    )
+
+
+def plan_from_solution(
+    inst: Instance,
+    solver: str,
+    net: Network,
+    arc_taken: dict[tuple[int, int], tuple[int, int] | None],
+    scheduled: dict[tuple[int, int], int],
+) -> Plan:
+    """Plan from the chosen arcs: arc_taken[(u, t)] = (c, c') or None (landing or landed:
+    hover with no schedule, see the module docstring); scheduled[(u, t)] = device + 1 or 0."""
+    moves = np.zeros((net.slots, len(net.uavs)), dtype=np.int64)
+    sched = np.zeros_like(moves)
+    for (u, t), arc in arc_taken.items():
+        if arc is not None:
+            moves[t - 1, u] = net.move_of_arc[arc]
+            sched[t - 1, u] = scheduled.get((u, t), 0)
+    return make_plan(inst, solver, moves, sched)
+
+
+def warm_start_plan(inst: Instance, source: str | None) -> Plan | None:
+    """The plan to start the search from: solver `source` (e.g. "greedy-max-age") when given
+    and applicable, else None. Any plan is a valid start: the model holds every simulated
+    trajectory (module docstring)."""
+    if not source:
+        return None
+    from aoibench.solvers.registry import make_solver
+
+    try:
+        solver = make_solver(source)
+        if solver.applicable(inst) is not None:
+            return None
+        return solver.solve(inst, seed=0).plan
+    except Exception:  # noqa: BLE001 - a broken warm start must not break the exact solver
+        return None
+
+
+def solution_from_plan(inst: Instance, net: Network, plan: Plan) -> dict[str, dict[Any, int]]:
+    """Values of the model's variables (those equal to 1, and every e) for the simulated
+    trajectory of `plan`, following the first half of the module docstring's argument:
+    forced returns are arcs, a landing is the landing arc, schedules that deliver nothing are
+    dropped (the model's battery is then only higher)."""
+    from aoibench.problem import LANDED
+    from aoibench.problem.scoring import simulate_plan
+
+    tr = simulate_plan(inst, plan)
+    horizon = net.slots
+    val: dict[str, dict[Any, int]] = {k: {} for k in
+                                     ("x", "y", "ys", "land", "landed", "e", "s", "delivered", "a")}
+    for u in net.uavs:
+        energy = net.battery
+        val["e"][(u, 1)] = energy
+        for t in range(1, horizon + 2):
+            mode, c = int(tr.mode[0, t - 1, u]), int(tr.pos[0, t - 1, u])
+            if mode == LANDED:
+                val["landed"][(u, t)] = 1
+            else:
+                val["x"][(u, c, t)] = 1
+            if t > horizon:
+                break
+            if mode != LANDED and int(tr.mode[0, t, u]) == LANDED:
+                val["land"][(u, c, t)] = 1
+            elif mode != LANDED:
+                c2 = int(tr.pos[0, t, u])
+                val["y"][(u, c, c2, t)] = 1
+                w = int(tr.schedule[0, t - 1, u])
+                sched = w != 0 and not bool(tr.out_of_coverage[0, t - 1, u])
+                if sched:
+                    val["s"][(u, w - 1, t)] = 1
+                energy -= net.cost[(c, c2)]
+                if sched and net.relay_extra[(c, c2)] > 0:
+                    val["ys"][(u, c, c2, t)] = 1
+                    energy -= net.relay_extra[(c, c2)]
+            val["e"][(u, t + 1)] = energy
+    for d in net.devices:
+        for t in range(1, horizon + 1):
+            val["a"][(d, t, int(tr.age[0, t - 1, d]))] = 1
+            if t < horizon and tr.delivered[0, t - 1, d]:
+                val["delivered"][(d, t)] = 1
+    return val
+
+
+def check_size(net: Network, limit: int, who: str) -> None:
+    n = net.n_variables()
+    if n > limit:
+        raise NotApplicable(f"{who}: model would have about {n} variables, over the limit "
+                            f"max_vars={limit}")
+
+
+def status_from(objective: float | None, bound: float | None, proven: bool
+                ) -> tuple[str, float | None]:
+    """(status, relative gap) from the incumbent and the bound; `optimal` only when proven.
+    The gap is None when there is no incumbent or no finite bound (kept JSON-clean)."""
+    if objective is None:
+        return "timeout", None
+    if bound is None or not math.isfinite(bound):
+        return "feasible", None
+    gap = max(0.0, objective - bound) / max(abs(objective), 1e-12)
+    return ("optimal" if proven else "feasible"), gap
+
+
+class Milp(Solver):
+    """The integer program of the module docstring, solved with HiGHS through Pyomo (APPSI).
+
+    Options: `max_vars` (refuse larger models, default 150000), `mip_gap` (relative gap at
+    which HiGHS stops, default 0: prove optimality), `threads` (default 1), `warm_start`
+    (solver whose plan seeds the search, default "greedy-max-age"; None for none). Status `optimal`
+    only when HiGHS proves it; stopped at the time limit it returns its incumbent as
+    `feasible` with the bound and gap in meta (the search starts from the warm-start plan, so
+    that plan is the incumbent at worst; `meta.incumbent` says when it is returned as is);
+    only with no warm start and no incumbent does it return an all-hover placeholder with
+    status `timeout`. The meta bound is on the weighted_aoi scale. The time limit covers the
+    model build (Pyomo), which `max_vars` keeps to a few seconds.
+    """
+
+    name: ClassVar[str] = "milp"
+    summary: ClassVar[str] = "time-expanded integer program of P1 (Pyomo + HiGHS), exact"
+
+    def __init__(self, max_vars: int = 150_000, mip_gap: float = 0.0, threads: int = 1,
+                 warm_start: str | None = "greedy-max-age") -> None:
+        super().__init__(max_vars=max_vars, mip_gap=mip_gap, threads=threads,
+                         warm_start=warm_start)
+        self.warm_start = warm_start
+        self.max_vars = int(max_vars)
+        self.mip_gap = float(mip_gap)
+        self.threads = int(threads)
+
+    def applicable(self, inst: Instance) -> str | None:
+        try:
+            check_size(build_network(inst), self.max_vars, self.name)
+        except NotApplicable as exc:
+            return str(exc)
+        return None
+
+    def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
+              ) -> SolveResult:
+        import pyomo.environ as pyo
+        from pyomo.contrib.appsi.base import TerminationCondition
+        from pyomo.contrib.appsi.solvers import Highs
+
+        t_start = time.perf_counter()
+        net = build_network(inst)
+        check_size(net, self.max_vars, self.name)
+        T, U, D = net.slots, net.uavs, net.devices
+        slots = range(1, T + 1)
+
+        # --- data -> index sets
+        cells_at = [(u, c, t) for u in U for t in range(1, T + 2) for c in net.reach[u][t - 1]]
+        arcs_at = [
+            (u, c, c2, t) for u in U for t in slots for c in net.reach[u][t - 1]
+            for c2 in net.arcs[c]
+        ]
+        relay_arcs = [a for a in arcs_at if net.relay_extra[(a[1], a[2])] > 0]
+        lands_at = [(u, c, t) for u in U for t in slots for c in net.reach[u][t - 1]
+                    if c in net.depots]
+        sched_at = [(u, d, t) for u in U for d in D for t in slots
+                    if net.covers[d] & net.reach[u][t - 1]]
+        levels_at = [(d, t, k) for d in D for t in slots for k in range(1, net.levels[t - 1] + 1)]
+        in_arcs: dict[tuple[int, int, int], list[tuple[int, int, int, int]]] = {}
+        out_arcs: dict[tuple[int, int, int], list[tuple[int, int, int, int]]] = {}
+        for a in arcs_at:
+            u, c, c2, t = a
+            out_arcs.setdefault((u, c, t), []).append(a)
+            in_arcs.setdefault((u, c2, t + 1), []).append(a)
+
+        m = pyo.ConcreteModel(name=f"aoi-{inst.name}")
+        # --- variables
+        # x[u, c, t] = 1 if UAV u is flying in cell c at the start of slot t
+        m.x = pyo.Var(cells_at, domain=pyo.Binary)
+        # y[u, c, c', t] = 1 if UAV u flies the arc c -> c' in slot t (c' = c: hovering)
+        m.y = pyo.Var(arcs_at, domain=pyo.Binary)
+        # ys[u, c, c', t] = y[u, c, c', t] AND (u schedules in t); only where relay costs extra
+        m.ys = pyo.Var(relay_arcs, domain=pyo.Binary)
+        # land[u, c, t] = 1 if UAV u lands on depot c in slot t
+        m.land = pyo.Var(lands_at, domain=pyo.Binary)
+        # landed[u, t] = 1 if UAV u is landed at the start of slot t
+        m.landed = pyo.Var([(u, t) for u in U for t in range(1, T + 2)], domain=pyo.Binary)
+        # e[u, t] = battery of UAV u at the start of slot t, in quanta
+        m.e = pyo.Var([(u, t) for u in U for t in range(1, T + 2)], bounds=(0, net.battery))
+        # s[u, d, t] = 1 if UAV u schedules device d in slot t
+        m.s = pyo.Var(sched_at, domain=pyo.Binary)
+        # delivered[d, t] = 1 if device d's update reaches the BS in slot t (t < T matters)
+        m.delivered = pyo.Var([(d, t) for d in D for t in range(1, T)], domain=pyo.Binary)
+        # a[d, t, k] = 1 if A_d(t) = k
+        m.a = pyo.Var(levels_at, domain=pyo.Binary)
+
+        def sched_of(u: int, t: int) -> Any:
+            return sum(m.s[u, d, t] for d in D if (u, d, t) in m.s)
+
+        # --- constraints
+        m.starts_at_depot = pyo.Constraint(U, rule=lambda m, u: m.x[u, net.start[u], 1] == 1)
+        m.starts_flying = pyo.Constraint(U, rule=lambda m, u: m.landed[u, 1] == 0)
+        m.battery_starts_full = pyo.Constraint(U, rule=lambda m, u: m.e[u, 1] == net.battery)
+
+        def leave_cell(m: Any, u: int, c: int, t: int) -> Any:
+            land = m.land[u, c, t] if (u, c, t) in m.land else 0
+            return m.x[u, c, t] == sum(m.y[a] for a in out_arcs[(u, c, t)]) + land
+
+        m.leave_cell = pyo.Constraint([i for i in cells_at if i[2] <= T], rule=leave_cell)
+        m.enter_cell = pyo.Constraint(
+            [i for i in cells_at if i[2] >= 2],
+            rule=lambda m, u, c, t: m.x[u, c, t] == sum(m.y[a] for a in in_arcs[(u, c, t)]),
+        )
+        m.landed_stays_landed = pyo.Constraint(
+            [(u, t) for u in U for t in slots],
+            rule=lambda m, u, t: m.landed[u, t + 1]
+            == m.landed[u, t] + sum(m.land[u, c, t] for c in net.depots if (u, c, t) in m.land),
+        )
+
+        relay_by_slot: dict[tuple[int, int], list[tuple[int, int, int, int]]] = {}
+        for a in relay_arcs:
+            relay_by_slot.setdefault((a[0], a[3]), []).append(a)
+
+        def battery_spends(m: Any, u: int, t: int) -> Any:
+            flown = [a for c in net.reach[u][t - 1] for a in out_arcs[(u, c, t)]]
+            spent = sum(net.cost[(a[1], a[2])] * m.y[a] for a in flown)
+            spent += sum(net.relay_extra[(a[1], a[2])] * m.ys[a]
+                         for a in relay_by_slot.get((u, t), []))
+            return m.e[u, t + 1] == m.e[u, t] - spent
+
+        m.battery_spends = pyo.Constraint([(u, t) for u in U for t in slots], rule=battery_spends)
+        m.battery_covers_reserve = pyo.Constraint(
+            [(u, t) for u in U for t in range(2, T + 2)],
+            rule=lambda m, u, t: m.e[u, t]
+            >= sum(net.reserve[c] * m.x[u, c, t] for c in net.reach[u][t - 1]),
+        )
+        m.relay_needs_arc = pyo.Constraint(relay_arcs, rule=lambda m, *a: m.ys[a] <= m.y[a])
+        m.relay_needs_schedule = pyo.Constraint(
+            relay_arcs, rule=lambda m, u, c, c2, t: m.ys[u, c, c2, t] <= sched_of(u, t)
+        )
+        m.relay_when_both = pyo.Constraint(
+            relay_arcs,
+            rule=lambda m, u, c, c2, t: m.ys[u, c, c2, t] >= m.y[u, c, c2, t] + sched_of(u, t) - 1,
+        )
+        m.schedule_needs_coverage = pyo.Constraint(
+            sched_at,
+            rule=lambda m, u, d, t: m.s[u, d, t]
+            <= sum(m.x[u, c, t] for c in net.covers[d] & net.reach[u][t - 1]),
+        )
+        # One schedule per UAV and slot, and only in a slot where it flies an arc: a UAV that
+        # lands in slot t delivers nothing in t (see the module docstring).
+        m.schedule_needs_a_flight_arc = pyo.Constraint(
+            [(u, t) for u in U for t in slots],
+            rule=lambda m, u, t: sched_of(u, t)
+            <= sum(m.y[a] for c in net.reach[u][t - 1] for a in out_arcs[(u, c, t)]),
+        )
+        m.delivery_needs_schedule = pyo.Constraint(
+            [(d, t) for d in D for t in range(1, T)],
+            rule=lambda m, d, t: m.delivered[d, t]
+            <= sum(m.s[u, d, t] for u in U if (u, d, t) in m.s),
+        )
+        m.one_age_level = pyo.Constraint(
+            [(d, t) for d in D for t in slots],
+            rule=lambda m, d, t: sum(m.a[d, t, k] for k in range(1, net.levels[t - 1] + 1)) == 1,
+        )
+        m.age_resets_on_delivery = pyo.Constraint(
+            [(d, t) for d in D for t in range(1, T)],
+            rule=lambda m, d, t: m.a[d, t + 1, 1] == m.delivered[d, t],
+        )
+        m.age_grows_without_delivery = pyo.Constraint(
+            [(d, t, k) for (d, t, k) in levels_at if t < T],
+            rule=lambda m, d, t, k: m.a[d, t + 1, min(k + 1, inst.aoi_max)]
+            >= m.a[d, t, k] - m.delivered[d, t],
+        )
+
+        # --- objective: sum_t sum_d theta_d A_d(t) (reported divided by T)
+        m.weighted_age = pyo.Objective(
+            expr=sum(net.weights[d] * k * m.a[d, t, k] for (d, t, k) in levels_at),
+            sense=pyo.minimize,
+        )
+
+        # --- solve (from the warm-start plan's solution when there is one)
+        start = warm_start_plan(inst, self.warm_start)
+        if start is not None:
+            val = solution_from_plan(inst, net, start)
+            for name in val:
+                var = getattr(m, name)
+                for idx in var:
+                    var[idx].set_value(val[name].get(idx, 0), skip_validation=True)
+        limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
+        opt = Highs()
+        opt.config.warmstart = start is not None
+        opt.config.time_limit = max(0.01, limit - (time.perf_counter() - t_start))
+        opt.config.mip_gap = self.mip_gap
+        opt.config.load_solution = False
+        opt.highs_options = {"threads": self.threads, "random_seed": int(seed) % (2**31),
+                             "mip_abs_gap": 1e-6}
+        res = opt.solve(m)
+        has = res.best_feasible_objective is not None and math.isfinite(
+            res.best_feasible_objective
+        )
+        proven = res.termination_condition == TerminationCondition.optimal
+        objective = res.best_feasible_objective / T if has else None
+        bnd = res.best_objective_bound
+        bound = bnd / T if bnd is not None and math.isfinite(bnd) else None
+        if proven and objective is not None:
+            bound = objective if bound is None else min(bound, objective)
+        status, gap = status_from(objective, bound, proven)
+        meta: dict[str, Any] = {
+            "objective": objective,
+            "bound": bound,
+            "gap": gap,
+            "engine": "highs",
+            "termination": str(res.termination_condition.name),
+            "n_vars": int(m.nvariables()),
+            "n_constraints": int(m.nconstraints()),
+        }
+
+        # --- extract
+        arc_taken: dict[tuple[int, int], tuple[int, int] | None] = {
+            (u, t): None for u in U for t in slots
+        }
+        scheduled: dict[tuple[int, int], int] = {}
+        if has:
+            res.solution_loader.load_vars()
+            for (u, c, c2, t) in arcs_at:
+                if pyo.value(m.y[u, c, c2, t]) > 0.5:
+                    arc_taken[(u, t)] = (c, c2)
+            for (u, d, t) in sched_at:
+                if pyo.value(m.s[u, d, t]) > 0.5 and (u, t) not in scheduled:
+                    scheduled[(u, t)] = d + 1
+            plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
+        elif start is not None:
+            # No incumbent of its own: the warm start is a solution of the model (its value
+            # is its simulated score), so it is returned with the solver's bound.
+            objective = float(sum(net.weights[d] * k for (d, _, k) in val["a"])) / T
+            status, gap = status_from(objective, bound, False)
+            meta.update(objective=objective, gap=gap, incumbent=f"warm start ({self.warm_start})")
+            plan = make_plan(inst, self.name, start.moves, start.schedule)
+        else:
+            meta["message"] = "no incumbent within the time limit; the plan is all-hover"
+            plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
+        return SolveResult(plan, status=status, meta=meta)
