@@ -24,10 +24,13 @@ TINY = sorted((ROOT / "instances" / "tiny").glob("*.yaml"))
 HEAVY_DP = {"tiny-3x3-u2-d2-9dir-lowbat", "tiny-3x3-u2-d3-5dir-r100", "tiny-5x5-u1-d3-9dir-w"}
 
 
+# The heavy ones are slow, and part of CI's budget: exactness is never skipped.
+SLOW_CI = [pytest.mark.slow, pytest.mark.ci]
+
+
 @pytest.mark.parametrize(
     "path",
-    [pytest.param(p, id=p.stem, marks=[pytest.mark.slow] if p.stem in HEAVY_DP else [])
-     for p in TINY],
+    [pytest.param(p, id=p.stem, marks=SLOW_CI if p.stem in HEAVY_DP else []) for p in TINY],
 )
 def test_bound_is_at_most_the_dp_optimum(path) -> None:
     inst = load_instance(path)

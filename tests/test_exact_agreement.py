@@ -12,10 +12,10 @@ from aoibench.solvers.milp import Milp
 from tests.conftest import ROOT
 
 TINY = sorted((ROOT / "instances" / "tiny").glob("*.yaml"))
-# Two-UAV instances whose DP takes several seconds: run with the slow tests.
+# Two-UAV instances whose DP takes several seconds: slow, and part of CI's budget.
 HEAVY = {"tiny-3x3-u2-d2-9dir-lowbat", "tiny-3x3-u2-d3-5dir-r100"}
 CASES = [
-    pytest.param(p, id=p.stem, marks=[pytest.mark.slow] if p.stem in HEAVY else [])
+    pytest.param(p, id=p.stem, marks=[pytest.mark.slow, pytest.mark.ci] if p.stem in HEAVY else [])
     for p in TINY
 ]
 
