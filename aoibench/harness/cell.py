@@ -24,6 +24,7 @@ def solve_cell(
 ) -> dict[str, Any]:
     """Run and score one cell; never raises for a solver's failure (status `error`, `n/a`).
 
+    A MemoryError is recorded as status `killed` (out of memory), any other exception as `error`.
     Returns a JSON-ready dict: `solver`, `seed`, `status`, `message`, `wall_s`, `time_limit_s`,
     `meta`, `config`, and when a plan exists, `plan` plus every SPEC section 5 score and the
     extra metrics.
@@ -58,6 +59,10 @@ def solve_cell(
         row.update(extra_metrics(inst, simulate_plan(inst, plan)))
     except NotApplicable as exc:
         row.update(status="n/a", message=str(exc), wall_s=time.perf_counter() - t0)
+    except MemoryError as exc:
+        # Out of memory (the harness sets an address-space limit on each cell's process).
+        row.update(status="killed", message=f"MemoryError: out of memory {exc}".strip(),
+                   wall_s=time.perf_counter() - t0)
     except Exception as exc:  # a failing solver never takes the run down
         row.update(
             status="error",

@@ -5,6 +5,7 @@ are heavy)."""
 from __future__ import annotations
 
 import importlib
+import os
 import re
 from importlib.metadata import entry_points
 
@@ -17,6 +18,14 @@ SOLVER_ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
 BUILTIN: dict[str, str] = {
     "random-walk": "aoibench.solvers.random_walk:RandomWalk",
     "random-walk-uniform": "aoibench.solvers.random_walk:RandomWalkUniform",
+    "dqn": "aoibench.solvers.dqn:Dqn",
+    "greedy-max-age": "aoibench.solvers.greedy:GreedyMaxAge",
+    "max-weight": "aoibench.solvers.greedy:MaxWeight",
+    "whittle": "aoibench.solvers.greedy:Whittle",
+    "tour": "aoibench.solvers.tour:Tour",
+    "dp": "aoibench.solvers.dp:DynamicProgramming",
+    "milp": "aoibench.solvers.milp:Milp",
+    "cpsat": "aoibench.solvers.cpsat:CpSat",
 }
 
 
@@ -28,9 +37,19 @@ def _load(target: str) -> type[Solver]:
     return cls
 
 
+#: Extra solvers without installing a package: "id=module:Class,id2=module:Class2" (used by
+#: the harness tests; handy for trying a solver out). Entry points win over it.
+EXTRA_ENV = "AOIBENCH_EXTRA_SOLVERS"
+
+
 def plugin_targets() -> dict[str, str]:
-    """Third-party solvers: entry-point name -> "module:Class"."""
-    return {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    """Third-party solvers: entry-point name -> "module:Class", then $AOIBENCH_EXTRA_SOLVERS."""
+    out = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    for item in os.environ.get(EXTRA_ENV, "").split(","):
+        name, sep, target = item.strip().partition("=")
+        if sep and name and target:
+            out.setdefault(name.strip(), target.strip())
+    return out
 
 
 def solver_targets() -> dict[str, str]:
@@ -53,7 +72,9 @@ def get_solver(name: str) -> type[Solver]:
         )
     cls = _load(targets[name])
     if cls.name != name:
-        raise TypeError(f"solver {targets[name]} declares name {cls.name!r}, registered as {name!r}")
+        raise TypeError(
+            f"solver {targets[name]} declares name {cls.name!r}, registered as {name!r}"
+        )
     return cls
 
 

@@ -1,0 +1,173 @@
+"""What a report is computed from: the tidy table, the cell files (traces, plans), the stored
+instances, and per-instance reference values (lower bound, best plan found)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from aoibench.harness.campaign import load_stored_instances, read_cell
+from aoibench.problem import InputError, Instance
+from aoibench.problem.plan import atomic_write_text
+
+#: Solvers drawn as reference lines: the paper's baseline in both readings.
+RANDOM_WALKS = ("random-walk", "random-walk-uniform")
+DQN = "dqn"
+
+
+@dataclass(frozen=True, eq=False)
+class Results:
+    """One results folder, loaded."""
+
+    root: Path
+    table: pd.DataFrame  # the tidy table, plus `has_plan`
+    cells: dict[str, dict[str, Any]]  # key -> cell file (traces, plan, meta)
+    instances: dict[str, Instance]  # instance name -> Instance
+    lower_bound: dict[str, float]  # instance name -> lower bound on mean_aoi (missing: absent)
+    lower_bound_note: str  # why bounds are missing, when they are
+
+    @property
+    def solvers(self) -> list[str]:
+        """Solvers in a stable order: the random walks first, then as they appear."""
+        seen = list(dict.fromkeys(self.table["solver"]))
+        return [s for s in RANDOM_WALKS if s in seen] + [s for s in seen if s not in RANDOM_WALKS]
+
+    def ok(self) -> pd.DataFrame:
+        """Rows with a plan (and therefore a score)."""
+        return self.table[self.table["has_plan"]]
+
+
+def _lower_bounds(root: Path, instances: dict[str, Instance]) -> tuple[dict[str, float], str]:
+    """Lower bound on mean_aoi per instance from `aoibench.problem.bounds`, when available;
+    cached in RESULTS/bounds.json by instance hash (a campaign may hold hundreds)."""
+    try:
+        from aoibench.problem.bounds import lower_bound
+    except ImportError as exc:
+        return {}, f"no lower bound available ({exc})"
+    cache_path = root / "bounds.json"
+    try:
+        cache = json.loads(cache_path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        cache = {}
+    out: dict[str, float] = {}
+    notes = []
+    for name, inst in instances.items():
+        if inst.hash not in cache:
+            try:
+                lb = lower_bound(inst)
+                cache[inst.hash] = float(lb.weighted_aoi) / (float(sum(inst.weights)) or 1.0)
+            except Exception as exc:  # noqa: BLE001 - a report never fails on a bound
+                notes.append(f"{name}: {type(exc).__name__}: {exc}")
+                continue
+        out[name] = cache[inst.hash]
+    try:
+        atomic_write_text(cache_path, json.dumps(cache, indent=0) + "\n")
+    except OSError:
+        pass  # a read-only results folder still gets its report
+    return out, "; ".join(notes[:3])
+
+
+def load_results(root: Path) -> Results:
+    """Load a results folder written by `aoibench run`; InputError when it is not one."""
+    root = Path(root)
+    table_path = root / "results.parquet"
+    if not table_path.is_file():
+        raise InputError("no results.parquet here; run `aoibench run` first", source=str(root))
+    table = pd.read_parquet(table_path)
+    table["has_plan"] = table["mean_aoi"].notna()
+    cells = {}
+    for key in table["key"]:
+        cell = read_cell(root, key)
+        if cell is not None:
+            cells[key] = cell
+    by_hash = load_stored_instances(root)
+    instances = {}
+    for h in table["instance_hash"].unique():
+        if h in by_hash:
+            instances[by_hash[h].name] = by_hash[h]
+    lb, note = _lower_bounds(root, instances)
+    return Results(root, table, cells, instances, lb, note)
+
+
+def status_summary(statuses: pd.Series) -> str:
+    counts = statuses.value_counts()
+    return ", ".join(f"{s}×{n}" if n > 1 else s for s, n in counts.items())
+
+
+def comparison(res: Results) -> pd.DataFrame:
+    """One row per (instance, solver): mean_aoi mean and std over seeds, mean_final_energy,
+    wall time, statuses, ratio to the lower bound and to the best plan found, gap."""
+    rows = []
+    best = res.ok().groupby("instance")["mean_aoi"].min().to_dict()
+    for (inst, solver), g in res.table.groupby(["instance", "solver"], sort=False):
+        ok = g[g["has_plan"]]
+        m = ok["mean_aoi"].mean() if len(ok) else math.nan
+        lb = res.lower_bound.get(inst, math.nan)
+        rows.append({
+            "instance": inst, "solver": solver, "family": g["family"].iloc[0],
+            "seeds": len(g), "mean_aoi": m,
+            "mean_aoi_std": ok["mean_aoi"].std(ddof=0) if len(ok) > 1 else 0.0 if len(ok) else
+            math.nan,
+            "mean_final_energy": ok["mean_final_energy"].mean() if len(ok) else math.nan,
+            "wall_s": g["wall_s"].mean(),
+            "time_limit_s": g["time_limit_s"].iloc[0],
+            "status": status_summary(g["status"]),
+            "lower_bound": lb,
+            "ratio_lb": m / lb if lb and not math.isnan(lb) and lb > 0 else math.nan,
+            "ratio_best": m / best[inst] if inst in best and best[inst] > 0 else math.nan,
+            "gap": ok["gap"].mean() if "gap" in ok and ok["gap"].notna().any() else math.nan,
+            "message": "; ".join(sorted(set(g.loc[~g["has_plan"], "message"].astype(str))))[:200],
+        })
+    return pd.DataFrame(rows)
+
+
+def ranking(comp: pd.DataFrame) -> pd.DataFrame:
+    """Mean rank (1 = best mean_aoi on an instance; no plan = last) and wins per solver."""
+    ranks = []
+    for _, g in comp.groupby("instance", sort=False):
+        r = g["mean_aoi"].fillna(np.inf).rank(method="min")
+        ranks.append(pd.DataFrame({"solver": g["solver"], "rank": r,
+                                   "win": (r == 1) & g["mean_aoi"].notna()}))
+    if not ranks:
+        return pd.DataFrame(columns=["solver", "mean_rank", "wins", "instances"])
+    allr = pd.concat(ranks)
+    out = allr.groupby("solver").agg(mean_rank=("rank", "mean"), wins=("win", "sum"),
+                                     instances=("rank", "size")).reset_index()
+    return out.sort_values(["mean_rank", "wins"], ascending=[True, False]).reset_index(drop=True)
+
+
+def traces(res: Results, names: list[str], field: str) -> dict[str, np.ndarray]:
+    """Per solver, the mean over seeds and over the given instances of a per-slot trace
+    (`aoi_trace` or `energy_trace`); instances of different horizons are cut to the shortest."""
+    out: dict[str, list[np.ndarray]] = {}
+    ok = res.ok()
+    for _, row in ok[ok["instance"].isin(names)].iterrows():
+        cell = res.cells.get(row["key"])
+        if cell and field in cell:
+            out.setdefault(row["solver"], []).append(np.asarray(cell[field], dtype=float))
+    result = {}
+    for s, arrs in out.items():
+        t = min(len(a) for a in arrs)
+        result[s] = np.mean([a[:t] for a in arrs], axis=0)
+    return result
+
+
+def plan_of(res: Results, instance: str, solver: str) -> dict[str, Any] | None:
+    """The stored plan of the lowest seed of (instance, solver) that has one."""
+    ok = res.ok()
+    g = ok[(ok["instance"] == instance) & (ok["solver"] == solver)].sort_values("seed")
+    for key in g["key"]:
+        cell = res.cells.get(key)
+        if cell and "plan" in cell:
+            return cell["plan"]
+    return None
+
+
+def write_json(path: Path, obj: Any) -> None:
+    path.write_text(json.dumps(obj, indent=1, default=str) + "\n", encoding="utf-8")

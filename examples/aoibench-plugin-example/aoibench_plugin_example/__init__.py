@@ -1,0 +1,1 @@
+"""An example aoibench solver plugin (see docs/plugins.md)."""
