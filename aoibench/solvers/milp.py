@@ -415,11 +415,19 @@ class Milp(Solver):
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
         opt = Highs()
         opt.config.warmstart = start is not None
-        opt.config.time_limit = max(0.01, limit - (time.perf_counter() - t_start))
         opt.config.mip_gap = self.mip_gap
         opt.config.load_solution = False
         opt.highs_options = {"threads": self.threads, "random_seed": int(seed) % (2**31),
                              "mip_abs_gap": 1e-6}
+        # Translating the Pyomo model into HiGHS takes as long as building it on large models:
+        # do it first, so that the time limit handed to HiGHS is what is left of the budget.
+        opt.set_instance(m)
+        for flag in ("check_for_new_or_removed_constraints", "check_for_new_or_removed_vars",
+                     "check_for_new_or_removed_params", "check_for_new_objective",
+                     "update_constraints", "update_vars", "update_params",
+                     "update_named_expressions", "update_objective"):
+            setattr(opt.update_config, flag, False)  # nothing changes between set and solve
+        opt.config.time_limit = max(0.01, limit - (time.perf_counter() - t_start))
         res = opt.solve(m)
         has = res.best_feasible_objective is not None and math.isfinite(
             res.best_feasible_objective
