@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 PYTEST  := $(BIN)/python -m pytest
 
-.PHONY: venv demo test test-fast test-slow lint bench paper-report clean
+.PHONY: venv demo test test-fast test-slow lint bench paper-report tiny-report clean
 
 venv: $(STAMP)
 
@@ -15,9 +15,13 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,ray,sb3]"
 	touch $(STAMP)
 
-## The main job: every solver on the shipped paper instances, with a report.
+## The main job: every planner on the shipped paper instances, with a report (~25 min on 2
+## cores, most of it DQN training; exact solvers are in `tiny-report`, as they cannot prove
+## anything at paper size).
+PAPER_SOLVERS := random-walk,random-walk-uniform,greedy-max-age,max-weight,whittle,tour,dp,dqn
+PAPER_ARGS    := --solvers $(PAPER_SOLVERS) --seeds 2 --time-limit 45 --jobs 2 --option dqn.preset=fast
 demo: venv
-	$(BIN)/aoibench run instances/paper/*.yaml --out results/paper
+	$(BIN)/aoibench run instances/paper/*.yaml $(PAPER_ARGS) --out results/paper
 	@echo "report: results/paper/report/report.md"
 
 ## What CI runs: the fast suite, then a small budget of the slow tests.
@@ -38,10 +42,15 @@ lint: venv
 bench: venv
 	$(BIN)/python benchmarks/simulator.py
 
-## Regenerates the committed report of reports/paper/ from instances/paper/.
-paper-report: venv
-	$(BIN)/aoibench run instances/paper/*.yaml --out results/paper
+## Regenerate the committed reports of reports/ (paper: the demo run; tiny: the exact solvers).
+paper-report: demo
 	rm -rf reports/paper && cp -r results/paper/report reports/paper
+	cp results/paper/results.csv reports/paper/results.csv
+
+tiny-report: venv
+	$(BIN)/aoibench run instances/tiny/*.yaml --solvers all --seeds 2 --time-limit 30 --out results/tiny
+	rm -rf reports/tiny && cp -r results/tiny/report reports/tiny
+	cp results/tiny/results.csv reports/tiny/results.csv
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

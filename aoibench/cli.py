@@ -81,7 +81,9 @@ def solve(
     time_limit: Annotated[
         float | None, typer.Option("--time-limit", help="time budget in seconds")
     ] = None,
-    plan_path: Annotated[Path | None, typer.Option("--plan", help="where to write the plan")] = None,
+    plan_path: Annotated[
+        Path | None, typer.Option("--plan", help="where to write the plan")
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
     """Run one solver, write its plan and print the score of the re-simulated plan."""
@@ -117,40 +119,180 @@ def solve(
 
 @app.command("solvers")
 def solvers_cmd() -> None:
-    """List the registered solvers, one line each."""
+    """List the registered solvers, one line each: id, summary, module."""
     from aoibench.solvers.registry import get_solver, solver_targets
 
-    table = Table("id", "summary", "source", box=None)
-    for name, target in solver_targets().items():
+    targets = solver_targets()
+    width = max(map(len, targets)) + 2
+    for name, target in targets.items():
         try:
             summary = get_solver(name).summary
         except Exception as exc:  # noqa: BLE001 - a broken plugin is listed, not fatal
-            summary = f"[red]cannot load: {exc}[/]"
-        table.add_row(name, summary, target.split(":")[0])
-    out.print(table)
+            summary = f"cannot load: {exc}"
+        out.print(f"{name:<{width}}{summary}  [dim]({target.split(':')[0]})[/]",
+                  highlight=False, soft_wrap=True)
 
 
 @app.command()
 def run(
     files: Annotated[list[Path], typer.Argument(help="instance YAML files")],
     solvers: Annotated[str, typer.Option(help="comma-separated solver ids, or 'all'")] = "all",
-    seeds: Annotated[int, typer.Option(help="seeds per (instance, solver)")] = 1,
-    time_limit: Annotated[float | None, typer.Option("--time-limit")] = None,
+    seeds: Annotated[
+        int, typer.Option(help="seeds per (instance, solver); solvers that ignore seeds run 0")
+    ] = 1,
+    time_limit: Annotated[
+        float, typer.Option("--time-limit", help="seconds per cell, handed to each solver")
+    ] = 120.0,
     out_dir: Annotated[Path, typer.Option("--out", help="output folder")] = Path("results"),
+    executor: Annotated[str, typer.Option(help="local (process pool) or ray")] = "local",
+    address: Annotated[
+        str | None, typer.Option(help="Ray cluster address (default: start a local Ray)")
+    ] = None,
+    jobs: Annotated[
+        int | None, typer.Option(help="cells at once (local default 1; local Ray default 2)")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="redo cells that are already stored")] = False,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="list the cells to run and the cached ones; run none")
+    ] = False,
+    memory_limit: Annotated[
+        int, typer.Option("--memory-limit", help="address-space limit per cell in MB (0: none)")
+    ] = 8192,
+    grace: Annotated[
+        float, typer.Option(help="seconds past the time limit before a cell is killed")
+    ] = 10.0,
+    report: Annotated[
+        bool, typer.Option(help="write the report into OUT/report/ at the end")
+    ] = True,
+    option: Annotated[
+        list[str] | None,
+        typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
+    ] = None,
 ) -> None:
-    """Run every solver on every instance; write plans and a results table."""
-    from aoibench.harness.runner import run_campaign
-    from aoibench.solvers.registry import get_solver, solver_names
+    """Run every (instance, solver, seed) cell, each in its own process; resumable.
+
+    Finished cells are stored under OUT/cells/ and reused by the next run with the same
+    arguments (only missing cells run); the table is OUT/results.parquet and .csv.
+    """
+    from aoibench.harness.campaign import load_sources, parse_options
+    from aoibench.harness.runner import RunOptions, prepare, run_campaign
+    from aoibench.solvers.registry import solver_names
 
     try:
-        insts = [load_instance(f) for f in files]
-        names = solver_names() if solvers == "all" else [s.strip() for s in solvers.split(",")]
-        for name in names:
-            get_solver(name)
-        table = run_campaign(insts, names, seeds=seeds, time_limit_s=time_limit, out=out_dir)
+        names = solver_names() if solvers == "all" else [
+            s.strip() for s in solvers.split(",") if s.strip()
+        ]
+        opts = RunOptions(seeds=seeds, time_limit_s=time_limit, executor=executor, jobs=jobs,
+                          address=address, force=force, memory_mb=memory_limit, grace_s=grace,
+                          options=parse_options(option or [], names))
+        insts = load_sources(files)
+        plan = prepare(insts, names, opts, out_dir)
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
-    out.print(f"{len(table)} cells -> {out_dir / 'results.csv'}")
+    if dry_run:
+        table = Table("cell", "instance", "solver", "seed", "state", box=None)
+        cached = {c.key for c in plan.cached}
+        for c in plan.cells:
+            table.add_row(c.key, c.instance_name, c.solver, str(c.seed),
+                          "cached" if c.key in cached else "to run")
+        out.print(table)
+        out.print(f"{len(plan.todo)} to run, {len(plan.cached)} cached, "
+                  f"{len(plan.cells)} cells in all", highlight=False)
+        return
+    import signal
+
+    def _terminate(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt  # SIGTERM stops a run like Ctrl-C: children killed, cells kept
+
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        df = run_campaign(insts, names, opts, out=out_dir, console=err, plan=plan)
+    except KeyboardInterrupt:
+        err.print("interrupted: finished cells are stored; run again to do the rest")
+        raise typer.Exit(130) from None
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
+    counts = df["status"].value_counts().to_dict()
+    out.print(
+        f"{len(plan.todo)} cells run, {len(plan.cached)} cached -> {out_dir / 'results.parquet'} "
+        f"({', '.join(f'{k}: {v}' for k, v in sorted(counts.items()))})",
+        highlight=False,
+    )
+    if report:
+        _write_report(out_dir, out_dir / "report")
+
+
+def _write_report(results: Path, dest: Path, maps: list[str] | None = None) -> None:
+    from aoibench.report import make_report
+
+    try:
+        files = make_report(results, dest, maps=maps)
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
+    out.print("report: " + ", ".join(str(f) for f in files), highlight=False)
+
+
+@app.command("report")
+def report_cmd(
+    results: Annotated[Path, typer.Argument(help="output folder of `aoibench run`")],
+    out_dir: Annotated[
+        Path | None, typer.Option("--out", help="report folder (default RESULTS/report)")
+    ] = None,
+    maps: Annotated[
+        str | None, typer.Option(help="comma-separated instances to draw trajectory maps of")
+    ] = None,
+) -> None:
+    """Write the Markdown, HTML and PDF comparison report of a results folder."""
+    names = [m.strip() for m in maps.split(",") if m.strip()] if maps else None
+    _write_report(results, out_dir or results / "report", names)
+
+
+@app.command()
+def train(
+    instance: Annotated[Path, typer.Argument(help="instance YAML")],
+    steps: Annotated[int | None, typer.Option(help="environment transitions to train for")] = None,
+    seed: Annotated[int, typer.Option(help="seed of the weights and of exploration")] = 0,
+    out_path: Annotated[
+        Path | None, typer.Option("--out", help="checkpoint path (default NAME-dqn-sSEED.pt)")
+    ] = None,
+    device: Annotated[str, typer.Option(help="torch device: cpu or cuda")] = "cpu",
+    time_limit: Annotated[
+        float | None, typer.Option("--time-limit", help="stop training after this many seconds")
+    ] = None,
+    head: Annotated[str, typer.Option(help="Q head: auto, joint or factored")] = "auto",
+) -> None:
+    """Train the DQN on one instance; write a checkpoint and a learning-curve CSV."""
+    from aoibench.drl.command import train_command
+
+    try:
+        train_command(instance, steps=steps, seed=seed, out=out_path, device=device,
+                      time_limit_s=time_limit, options={"head": head}, console=err)
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
+
+
+@app.command("bound")
+def bound_cmd(
+    instance: Annotated[Path, typer.Argument(help="instance YAML")],
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+) -> None:
+    """Print lower bounds on weighted_aoi: the finite-horizon relaxation and Kadota's."""
+    from aoibench.problem.bounds import lower_bound
+
+    try:
+        inst = load_instance(instance)
+        lb = lower_bound(inst)
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
+    if as_json:
+        _print_json({"instance": inst.name, "instance_hash": inst.hash, **lb.to_json()})
+        return
+    out.print(
+        f"{inst.name}: weighted_aoi >= {lb.weighted_aoi:.4f} ({lb.method}); "
+        f"Kadota steady-state {lb.kadota_steady_state:.4f}",
+        highlight=False,
+        soft_wrap=True,
+    )
 
 
 def main() -> None:

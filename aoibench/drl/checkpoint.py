@@ -1,0 +1,145 @@
+"""DQN checkpoints: weights, the resolved config, the instance hash and library versions.
+
+A checkpoint is one `torch.save` file of plain data (a dict of tensors, str, numbers, lists),
+read back with `weights_only=True`. It is bound to one instance (by `Instance.hash`) and one
+config (`DqnConfig.identity()`): loading it for another instance or config raises `InputError`
+saying what differs, never a silent mismatch.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from aoibench.drl.dqn import DqnConfig, TrainResult
+from aoibench.problem import InputError, Instance
+
+FORMAT = "aoibench-dqn/1"
+CACHE_ENV = "AOIBENCH_CACHE"
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A loaded checkpoint."""
+
+    state_dict: dict[str, Any]
+    config: DqnConfig
+    instance_hash: str
+    instance_name: str
+    seed: int
+    stats: dict[str, Any]
+    versions: dict[str, str]
+
+
+def library_versions() -> dict[str, str]:
+    """Versions of what produced the weights (for the record; not checked on load)."""
+    import numpy
+    import torch
+
+    import aoibench
+
+    out = {"aoibench": aoibench.__version__, "torch": str(torch.__version__),
+           "numpy": numpy.__version__, "python": platform.python_version()}
+    try:
+        import gymnasium
+
+        out["gymnasium"] = str(gymnasium.__version__)
+    except ImportError:  # pragma: no cover - gymnasium is a dependency
+        pass
+    return out
+
+
+def config_hash(cfg: DqnConfig) -> str:
+    """Short stable hash of a resolved config's identity (for cache file names)."""
+    blob = json.dumps(cfg.identity(), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+
+
+def cache_dir() -> Path:
+    """Where the `dqn` solver caches checkpoints: $AOIBENCH_CACHE, else ~/.cache/aoibench/dqn."""
+    env = os.environ.get(CACHE_ENV)
+    return Path(env) if env else Path.home() / ".cache" / "aoibench" / "dqn"
+
+
+def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult) -> Path:
+    """Write a checkpoint atomically (temp file + rename) and return its path."""
+    import torch
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    blob = {
+        "format": FORMAT,
+        "state_dict": result.state_dict,
+        "config": result.config.identity(),
+        "instance_hash": inst.hash,
+        "instance_name": inst.name,
+        "seed": int(result.stats.get("seed", 0)),
+        "stats": json.loads(json.dumps(result.stats, default=str)),
+        "versions": library_versions(),
+    }
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name, suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(blob, tmp)
+        os.replace(tmp, p)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return p
+
+
+def _config_from_identity(d: dict[str, Any]) -> DqnConfig:
+    d = dict(d)
+    if d.get("hidden") is not None:
+        d["hidden"] = tuple(d["hidden"])
+    return DqnConfig.from_options(d)
+
+
+def load_checkpoint(path: str | Path, inst: Instance | None = None,
+                    config: DqnConfig | None = None) -> Checkpoint:
+    """Read a checkpoint; with `inst` / `config` given, refuse one made for another instance
+    or another (resolved) config with an `InputError` naming the difference."""
+    import torch
+
+    src = str(path)
+    try:
+        blob = torch.load(src, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise InputError("checkpoint not found", source=src) from None
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is bad input
+        raise InputError(f"not a readable DQN checkpoint ({type(exc).__name__})",
+                         source=src) from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise InputError(f"not an {FORMAT} checkpoint", source=src)
+    if inst is not None and blob["instance_hash"] != inst.hash:
+        raise InputError(
+            f"checkpoint was trained on instance {blob['instance_name']!r} "
+            f"(hash {blob['instance_hash']}), not on {inst.name!r} (hash {inst.hash}); "
+            "train one for this instance with `aoibench train`",
+            source=src,
+        )
+    cfg = _config_from_identity(blob["config"])
+    if config is not None:
+        want = config.resolve(inst).identity() if inst is not None else config.identity()
+        have = cfg.identity()
+        diff = sorted(k for k in set(want) | set(have) if want.get(k) != have.get(k))
+        if diff:
+            shown = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs asked {want.get(k)!r}"
+                              for k in diff)
+            raise InputError(f"checkpoint was trained with another DQN config ({shown})",
+                             source=src)
+    return Checkpoint(
+        state_dict=blob["state_dict"],
+        config=cfg,
+        instance_hash=blob["instance_hash"],
+        instance_name=blob["instance_name"],
+        seed=int(blob.get("seed", 0)),
+        stats=dict(blob.get("stats", {})),
+        versions=dict(blob.get("versions", {})),
+    )

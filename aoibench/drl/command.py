@@ -1,0 +1,72 @@
+"""`aoibench train`: train a DQN on one instance with a progress bar; write the checkpoint and
+the learning curve (the CLI function in `aoibench.cli` only parses arguments and calls this)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+from aoibench.problem import load_instance
+
+
+def train_command(
+    instance: Path,
+    *,
+    steps: int | None = None,
+    seed: int = 0,
+    out: Path | None = None,
+    device: str = "cpu",
+    time_limit_s: float | None = None,
+    options: dict[str, Any] | None = None,
+    console: Console | None = None,
+) -> dict[str, Any]:
+    """Train, save `<out>` (checkpoint) and `<out>.curve.csv`; return the training stats."""
+    from aoibench.drl.checkpoint import save_checkpoint
+    from aoibench.drl.dqn import DqnConfig, check_device, train, write_curve
+
+    con = console or Console(stderr=True)
+    inst = load_instance(instance)
+    opts = dict(options or {})
+    if steps is not None:
+        opts["total_steps"] = int(steps)
+    opts["device"] = device
+    cfg = DqnConfig.from_options(opts).resolve(inst)
+    check_device(cfg.device)
+    path = out or Path(f"{inst.name}-dqn-s{seed}.pt")
+    curve_path = path.with_suffix(".curve.csv")
+    con.print(f"training DQN on {inst.summary()}", highlight=False, soft_wrap=True)
+    con.print(f"head={cfg.head} hidden={cfg.hidden} batch={cfg.batch_size} "
+              f"copies={cfg.num_envs} steps={cfg.total_steps} device={cfg.device}",
+              highlight=False)
+
+    def fmt(x: float, spec: str) -> str:
+        return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+    with Progress(
+        TextColumn("[bold]train"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+        TimeElapsedColumn(), TextColumn("{task.fields[stats]}"), console=con,
+        transient=False,
+    ) as bar:
+        task = bar.add_task("train", total=cfg.total_steps, stats="")
+
+        def on_log(row: dict[str, Any]) -> None:
+            rate = row["env_steps"] / max(row["wall_s"], 1e-9)
+            stats = (f"ep {row['episodes']} | {rate:,.0f} steps/s | eps {row['eps']:.3f} | "
+                     f"loss {fmt(row['loss'], '.4f')} | greedy aoi "
+                     f"{row['greedy_weighted_aoi']:.3f} (best {row['best_weighted_aoi']:.3f})")
+            bar.update(task, completed=row["env_steps"], stats=stats)
+
+        result = train(inst, cfg, seed=seed, time_limit_s=time_limit_s, on_log=on_log)
+    result.stats["budget_s"] = time_limit_s or 0.0
+    save_checkpoint(path, inst, result)
+    write_curve(curve_path, result.curve)
+    s = result.stats
+    con.print(f"{s['env_steps']} env steps, {s['updates']} updates in {s['wall_s']:.1f}s "
+              f"({s['env_steps_per_s']:,.0f} env steps/s, {s['updates_per_s']:,.0f} updates/s); "
+              f"greedy weighted_aoi best {s['best_weighted_aoi']:.4f}", highlight=False)
+    con.print(f"checkpoint -> {path}\nlearning curve -> {curve_path}", highlight=False)
+    return dict(s, checkpoint=str(path), curve=str(curve_path))
