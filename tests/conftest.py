@@ -29,3 +29,11 @@ def make_instance(tmp_path: Path):
 @pytest.fixture
 def aoibench_cmd() -> list[str]:
     return [sys.executable, "-m", "aoibench"]
+
+
+def pytest_configure(config) -> None:
+    # DQN checkpoints of the tests go to a fresh folder, never to the user's cache.
+    import os
+    import tempfile
+
+    os.environ["AOIBENCH_CACHE"] = tempfile.mkdtemp(prefix="aoibench-test-cache-")

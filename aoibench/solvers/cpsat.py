@@ -23,6 +23,7 @@ from aoibench.solvers.milp import (
     DEFAULT_TIME_LIMIT_S,
     build_network,
     check_size,
+    index_sets,
     plan_from_solution,
     solution_from_plan,
     status_from,
@@ -84,24 +85,11 @@ class CpSat(Solver):
         scale, rounded = weight_scale(net.weights)
         int_w = [round(w * scale) for w in net.weights]
 
-        # --- data -> index sets (as in milp.py)
-        cells_at = [(u, c, t) for u in U for t in range(1, T + 2) for c in net.reach[u][t - 1]]
-        arcs_at = [
-            (u, c, c2, t) for u in U for t in slots for c in net.reach[u][t - 1]
-            for c2 in net.arcs[c]
-        ]
-        relay_arcs = [a for a in arcs_at if net.relay_extra[(a[1], a[2])] > 0]
-        lands_at = [(u, c, t) for u in U for t in slots for c in net.reach[u][t - 1]
-                    if c in net.depots]
-        sched_at = [(u, d, t) for u in U for d in D for t in slots
-                    if net.covers[d] & net.reach[u][t - 1]]
-        levels_at = [(d, t, k) for d in D for t in slots for k in range(1, net.levels[t - 1] + 1)]
-        out_arcs: dict[tuple[int, int, int], list[tuple[int, int, int, int]]] = {}
-        in_arcs: dict[tuple[int, int, int], list[tuple[int, int, int, int]]] = {}
-        for a in arcs_at:
-            u, c, c2, t = a
-            out_arcs.setdefault((u, c, t), []).append(a)
-            in_arcs.setdefault((u, c2, t + 1), []).append(a)
+        # --- data -> index sets (shared with milp.py)
+        ix = index_sets(net)
+        cells_at, arcs_at, relay_arcs = ix.cells_at, ix.arcs_at, ix.relay_arcs
+        lands_at, sched_at, levels_at = ix.lands_at, ix.sched_at, ix.levels_at
+        in_arcs, out_arcs = ix.in_arcs, ix.out_arcs
 
         md = cp_model.CpModel()
         # --- variables

@@ -215,6 +215,52 @@ def solution_from_plan(inst: Instance, net: Network, plan: Plan) -> dict[str, di
     return val
 
 
+Arc = tuple[int, int, int, int]  # (u, c, c', t)
+
+
+@dataclass(frozen=True)
+class IndexSets:
+    """The index sets of the model, shared by `milp` and `cpsat` (built from a `Network`)."""
+
+    cells_at: list[tuple[int, int, int]]  # (u, c, t): c reachable by u at the start of slot t
+    arcs_at: list[Arc]  # moves of u from c to c' in slot t (c' = c: hovering)
+    relay_arcs: list[Arc]  # arcs on which scheduling costs extra quanta
+    lands_at: list[tuple[int, int, int]]  # (u, c, t): u may land on depot c in slot t
+    sched_at: list[tuple[int, int, int]]  # (u, d, t): u may cover device d in slot t
+    levels_at: list[tuple[int, int, int]]  # (d, t, k): A_d(t) = k is possible
+    in_arcs: dict[tuple[int, int, int], list[Arc]]  # arcs into (u, c', t + 1)
+    out_arcs: dict[tuple[int, int, int], list[Arc]]  # arcs out of (u, c, t)
+
+
+def index_sets(net: Network) -> IndexSets:
+    T, U, D = net.slots, net.uavs, net.devices
+    slots = range(1, T + 1)
+    cells_at = [(u, c, t) for u in U for t in range(1, T + 2) for c in net.reach[u][t - 1]]
+    arcs_at = [
+        (u, c, c2, t) for u in U for t in slots for c in net.reach[u][t - 1]
+        for c2 in net.arcs[c]
+    ]
+    in_arcs: dict[tuple[int, int, int], list[Arc]] = {}
+    out_arcs: dict[tuple[int, int, int], list[Arc]] = {}
+    for a in arcs_at:
+        u, c, c2, t = a
+        out_arcs.setdefault((u, c, t), []).append(a)
+        in_arcs.setdefault((u, c2, t + 1), []).append(a)
+    return IndexSets(
+        cells_at=cells_at,
+        arcs_at=arcs_at,
+        relay_arcs=[a for a in arcs_at if net.relay_extra[(a[1], a[2])] > 0],
+        lands_at=[(u, c, t) for u in U for t in slots for c in net.reach[u][t - 1]
+                  if c in net.depots],
+        sched_at=[(u, d, t) for u in U for d in D for t in slots
+                  if net.covers[d] & net.reach[u][t - 1]],
+        levels_at=[(d, t, k) for d in D for t in slots
+                   for k in range(1, net.levels[t - 1] + 1)],
+        in_arcs=in_arcs,
+        out_arcs=out_arcs,
+    )
+
+
 def check_size(net: Network, limit: int, who: str) -> None:
     n = net.n_variables()
     if n > limit:
@@ -280,23 +326,10 @@ class Milp(Solver):
         slots = range(1, T + 1)
 
         # --- data -> index sets
-        cells_at = [(u, c, t) for u in U for t in range(1, T + 2) for c in net.reach[u][t - 1]]
-        arcs_at = [
-            (u, c, c2, t) for u in U for t in slots for c in net.reach[u][t - 1]
-            for c2 in net.arcs[c]
-        ]
-        relay_arcs = [a for a in arcs_at if net.relay_extra[(a[1], a[2])] > 0]
-        lands_at = [(u, c, t) for u in U for t in slots for c in net.reach[u][t - 1]
-                    if c in net.depots]
-        sched_at = [(u, d, t) for u in U for d in D for t in slots
-                    if net.covers[d] & net.reach[u][t - 1]]
-        levels_at = [(d, t, k) for d in D for t in slots for k in range(1, net.levels[t - 1] + 1)]
-        in_arcs: dict[tuple[int, int, int], list[tuple[int, int, int, int]]] = {}
-        out_arcs: dict[tuple[int, int, int], list[tuple[int, int, int, int]]] = {}
-        for a in arcs_at:
-            u, c, c2, t = a
-            out_arcs.setdefault((u, c, t), []).append(a)
-            in_arcs.setdefault((u, c2, t + 1), []).append(a)
+        ix = index_sets(net)
+        cells_at, arcs_at, relay_arcs = ix.cells_at, ix.arcs_at, ix.relay_arcs
+        lands_at, sched_at, levels_at = ix.lands_at, ix.sched_at, ix.levels_at
+        in_arcs, out_arcs = ix.in_arcs, ix.out_arcs
 
         m = pyo.ConcreteModel(name=f"aoi-{inst.name}")
         # --- variables
