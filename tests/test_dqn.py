@@ -249,6 +249,7 @@ def test_training_leaves_global_torch_state_alone() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.ci
 def test_fast_preset_learns_the_paper_instance() -> None:
     """A fixed number of steps (not a time budget): the greedy plan must beat the random walk
     with uniform scheduling by 20% and come within 10% of greedy-max-age."""
