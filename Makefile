@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,ray,sb3]"
 	touch $(STAMP)
 
-## The main job: every planner on the shipped paper instances, with a report (~25 min on 2
+## The main job: every planner on the shipped paper instances, with a report (~19 min on 2
 ## cores, most of it DQN training; exact solvers are in `tiny-report`, as they cannot prove
 ## anything at paper size).
 PAPER_SOLVERS := random-walk,random-walk-uniform,greedy-max-age,max-weight,whittle,tour,dp,dqn
