@@ -18,9 +18,10 @@ import time
 from typing import Any, ClassVar
 
 from aoibench.problem import Instance, make_plan
-from aoibench.solvers.base import NotApplicable, Solver, SolveResult
+from aoibench.solvers.base import SolveResult
 from aoibench.solvers.milp import (
     DEFAULT_TIME_LIMIT_S,
+    TimeExpandedSolver,
     build_network,
     check_size,
     index_sets,
@@ -44,7 +45,7 @@ def weight_scale(weights: tuple[float, ...]) -> tuple[int, bool]:
     return 10**MAX_SCALE_EXP, True
 
 
-class CpSat(Solver):
+class CpSat(TimeExpandedSolver):
     """The integer program of `milp.py` in OR-Tools CP-SAT (integer-scaled weights).
 
     Options: `max_vars` (refuse larger models, default 150000), `workers` (CP-SAT search
@@ -65,13 +66,6 @@ class CpSat(Solver):
         self.warm_start = warm_start
         self.max_vars = int(max_vars)
         self.workers = int(workers)
-
-    def applicable(self, inst: Instance) -> str | None:
-        try:
-            check_size(build_network(inst), self.max_vars, self.name)
-        except NotApplicable as exc:
-            return str(exc)
-        return None
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:

@@ -280,7 +280,20 @@ def status_from(objective: float | None, bound: float | None, proven: bool
     return ("optimal" if proven else "feasible"), gap
 
 
-class Milp(Solver):
+class TimeExpandedSolver(Solver):
+    """What `milp` and `cpsat` share: the model is refused when it would exceed `max_vars`."""
+
+    max_vars: int
+
+    def applicable(self, inst: Instance) -> str | None:
+        try:
+            check_size(build_network(inst), self.max_vars, self.name)
+        except NotApplicable as exc:
+            return str(exc)
+        return None
+
+
+class Milp(TimeExpandedSolver):
     """The integer program of the module docstring, solved with HiGHS through Pyomo (APPSI).
 
     Options: `max_vars` (refuse larger models, default 150000), `mip_gap` (relative gap at
@@ -305,13 +318,6 @@ class Milp(Solver):
         self.max_vars = int(max_vars)
         self.mip_gap = float(mip_gap)
         self.threads = int(threads)
-
-    def applicable(self, inst: Instance) -> str | None:
-        try:
-            check_size(build_network(inst), self.max_vars, self.name)
-        except NotApplicable as exc:
-            return str(exc)
-        return None
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
