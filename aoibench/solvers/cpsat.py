@@ -17,7 +17,7 @@ import math
 import time
 from typing import Any, ClassVar
 
-from aoibench.problem import Instance, make_plan
+from aoibench.problem import Instance
 from aoibench.solvers.base import SolveResult
 from aoibench.solvers.milp import (
     DEFAULT_TIME_LIMIT_S,
@@ -25,7 +25,6 @@ from aoibench.solvers.milp import (
     build_network,
     check_size,
     index_sets,
-    plan_from_solution,
     solution_from_plan,
     status_from,
     warm_start_plan,
@@ -165,8 +164,8 @@ class CpSat(TimeExpandedSolver):
 
         # --- solve (hinted with the warm-start plan's solution when there is one)
         start = warm_start_plan(inst, self.warm_start)
-        if start is not None:
-            val = solution_from_plan(inst, net, start)
+        val = solution_from_plan(inst, net, start) if start is not None else None
+        if val is not None:
             for name, var in (("x", x), ("y", y), ("ys", ys), ("land", land), ("landed", landed),
                               ("e", e), ("s", s), ("delivered", delivered), ("a", a_)):
                 for idx, v in var.items():
@@ -203,26 +202,5 @@ class CpSat(TimeExpandedSolver):
             meta["note"] = "weights rounded at 1e6: optimal for the rounded weights only"
 
         # --- extract
-        arc_taken: dict[tuple[int, int], tuple[int, int] | None] = {
-            (u, t): None for u in U for t in slots
-        }
-        scheduled: dict[tuple[int, int], int] = {}
-        if has:
-            for (u, c, c2, t) in arcs_at:
-                if solver.Value(y[u, c, c2, t]):
-                    arc_taken[(u, t)] = (c, c2)
-            for (u, d, t) in sched_at:
-                if solver.Value(s[u, d, t]) and (u, t) not in scheduled:
-                    scheduled[(u, t)] = d + 1
-            plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
-        elif start is not None:
-            # No incumbent of its own: the warm start is a solution of the model (its value
-            # is its simulated score), so it is returned with the solver's bound.
-            objective = float(sum(net.weights[d] * k for (d, _, k) in val["a"])) / T
-            status, gap = status_from(objective, bound, False)
-            meta.update(objective=objective, gap=gap, incumbent=f"warm start ({self.warm_start})")
-            plan = make_plan(inst, self.name, start.moves, start.schedule)
-        else:
-            meta["message"] = "no incumbent within the time limit; the plan is all-hover"
-            plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
-        return SolveResult(plan, status=status, meta=meta)
+        chosen = (lambda var, i: bool(solver.Value({"y": y, "s": s}[var][i]))) if has else None
+        return self.result(inst, net, ix, chosen, start, val, bound, status, meta)

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -284,6 +285,7 @@ class TimeExpandedSolver(Solver):
     """What `milp` and `cpsat` share: the model is refused when it would exceed `max_vars`."""
 
     max_vars: int
+    warm_start: str | None
 
     def applicable(self, inst: Instance) -> str | None:
         try:
@@ -291,6 +293,49 @@ class TimeExpandedSolver(Solver):
         except NotApplicable as exc:
             return str(exc)
         return None
+
+
+    def result(
+        self,
+        inst: Instance,
+        net: Network,
+        ix: IndexSets,
+        chosen: Callable[[str, tuple[int, ...]], bool] | None,
+        start: Plan | None,
+        start_values: dict[str, dict[Any, int]] | None,
+        bound: float | None,
+        status: str,
+        meta: dict[str, Any],
+    ) -> SolveResult:
+        """Extract the plan of the engine's incumbent (`chosen(var, index)` says whether a
+        binary variable `y` or `s` is 1), or return the warm start, or an all-hover placeholder
+        when there is neither."""
+        arc_taken: dict[tuple[int, int], tuple[int, int] | None] = {
+            (u, t): None for u in net.uavs for t in range(1, net.slots + 1)
+        }
+        scheduled: dict[tuple[int, int], int] = {}
+        if chosen is not None:
+            for (u, c, c2, t) in ix.arcs_at:
+                if chosen("y", (u, c, c2, t)):
+                    arc_taken[(u, t)] = (c, c2)
+            for (u, d, t) in ix.sched_at:
+                if chosen("s", (u, d, t)) and (u, t) not in scheduled:
+                    scheduled[(u, t)] = d + 1
+            plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
+        elif start is not None and start_values is not None:
+            # No incumbent of its own: the warm start is a solution of the model (its value
+            # is its simulated score), so it is returned with the solver's bound.
+            objective = float(
+                sum(net.weights[d] * k for (d, _, k) in start_values["a"])
+            ) / net.slots
+            status, gap = status_from(objective, bound, False)
+            meta.update(objective=objective, gap=gap, incumbent=f"warm start ({self.warm_start})")
+            plan = make_plan(inst, self.name, start.moves, start.schedule)
+        else:
+            meta["message"] = "no incumbent within the time limit; the plan is all-hover"
+            plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
+        return SolveResult(plan, status=status, meta=meta)
+
 
 
 class Milp(TimeExpandedSolver):
@@ -445,8 +490,8 @@ class Milp(TimeExpandedSolver):
 
         # --- solve (from the warm-start plan's solution when there is one)
         start = warm_start_plan(inst, self.warm_start)
-        if start is not None:
-            val = solution_from_plan(inst, net, start)
+        val = solution_from_plan(inst, net, start) if start is not None else None
+        if val is not None:
             for name in val:
                 var = getattr(m, name)
                 for idx in var:
@@ -489,27 +534,7 @@ class Milp(TimeExpandedSolver):
         }
 
         # --- extract
-        arc_taken: dict[tuple[int, int], tuple[int, int] | None] = {
-            (u, t): None for u in U for t in slots
-        }
-        scheduled: dict[tuple[int, int], int] = {}
         if has:
             res.solution_loader.load_vars()
-            for (u, c, c2, t) in arcs_at:
-                if pyo.value(m.y[u, c, c2, t]) > 0.5:
-                    arc_taken[(u, t)] = (c, c2)
-            for (u, d, t) in sched_at:
-                if pyo.value(m.s[u, d, t]) > 0.5 and (u, t) not in scheduled:
-                    scheduled[(u, t)] = d + 1
-            plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
-        elif start is not None:
-            # No incumbent of its own: the warm start is a solution of the model (its value
-            # is its simulated score), so it is returned with the solver's bound.
-            objective = float(sum(net.weights[d] * k for (d, _, k) in val["a"])) / T
-            status, gap = status_from(objective, bound, False)
-            meta.update(objective=objective, gap=gap, incumbent=f"warm start ({self.warm_start})")
-            plan = make_plan(inst, self.name, start.moves, start.schedule)
-        else:
-            meta["message"] = "no incumbent within the time limit; the plan is all-hover"
-            plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
-        return SolveResult(plan, status=status, meta=meta)
+        chosen = (lambda var, i: pyo.value(getattr(m, var)[i]) > 0.5) if has else None
+        return self.result(inst, net, ix, chosen, start, val, bound, status, meta)
