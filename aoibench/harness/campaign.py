@@ -29,8 +29,8 @@ from typing import Any
 import yaml
 
 from aoibench import __version__
+from aoibench.fileio import atomic_write_text, atomic_write_with
 from aoibench.problem import InputError, Instance, load_instance, parse_instance
-from aoibench.problem.plan import atomic_write_text
 
 #: Columns of the tidy table, in order (the SPEC scores, the extra metrics, the budget).
 TABLE_COLUMNS = [
@@ -40,8 +40,6 @@ TABLE_COLUMNS = [
     "message", "n_uav", "n_devices", "directions", "grid", "horizon", "family", "key", "version",
 ]
 
-#: Statuses that mean "no plan": the cell failed or does not apply.
-FAILED = ("error", "timeout", "killed")
 
 
 @dataclass(frozen=True)
@@ -285,8 +283,6 @@ def build_table(out: Path, keys: list[str], instances: dict[str, Instance]):
         df[col] = df[col].fillna("").astype(str)
     for col in ("peak_aoi", "never_delivered", "overrides", "out_of_coverage", "clipped"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
-    tmp = out / ".results.parquet.tmp"
-    df.to_parquet(tmp, index=False)
-    tmp.replace(out / "results.parquet")
+    atomic_write_with(out / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
     atomic_write_text(out / "results.csv", df.to_csv(index=False))
     return df

@@ -9,6 +9,7 @@ from typing import Any
 
 from aoibench import __version__
 from aoibench.problem import Instance, evaluate, extra_metrics, validate_plan
+from aoibench.problem.anytime import check_trace
 from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.base import NotApplicable
 from aoibench.solvers.registry import make_solver
@@ -26,8 +27,9 @@ def solve_cell(
 
     A MemoryError is recorded as status `killed` (out of memory), any other exception as `error`.
     Returns a JSON-ready dict: `solver`, `seed`, `status`, `message`, `wall_s`, `time_limit_s`,
-    `meta`, `config`, and when a plan exists, `plan` plus every SPEC section 5 score and the
-    extra metrics.
+    `meta`, `config`, and when a plan exists, `plan` plus every SPEC section 5 score, the
+    extra metrics and `anytime` (the solver's `[wall_s, weighted_aoi]` trace, ending with the
+    final plan's score).
     """
     row: dict[str, Any] = {
         "instance": inst.name,
@@ -56,6 +58,11 @@ def solve_cell(
         score = evaluate(inst, plan)
         row.update(status=res.status, meta=dict(res.meta), plan=plan.to_json())
         row.update(score.to_json())
+        # The solver's trace, then the final plan's re-simulated score at the cell's wall time.
+        trace = check_trace(res.anytime)
+        trace.append([round(max(row["wall_s"], trace[-1][0] if trace else 0.0), 4),
+                      float(score.weighted_aoi)])
+        row["anytime"] = trace
         row.update(extra_metrics(inst, simulate_plan(inst, plan)))
     except NotApplicable as exc:
         row.update(status="n/a", message=str(exc), wall_s=time.perf_counter() - t0)

@@ -152,9 +152,9 @@ def _child(spec_path: str, out_path: str) -> int:
         limit = memory_mb * 1024 * 1024
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
+    from aoibench.fileio import atomic_write_text
     from aoibench.harness.campaign import CellSpec
     from aoibench.harness.cell import solve_cell
-    from aoibench.problem.plan import atomic_write_text
 
     cell = CellSpec.from_json({k: v for k, v in spec.items() if k != "memory_mb"})
     inst = cell.instance.load()

@@ -21,8 +21,8 @@ from rich.progress import (
 )
 
 from aoibench import __version__
+from aoibench.fileio import atomic_write_text
 from aoibench.harness.campaign import (
-    FAILED,
     CellSpec,
     InstanceSource,
     build_table,
@@ -34,7 +34,7 @@ from aoibench.harness.campaign import (
 from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
 from aoibench.harness.isolate import DEFAULT_GRACE_S, DEFAULT_MEMORY_MB
 from aoibench.problem import InputError, Instance
-from aoibench.problem.plan import atomic_write_text
+from aoibench.solvers.base import FAILED_STATUSES
 
 
 @dataclass(frozen=True)
@@ -129,7 +129,7 @@ class _Display:
     def finish(self, spec: CellSpec, row: dict[str, Any]) -> None:
         self.running.pop(spec.key, None)
         self.done += 1
-        if row.get("status") in FAILED:
+        if row.get("status") in FAILED_STATUSES:
             self.failed += 1
             self.progress.console.print(
                 f"[red]{row['status']}[/] {spec.label}: {row.get('message', '')}",

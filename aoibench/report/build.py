@@ -16,11 +16,12 @@ from pathlib import Path
 import pandas as pd
 
 from aoibench import __version__
+from aoibench.fileio import atomic_write_text, atomic_write_with
 from aoibench.problem import InputError
-from aoibench.problem.plan import atomic_write_text
 from aoibench.report import figures as F
 from aoibench.report.data import Results, comparison, load_results, ranking
 from aoibench.report.verdict import check_claims, verdict_lines
+from aoibench.solvers.base import NO_PLAN_STATUSES
 
 
 @dataclass
@@ -146,7 +147,7 @@ def build_blocks(res: Results, maps: list[str] | None = None) -> list:
                        + (f" Lower bound: {res.lower_bound_note}." if res.lower_bound_note
                           else "")))
     blocks.append(TableBlock(_comparison_table(comp)))
-    failed = t[t["status"].isin(["error", "timeout", "killed", "n/a"])]
+    failed = t[t["status"].isin(NO_PLAN_STATUSES)]
     if len(failed):
         blocks.append(Heading("Cells without a plan"))
         blocks.append(TableBlock(pd.DataFrame({
@@ -292,9 +293,7 @@ def make_report(results: Path, dest: Path, *, maps: list[str] | None = None) -> 
         md, page, pdf = dest / "report.md", dest / "report.html", dest / "report.pdf"
         atomic_write_text(md, render_markdown(blocks, "figures"))
         atomic_write_text(page, render_html(blocks))
-        tmp = dest / ".report.pdf.tmp"
-        render_pdf(blocks, tmp)
-        tmp.replace(pdf)
+        atomic_write_with(pdf, lambda tmp: render_pdf(blocks, tmp))
     finally:
         for b in blocks:
             if isinstance(b, FigureBlock):

@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from aoibench.fileio import atomic_write_text
 from aoibench.harness.campaign import load_stored_instances, read_cell
 from aoibench.problem import InputError, Instance
-from aoibench.problem.plan import atomic_write_text
 
 #: Solvers drawn as reference lines: the paper's baseline in both readings.
 RANDOM_WALKS = ("random-walk", "random-walk-uniform")

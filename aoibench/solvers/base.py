@@ -13,7 +13,15 @@ from aoibench.problem import Instance, Plan
 
 # Statuses a solve can end in. `optimal` only when proven; an exact solver stopped at its
 # limit with an incumbent says `feasible` and reports its `gap`.
-STATUSES = ("optimal", "feasible", "timeout", "error", "n/a", "killed")
+#: A cell whose solver returned a plan ends in one of these (`timeout`: the solver's own
+#: time limit stopped it with a plan in hand).
+PLAN_STATUSES = ("optimal", "feasible", "timeout")
+#: A cell the harness could not get a plan from: the solver raised, ran past the harness's
+#: limit (`timeout`), or its process died / ran out of memory (`killed`).
+FAILED_STATUSES = ("error", "timeout", "killed")
+#: Every status of a cell without a plan: the failures and `n/a` (the solver does not apply).
+NO_PLAN_STATUSES = (*FAILED_STATUSES, "n/a")
+STATUSES = (*PLAN_STATUSES, "error", "n/a", "killed")
 
 
 class NotApplicable(Exception):
@@ -27,9 +35,14 @@ class SolveResult:
     plan: Plan
     status: str = "feasible"
     meta: dict[str, Any] = field(default_factory=dict)
+    #: Quality against time of an improving solver: `[wall_s, weighted_aoi]` pairs, seconds
+    #: since its solve started and the score `aoibench.problem.evaluate` gave the plan it held
+    #: then (`aoibench.problem.anytime.AnytimeTrace` records them). The harness stores them
+    #: as the cell's `anytime` list, ending with the final plan's re-simulated score.
+    anytime: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
-        if self.status not in ("optimal", "feasible", "timeout"):
+        if self.status not in PLAN_STATUSES:
             raise ValueError(f"a returned plan has status optimal, feasible or timeout, not "
                              f"{self.status!r}")
 

@@ -1,0 +1,45 @@
+"""Writing files so that readers and concurrent writers never see half of one.
+
+Every temporary file gets a unique name (`tempfile.mkstemp`) in its target's folder, so two
+writers of the same target never share a temporary file, and `os.replace` makes the switch
+atomic on POSIX file systems.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+
+
+def atomic_write_with(path: str | Path, write: Callable[[Path], None]) -> None:
+    """Call `write(tmp)` on a uniquely named temporary file beside `path`, then move it into
+    place: readers see the old or the new content, never half of it."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        os.replace(tmp, p)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write bytes atomically (see `atomic_write_with`), synced to disk before the switch."""
+
+    def _write(tmp: Path) -> None:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+    atomic_write_with(path, _write)
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write UTF-8 text atomically (see `atomic_write_with`)."""
+    atomic_write_bytes(path, text.encode("utf-8"))
