@@ -24,6 +24,30 @@ NO_PLAN_STATUSES = (*FAILED_STATUSES, "n/a")
 STATUSES = (*PLAN_STATUSES, "error", "n/a", "killed")
 
 
+def check_option_types(solver: str, options: dict[str, Any],
+                       types: dict[str, type | tuple[type, ...]]) -> None:
+    """InputError (field `--option SOLVER.KEY`) for a key outside `types` or a value of another
+    type; an int is accepted where a float is expected, a bool never where a number is."""
+    from aoibench.problem.errors import InputError
+
+    for key, value in options.items():
+        where = f"--option {solver}.{key}"
+        if key not in types:
+            known = ", ".join(sorted(types)) or "none"
+            raise InputError(f"unknown option {key!r} of solver {solver!r}; known: {known}",
+                             field=where)
+        want = types[key] if isinstance(types[key], tuple) else (types[key],)
+        if float in want and isinstance(value, int) and not isinstance(value, bool):
+            continue
+        if isinstance(value, bool) and bool not in want:
+            ok = False
+        else:
+            ok = isinstance(value, want)
+        if not ok:
+            names = " or ".join(t.__name__ for t in want)
+            raise InputError(f"expected {names}, got {value!r}", field=where)
+
+
 class NotApplicable(Exception):
     """Raised by a solver that does not apply to an instance (the harness records `n/a`)."""
 
@@ -61,8 +85,21 @@ class Solver:
     #: True for solvers whose result depends on the seed (the harness runs several seeds).
     uses_seed: ClassVar[bool] = False
 
+    #: The options this solver takes and their types (`{"max_vars": int}`), checked by
+    #: `check_options`; None accepts any keyword (a plugin that declares nothing).
+    option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = None
+
     def __init__(self, **options: Any) -> None:
+        type(self).check_options(options)
         self.options = dict(options)
+
+    @classmethod
+    def check_options(cls, options: dict[str, Any]) -> None:
+        """Raise InputError naming `SOLVER.KEY` for an unknown or ill-typed option. This is the
+        one validation path of every solver: the harness builds each solver with its options
+        before any cell runs. Subclasses with richer options override it."""
+        if cls.option_types is not None:
+            check_option_types(cls.name, options, cls.option_types)
 
     def config(self) -> dict[str, Any]:
         return dict(self.options)
