@@ -9,6 +9,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from aoibench.problem import InputError, evaluate, load_instance, read_plan, write_plan
@@ -26,9 +27,10 @@ err = Console(stderr=True)
 
 def _fail(exc: BaseException) -> None:
     if isinstance(exc, InputError):
-        err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
         raise typer.Exit(2)
-    err.print(f"[bold red]internal error:[/] {type(exc).__name__}: {exc}", highlight=False)
+    err.print(f"[bold red]internal error:[/] {type(exc).__name__}: {escape(str(exc))}",
+              highlight=False)
     raise typer.Exit(1)
 
 
@@ -120,17 +122,21 @@ def solve(
 @app.command("solvers")
 def solvers_cmd() -> None:
     """List the registered solvers, one line each: id, summary, module."""
-    from aoibench.solvers.registry import get_solver, solver_targets
+    from aoibench.solvers.registry import get_solver, id_problem, solver_targets
 
     targets = solver_targets()
-    width = max(map(len, targets)) + 2
+    width = max(len(n) for n in targets if id_problem(n) is None) + 2
     for name, target in targets.items():
+        problem = id_problem(name)
         try:
-            summary = get_solver(name).summary
+            if problem is not None:  # shown as repr: a refused id may hold anything
+                name, summary = repr(name[:80]), f"refused, cannot run: {problem}"
+            else:
+                summary = get_solver(name).summary
         except Exception as exc:  # noqa: BLE001 - a broken plugin is listed, not fatal
             summary = f"cannot load: {exc}"
-        out.print(f"{name:<{width}}{summary}  [dim]({target.split(':')[0]})[/]",
-                  highlight=False, soft_wrap=True)
+        out.print(f"{escape(f'{name:<{width}}')}{escape(summary)}  "
+                  f"[dim]({escape(target.split(':')[0])})[/]", highlight=False, soft_wrap=True)
 
 
 @app.command()

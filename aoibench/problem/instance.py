@@ -23,7 +23,7 @@ from pydantic import ValidationError
 from aoibench.problem import physics
 from aoibench.problem.errors import InputError
 from aoibench.problem.physics import Radio, Rotor
-from aoibench.problem.schema import InstanceFile
+from aoibench.problem.schema import InstanceFile, name_problem
 
 Cell = tuple[int, int]
 
@@ -238,6 +238,12 @@ def _build_tables(inst: Instance) -> Tables:
 # Loading
 
 
+def _short(value: Any, limit: int = 60) -> str:
+    """repr() of a bad value, cut short: a 10k-character name must not flood the terminal."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
 def _loc(loc: tuple[Any, ...]) -> str:
     out = ""
     for part in loc:
@@ -265,6 +271,16 @@ def _read_yaml(path: Path) -> Any:
         raise InputError("not a UTF-8 text file (expected YAML)", source=src) from None
     except OSError as exc:
         raise InputError(f"cannot read file ({exc.strerror})", source=src) from None
+    return read_yaml_text(text, source=src)
+
+
+def read_yaml_text(text: str, *, source: str = "<instance>") -> Any:
+    """Parse instance YAML safely: size limit, no aliases, bounded event count, `safe_load`
+    (used for files and for the YAML text a results folder stores)."""
+    src = source
+    if len(text) > MAX_FILE_BYTES:
+        raise InputError(f"YAML text is over the {MAX_FILE_BYTES}-byte limit for an instance",
+                         source=src)
     if not text.strip():
         raise InputError("empty file (expected a YAML mapping of instance keys)", source=src)
     try:
@@ -306,8 +322,14 @@ def parse_instance(data: Any, *, source: str = "<instance>", default_name: str =
         more = f" (and {exc.error_count() - 1} more problems)" if exc.error_count() > 1 else ""
         got = err.get("input")
         hide = err["type"] == "extra_forbidden" or isinstance(got, dict)
-        shown = "" if hide else f"; got {got!r}"
+        shown = "" if hide else f"; got {_short(got)}"
         raise InputError(f"{msg}{shown}{more}", source=source, field=_loc(err["loc"])) from None
+    if f.name is None and name_problem(default_name) is not None:
+        raise InputError(
+            f"no `name` set and the file name {_short(default_name)} is not a usable instance "
+            f"name ({name_problem(default_name)}); set `name` in the file",
+            source=source, field="name",
+        )
     return _resolve(f, source, default_name)
 
 

@@ -7,12 +7,42 @@ which turns a validated `InstanceFile` into the frozen `Instance` the rest of th
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic_core import PydanticCustomError
 
 # A cell [i, j] in YAML: exactly two integers.
 Cell = Annotated[list[int], Field(min_length=2, max_length=2)]
+
+
+# An instance name goes into file names (plans, figures, checkpoints), so it is one plain file
+# name: no separator, no NUL or newline, no "..", nothing a shell or file system reads specially.
+NAME_MAX = 128
+NAME_RULE = f"1-{NAME_MAX} characters from A-Z a-z 0-9 . _ -, not starting with '.' or '-'"
+_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
+
+
+def name_problem(value: object) -> str | None:
+    """Why `value` is not a usable instance name, or None when it is one."""
+    if not isinstance(value, str):
+        return f"expected a string, got {type(value).__name__}"
+    if not 1 <= len(value) <= NAME_MAX:
+        return f"expected {NAME_RULE} (got {len(value)} characters)"
+    if _NAME.fullmatch(value) is None:  # fullmatch: "$" would let a trailing newline through
+        return f"expected {NAME_RULE}"
+    return None
+
+
+def _valid_name(value: str) -> str:
+    problem = name_problem(value)
+    if problem is not None:
+        raise PydanticCustomError("instance_name", problem)
+    return value
+
+
+InstanceName = Annotated[str, AfterValidator(_valid_name)]
 
 
 class _Strict(BaseModel):
@@ -65,7 +95,7 @@ class RadioFile(_Strict):
 
 
 class InstanceFile(_Strict):
-    name: str | None = Field(None, min_length=1, max_length=200)
+    name: InstanceName | None = None
     grid: GridFile = GridFile()
     horizon: int = Field(60, ge=1, le=100_000)
     directions: Literal[5, 9] = 9

@@ -1,6 +1,11 @@
 """Solver registry: the built-in solvers plus third-party ones from the `aoibench.solvers`
 entry-point group. Modules are imported only when a solver is used (torch, pyomo and ortools
-are heavy)."""
+are heavy).
+
+A solver id goes into file names and tables, so every id is checked when the registry reads
+it: kebab-case (as `aoibench.solvers.testing.check_solver` demands), at most 64 characters. A
+plugin with another id is listed by `aoibench solvers` as refused, with the reason, and
+cannot run."""
 
 from __future__ import annotations
 
@@ -13,7 +18,9 @@ from aoibench.problem.errors import InputError
 from aoibench.solvers.base import Solver
 
 ENTRY_POINT_GROUP = "aoibench.solvers"
-SOLVER_ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*$")
+# \Z, not $: "$" also matches before a trailing newline.
+SOLVER_ID = re.compile(r"^[a-z0-9]+(-[a-z0-9]+)*\Z")
+SOLVER_ID_MAX = 64
 
 BUILTIN: dict[str, str] = {
     "random-walk": "aoibench.solvers.random_walk:RandomWalk",
@@ -52,6 +59,25 @@ def plugin_targets() -> dict[str, str]:
     return out
 
 
+def id_problem(name: str) -> str | None:
+    """Why `name` cannot be a solver id, or None when it can."""
+    if len(name) > SOLVER_ID_MAX:
+        return f"solver id is {len(name)} characters long, over {SOLVER_ID_MAX}"
+    if SOLVER_ID.match(name) is None:
+        return "solver id is not kebab-case (lower-case letters and digits joined by '-')"
+    return None
+
+
+def refused_solvers() -> dict[str, str]:
+    """Registered ids that are refused -> why (they are listed, never run)."""
+    out = {}
+    for name in solver_targets():
+        problem = id_problem(name)
+        if problem is not None:
+            out[name] = problem
+    return out
+
+
 def solver_targets() -> dict[str, str]:
     """Every registered solver id -> "module:Class" (built-ins win over a plugin's name)."""
     out = dict(BUILTIN)
@@ -61,15 +87,20 @@ def solver_targets() -> dict[str, str]:
 
 
 def solver_names() -> list[str]:
-    return list(solver_targets())
+    """The ids that can run (what `--solvers all` means); refused ids are left out."""
+    return [name for name in solver_targets() if id_problem(name) is None]
 
 
 def get_solver(name: str) -> type[Solver]:
     targets = solver_targets()
     if name not in targets:
         raise InputError(
-            f"unknown solver {name!r}; known: {', '.join(targets)}", field="--solver"
+            f"unknown solver {name[:80]!r}; known: {', '.join(solver_names())}", field="--solver"
         )
+    problem = id_problem(name)
+    if problem is not None:
+        raise InputError(f"solver {name!r} ({targets[name]}) is refused: {problem}",
+                         field="--solvers")
     cls = _load(targets[name])
     if cls.name != name:
         raise TypeError(
