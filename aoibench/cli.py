@@ -174,6 +174,9 @@ def run(
         list[str] | None,
         typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
     ] = None,
+    wait: Annotated[
+        bool, typer.Option("--wait", help="wait for another run on OUT to finish (else exit 2)")
+    ] = False,
 ) -> None:
     """Run every (instance, solver, seed) cell, each in its own process; resumable.
 
@@ -190,7 +193,7 @@ def run(
         ]
         opts = RunOptions(seeds=seeds, time_limit_s=time_limit, executor=executor, jobs=jobs,
                           address=address, force=force, memory_mb=memory_limit, grace_s=grace,
-                          options=parse_options(option or [], names))
+                          options=parse_options(option or [], names), wait=wait)
         insts = load_sources(files)
         plan = prepare(insts, names, opts, out_dir)
     except Exception as exc:  # noqa: BLE001

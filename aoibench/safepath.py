@@ -15,8 +15,8 @@ from pathlib import Path
 from aoibench.problem.errors import InputError
 from aoibench.problem.schema import NAME_MAX, NAME_RULE, name_problem
 
-__all__ = ["NAME_MAX", "NAME_RULE", "check_name", "is_safe_name", "name_problem", "safe_join",
-           "shorten"]
+__all__ = ["NAME_MAX", "NAME_RULE", "check_name", "is_safe_name", "name_problem", "plan_file",
+           "safe_join", "shorten"]
 
 #: One path component built from names: the name alphabet, at most 255 bytes (POSIX NAME_MAX).
 _PART = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._-]*")
@@ -59,3 +59,8 @@ def safe_join(root: str | Path, *parts: str | int) -> Path:
         raise InputError(f"{path} resolves to {where}, outside the output folder {top}",
                          source=str(base))
     return path
+
+
+def plan_file(out: str | Path, instance: str, solver: str, seed: int) -> Path:
+    """`OUT/plans/<instance>__<solver>__s<seed>.json`, checked by `safe_join`."""
+    return safe_join(out, "plans", f"{instance}__{solver}__s{int(seed)}.json")

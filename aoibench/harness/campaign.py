@@ -31,6 +31,8 @@ import yaml
 from aoibench import __version__
 from aoibench.fileio import atomic_write_text, atomic_write_with
 from aoibench.problem import InputError, Instance, load_instance, parse_instance
+from aoibench.problem.instance import read_yaml_text
+from aoibench.safepath import plan_file, safe_join
 
 #: Columns of the tidy table, in order (the SPEC scores, the extra metrics, the budget).
 TABLE_COLUMNS = [
@@ -54,7 +56,8 @@ class InstanceSource:
 
     def load(self) -> Instance:
         inst = parse_instance(
-            yaml.safe_load(self.yaml_text), source=self.source, default_name=self.default_name
+            read_yaml_text(self.yaml_text, source=self.source), source=self.source,
+            default_name=self.default_name,
         )
         if inst.hash != self.hash:
             raise InputError("instance changed while the campaign ran", source=self.source)
@@ -201,7 +204,7 @@ def plan_cells(
 
 
 def cell_path(out: Path, key: str) -> Path:
-    return out / "cells" / f"{key}.json"
+    return safe_join(out, "cells", f"{key}.json")  # a key read from a table is user data
 
 
 def is_done(out: Path, key: str) -> bool:
@@ -227,8 +230,8 @@ def write_cell(out: Path, spec: CellSpec, row: dict[str, Any]) -> dict[str, Any]
     row.setdefault("config", spec.config)
     row.setdefault("version", __version__)
     if "plan" in row:
-        stem = f"{spec.instance_name}__{spec.solver}__s{spec.seed}"
-        atomic_write_text(out / "plans" / f"{stem}.json", json.dumps(row["plan"]) + "\n")
+        atomic_write_text(plan_file(out, spec.instance_name, spec.solver, spec.seed),
+                          json.dumps(row["plan"]) + "\n")
     atomic_write_text(cell_path(out, spec.key), json.dumps(row, default=str) + "\n")
     return row
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -33,7 +34,9 @@ from aoibench.harness.campaign import (
 )
 from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
 from aoibench.harness.isolate import DEFAULT_GRACE_S, DEFAULT_MEMORY_MB
+from aoibench.harness.lock import run_lock
 from aoibench.problem import InputError, Instance
+from aoibench.safepath import plan_file
 from aoibench.solvers.base import FAILED_STATUSES
 
 
@@ -50,6 +53,7 @@ class RunOptions:
     memory_mb: int = DEFAULT_MEMORY_MB
     grace_s: float = DEFAULT_GRACE_S
     options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    wait: bool = False  # wait for another run holding the output folder instead of exit 2
 
     def check(self) -> None:
         if self.seeds < 1:
@@ -93,6 +97,8 @@ def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str]
     # Two solvers configured the same way on the same cell would collide; keys are unique.
     if len({c.key for c in cells}) != len(cells):
         raise InputError("the same cell is listed twice", field="--solvers")
+    for c in cells:  # a plan file must land inside OUT: check every path before writing any
+        plan_file(out, c.instance_name, c.solver, c.seed)
     cached = [] if opts.force else [c for c in cells if is_done(out, c.key)]
     cached_keys = {c.key for c in cached}
     return CampaignPlan(cells, [c for c in cells if c.key not in cached_keys], cached)
@@ -148,9 +154,28 @@ def run_campaign(
     console: Console | None = None,
     plan: CampaignPlan | None = None,
 ):
-    """Run the missing cells of a campaign, store them, and return the rebuilt table."""
+    """Run the missing cells of a campaign, store them, and return the rebuilt table.
+
+    Holds the run lock of `out` throughout (`harness.lock`): a second run on the same folder
+    waits (`opts.wait`) or stops with InputError naming the holder. Cells another run stored
+    while this one waited count as cached, so no cell runs twice.
+    """
     console = console or Console(stderr=True)
     plan = plan or prepare(instances, solvers, opts, out)
+
+    def notify(msg: str) -> None:
+        console.print(escape(msg), highlight=False, soft_wrap=True)
+
+    with run_lock(out, wait=opts.wait, notify=notify):
+        if not opts.force:
+            done = {c.key for c in plan.todo if is_done(out, c.key)}
+            plan = CampaignPlan(plan.cells, [c for c in plan.todo if c.key not in done],
+                                plan.cached + [c for c in plan.todo if c.key in done])
+        return _run_locked(instances, solvers, opts, out=out, console=console, plan=plan)
+
+
+def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[str],
+                opts: RunOptions, *, out: Path, console: Console, plan: CampaignPlan):
     out.mkdir(parents=True, exist_ok=True)
     write_instances(out, instances)
     manifest = {
