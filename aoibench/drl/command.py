@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from aoibench.problem import load_instance
+from aoibench.safepath import safe_join
 
 
 def train_command(
@@ -36,7 +37,7 @@ def train_command(
     opts["device"] = device
     cfg = DqnConfig.from_options(opts).resolve(inst)
     check_device(cfg.device)
-    path = out or Path(f"{inst.name}-dqn-s{seed}.pt")
+    path = out or safe_join(Path("."), f"{inst.name}-dqn-s{int(seed)}.pt")
     curve_path = path.with_suffix(".curve.csv")
     con.print(f"training DQN on {inst.summary()}", highlight=False, soft_wrap=True)
     con.print(f"head={cfg.head} hidden={cfg.hidden} batch={cfg.batch_size} "

@@ -16,11 +16,12 @@ from pathlib import Path
 import pandas as pd
 
 from aoibench import __version__
-from aoibench.fileio import atomic_write_text, atomic_write_with
+from aoibench.fileio import atomic_write_bytes, atomic_write_text, atomic_write_with
 from aoibench.problem import InputError
 from aoibench.report import figures as F
 from aoibench.report.data import Results, comparison, load_results, ranking
 from aoibench.report.verdict import check_claims, verdict_lines
+from aoibench.safepath import safe_join
 from aoibench.solvers.base import NO_PLAN_STATUSES
 
 
@@ -289,7 +290,7 @@ def make_report(results: Path, dest: Path, *, maps: list[str] | None = None) -> 
                 buf = io.BytesIO()
                 b.fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
                 b.png = buf.getvalue()
-                (fig_dir / f"{b.name}.png").write_bytes(b.png)
+                atomic_write_bytes(safe_join(fig_dir, f"{b.name}.png"), b.png)
         md, page, pdf = dest / "report.md", dest / "report.html", dest / "report.pdf"
         atomic_write_text(md, render_markdown(blocks, "figures"))
         atomic_write_text(page, render_html(blocks))
