@@ -138,7 +138,8 @@ class _Display:
         if row.get("status") in FAILED_STATUSES:
             self.failed += 1
             self.progress.console.print(
-                f"[red]{row['status']}[/] {spec.label}: {row.get('message', '')}",
+                f"[red]{escape(str(row['status']))}[/] {escape(spec.label)}: "
+                f"{escape(str(row.get('message', '')))}",
                 highlight=False, soft_wrap=True, markup=True,
             )
         self.progress.advance(self.task)
