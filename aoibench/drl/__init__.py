@@ -7,6 +7,22 @@ over the core simulator, and the paper's DQN.
 - `aoibench.drl.dqn`: `DqnConfig`, `train`, greedy rollouts.
 - `aoibench.drl.checkpoint`: saving / loading / refusing checkpoints, the solver's cache.
 
-Nothing is imported here: gymnasium, pettingzoo and torch load only with the module that needs
-them (``import aoibench.drl.env`` registers the Gymnasium id).
+``import aoibench.drl`` registers ``aoibench/UAVAoI-v0`` with Gymnasium by entry-point string,
+so the environment module (and torch, which only the DQN needs) loads at `gym.make` time.
 """
+
+from __future__ import annotations
+
+ENV_ID = "aoibench/UAVAoI-v0"
+ENTRY_POINT = "aoibench.drl.env:UAVAoIEnv"
+
+
+def register_envs() -> None:
+    """Register ``aoibench/UAVAoI-v0`` with Gymnasium; harmless when already registered."""
+    import gymnasium as gym
+
+    if ENV_ID not in gym.registry:
+        gym.register(id=ENV_ID, entry_point=ENTRY_POINT)
+
+
+register_envs()

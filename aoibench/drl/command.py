@@ -10,7 +10,22 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from aoibench.problem import load_instance
+from aoibench.problem import InputError, load_instance
+
+
+def check_train_args(steps: int | None, time_limit_s: float | None, device: str) -> None:
+    """Refuse a budget that is not positive and a device torch cannot name, before anything
+    is loaded or written; each error names the command-line option."""
+    if steps is not None and steps <= 0:
+        raise InputError(f"must be a positive number of environment steps, got {steps}",
+                         field="--steps")
+    if time_limit_s is not None and not (time_limit_s > 0 and math.isfinite(time_limit_s)):
+        raise InputError(f"must be a positive number of seconds, got {time_limit_s}",
+                         field="--time-limit")
+    head, _, index = device.partition(":")
+    if head not in ("cpu", "cuda") or (index and not (head == "cuda" and index.isdigit())):
+        raise InputError(f"unknown device {device!r}; expected cpu, cuda or cuda:N",
+                         field="--device")
 
 
 def train_command(
@@ -25,6 +40,7 @@ def train_command(
     console: Console | None = None,
 ) -> dict[str, Any]:
     """Train, save `<out>` (checkpoint) and `<out>.curve.csv`; return the training stats."""
+    check_train_args(steps, time_limit_s, device)  # before torch loads: bad input is quick
     from aoibench.drl.checkpoint import save_checkpoint
     from aoibench.drl.dqn import DqnConfig, check_device, train, write_curve
 
@@ -35,7 +51,10 @@ def train_command(
         opts["total_steps"] = int(steps)
     opts["device"] = device
     cfg = DqnConfig.from_options(opts).resolve(inst)
-    check_device(cfg.device)
+    try:
+        check_device(cfg.device)
+    except InputError as exc:
+        raise InputError(exc.detail, field="--device") from None
     path = out or Path(f"{inst.name}-dqn-s{seed}.pt")
     curve_path = path.with_suffix(".curve.csv")
     con.print(f"training DQN on {inst.summary()}", highlight=False, soft_wrap=True)

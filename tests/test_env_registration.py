@@ -1,0 +1,106 @@
+"""`import aoibench.drl` registers the Gymnasium id without torch; the module-qualified id works
+from a bare interpreter; the README's "Use the environments" lines run as written."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from tests.conftest import ROOT
+
+# The README's "Use the environments" section, verbatim; the tests only shrink the step count.
+README_PPO = """\
+import gymnasium as gym
+import aoibench.drl  # registers aoibench/UAVAoI-v0 (torch loads only with the learner)
+from stable_baselines3 import PPO
+
+env = gym.make("aoibench/UAVAoI-v0", instance="instances/paper/fig2-5dir-u1-d5.yaml")
+model = PPO("MlpPolicy", env, seed=0, verbose=0)
+model.learn(total_timesteps=50_000)
+
+obs, info = env.reset(seed=0)
+done, total = False, 0.0
+while not done:
+    action, _ = model.predict(obs, deterministic=True)
+    obs, reward, terminated, truncated, info = env.step(action)
+    total += reward
+    done = terminated or truncated
+print("episode return", total)
+"""
+
+README_PETTINGZOO = """\
+from aoibench.drl.pettingzoo_env import parallel_env
+
+env = parallel_env("instances/paper/fig2-5dir-u2-d5.yaml")  # one agent per UAV
+obs, infos = env.reset(seed=0)
+while env.agents:
+    actions = {a: env.action_space(a).sample(mask=infos[a]["action_mask"]) for a in env.agents}
+    obs, rewards, terminations, truncations, infos = env.step(actions)
+"""
+
+
+def _python(code: str, timeout: int = 300) -> subprocess.CompletedProcess:
+    """Run code in a fresh interpreter from the repository root (as a user of a checkout)."""
+    return subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_import_registers_the_env_without_torch() -> None:
+    proc = _python(textwrap.dedent("""
+        import sys
+        import gymnasium as gym
+        import aoibench.drl
+        env = gym.make("aoibench/UAVAoI-v0")
+        obs, info = env.reset(seed=0)
+        env.step(env.action_space.sample(mask=info["action_mask"]))
+        assert "torch" not in sys.modules, "importing the env loaded torch"
+        print(gym.spec("aoibench/UAVAoI-v0").entry_point)
+    """))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "aoibench.drl.env:UAVAoIEnv"
+
+
+def test_module_qualified_id_from_a_bare_interpreter() -> None:
+    proc = _python(textwrap.dedent("""
+        import sys
+        import gymnasium as gym
+        assert "aoibench" not in sys.modules
+        env = gym.make("aoibench.drl.env:aoibench/UAVAoI-v0",
+                       instance="instances/paper/fig2-5dir-u1-d5.yaml")
+        obs, _ = env.reset(seed=0)
+        print(env.unwrapped.inst.name, obs.shape[0])
+    """))
+    assert proc.returncode == 0, proc.stderr
+    name, dim = proc.stdout.split()
+    assert name == "fig2-5dir-u1-d5" and int(dim) == 5 * 1 + 5 + 1
+
+
+def test_registration_twice_is_harmless() -> None:
+    import gymnasium as gym
+
+    import aoibench.drl
+    import aoibench.drl.env
+
+    aoibench.drl.register_envs()
+    aoibench.drl.env.register()
+    assert gym.spec(aoibench.drl.ENV_ID).entry_point == aoibench.drl.ENTRY_POINT
+
+
+def test_readme_ppo_lines_run() -> None:
+    pytest.importorskip("stable_baselines3")
+    assert "total_timesteps=50_000" in README_PPO
+    code = README_PPO.replace("total_timesteps=50_000", "total_timesteps=64").replace(
+        'seed=0, verbose=0', 'seed=0, verbose=0, n_steps=32, batch_size=32, n_epochs=1')
+    proc = _python(code)
+    assert proc.returncode == 0, proc.stderr
+    ret = float(proc.stdout.split("episode return")[1])
+    assert ret < 0  # the reward is minus the weighted age: never positive over an episode
+
+
+def test_readme_pettingzoo_lines_run() -> None:
+    proc = _python(README_PETTINGZOO + "print(len(env.possible_agents))\n", timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "2"
