@@ -15,6 +15,11 @@ import pandas as pd
 from aoibench.fileio import atomic_write_text
 from aoibench.harness.campaign import load_stored_instances, read_cell
 from aoibench.problem import InputError, Instance
+from aoibench.solvers.base import NO_PLAN_STATUSES
+
+#: The status of a cell whose solver does not apply to the instance (the last of
+#: NO_PLAN_STATUSES; the others are failures).
+NOT_APPLICABLE = NO_PLAN_STATUSES[-1]
 
 #: Solvers drawn as reference lines: the paper's baseline in both readings.
 RANDOM_WALKS = ("random-walk", "random-walk-uniform")
@@ -118,6 +123,7 @@ def comparison(res: Results) -> pd.DataFrame:
             "wall_s": g["wall_s"].mean(),
             "time_limit_s": g["time_limit_s"].iloc[0],
             "status": status_summary(g["status"]),
+            "na_cells": int((g["status"] == NOT_APPLICABLE).sum()),
             "lower_bound": lb,
             "ratio_lb": m / lb if lb and not math.isnan(lb) and lb > 0 else math.nan,
             "ratio_best": m / best[inst] if inst in best and best[inst] > 0 else math.nan,
@@ -127,19 +133,52 @@ def comparison(res: Results) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def applies(comp: pd.DataFrame) -> pd.Series:
+    """Per (instance, solver) row of `comparison`: whether the solver applies there, i.e. not
+    every one of its cells on the instance is `n/a`."""
+    na = comp["na_cells"] if "na_cells" in comp else pd.Series(0, index=comp.index)
+    return na < comp["seeds"]
+
+
 def ranking(comp: pd.DataFrame) -> pd.DataFrame:
-    """Mean rank (1 = best mean_aoi on an instance; no plan = last) and wins per solver."""
+    """Rank per solver over the instances where it applies (rank 1 = best mean_aoi among the
+    solvers that apply there; a failure where it applies ranks last there).
+
+    Columns: solver, mean_rank (NaN where it applies nowhere), wins, instances (where it
+    applies), failed (of those, without a plan), na_cells (cells `n/a`), applies (anywhere),
+    reason (the `n/a` message of a solver that applies nowhere, else ""). Ranked solvers come
+    first by mean rank; those that apply nowhere last, in their order of appearance.
+    """
+    cols = ["solver", "mean_rank", "wins", "instances", "failed", "na_cells", "applies",
+            "reason"]
+    if comp.empty:
+        return pd.DataFrame(columns=cols)
+    comp = comp.assign(applies=applies(comp),
+                       na_cells=comp.get("na_cells", pd.Series(0, index=comp.index)))
     ranks = []
-    for _, g in comp.groupby("instance", sort=False):
+    for _, g in comp[comp["applies"]].groupby("instance", sort=False):
         r = g["mean_aoi"].fillna(np.inf).rank(method="min")
         ranks.append(pd.DataFrame({"solver": g["solver"], "rank": r,
-                                   "win": (r == 1) & g["mean_aoi"].notna()}))
-    if not ranks:
-        return pd.DataFrame(columns=["solver", "mean_rank", "wins", "instances"])
-    allr = pd.concat(ranks)
-    out = allr.groupby("solver").agg(mean_rank=("rank", "mean"), wins=("win", "sum"),
-                                     instances=("rank", "size")).reset_index()
-    return out.sort_values(["mean_rank", "wins"], ascending=[True, False]).reset_index(drop=True)
+                                   "win": (r == 1) & g["mean_aoi"].notna(),
+                                   "failed": g["mean_aoi"].isna()}))
+    allr = pd.concat(ranks) if ranks else pd.DataFrame(columns=["solver", "rank", "win",
+                                                               "failed"])
+    rows = []
+    for solver, g in comp.groupby("solver", sort=False):
+        mine = allr[allr["solver"] == solver]
+        where = g["applies"].any()
+        reason = "" if where else next((m for m in g["message"] if m), NOT_APPLICABLE)
+        rows.append({
+            "solver": solver, "mean_rank": mine["rank"].mean() if len(mine) else math.nan,
+            "wins": int(mine["win"].sum()), "instances": int(len(mine)),
+            "failed": int(mine["failed"].sum()), "na_cells": int(g["na_cells"].sum()),
+            "applies": bool(where), "reason": reason,
+        })
+    out = pd.DataFrame(rows, columns=cols)
+    out["_order"] = range(len(out))
+    out = out.sort_values(["applies", "mean_rank", "wins", "_order"],
+                          ascending=[False, True, False, True], na_position="last")
+    return out.drop(columns="_order").reset_index(drop=True)
 
 
 def traces(res: Results, names: list[str], field: str) -> dict[str, np.ndarray]:

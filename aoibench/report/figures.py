@@ -23,7 +23,14 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from aoibench.problem import LANDED, Instance, validate_plan  # noqa: E402
 from aoibench.problem.scoring import simulate_plan  # noqa: E402
-from aoibench.report.data import DQN, RANDOM_WALKS, Results, plan_of, traces  # noqa: E402
+from aoibench.report.data import (  # noqa: E402
+    DQN,
+    RANDOM_WALKS,
+    Results,
+    applies,
+    plan_of,
+    traces,
+)
 
 DEFAULT_RADIUS_M = 978.64  # SPEC section 3: the radio model's radius at 3 mW
 
@@ -65,8 +72,22 @@ def _others(res: Results) -> list[str]:
 
 
 def _panels(n: int, width: float = 5.2, height: float = 3.8) -> tuple[Figure, list]:
-    fig, axes = plt.subplots(1, n, figsize=(width * n, height), squeeze=False)
+    fig, axes = plt.subplots(1, n, figsize=(width * n + 1.6, height), squeeze=False,
+                             layout="constrained")
     return fig, list(axes[0])
+
+
+def figure_legend(fig: Figure, axes, where: str = "right", **kw) -> None:
+    """One legend for the whole figure, outside every axes (constrained layout makes room for
+    it), so that it never covers data: the labels of all panels, each once."""
+    handles: dict[str, object] = {}
+    for ax in np.ravel(axes):
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(lab, h)
+    if handles:
+        loc = "outside right upper" if where == "right" else "outside lower center"
+        fig.legend(list(handles.values()), list(handles), loc=loc, fontsize=7,
+                   frameon=False, **kw)
 
 
 def _lb_line(ax, res: Results, names: list[str], label: str = "lower bound") -> None:
@@ -100,9 +121,8 @@ def trace_figure(res: Results, title: str, field: str, panels: list[tuple[str, l
         ax.set_xlabel("slot t")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
-    axes[-1].legend(fontsize=7, loc="best")
+    figure_legend(fig, axes)
     fig.suptitle(title)
-    fig.tight_layout()
     return fig
 
 
@@ -114,8 +134,9 @@ def sweep_figure(res: Results, title: str, panels: list[tuple[str, list[str]]],
     panels = [(lab, names) for lab, names in panels if names]
     if not panels:
         return None
-    fig, grid = plt.subplots(2, len(panels), figsize=(5.2 * len(panels), 6.4), squeeze=False,
-                             sharex="col", gridspec_kw={"height_ratios": [3, 2]})
+    fig, grid = plt.subplots(2, len(panels), figsize=(5.2 * len(panels) + 1.6, 6.4),
+                             squeeze=False, sharex="col", gridspec_kw={"height_ratios": [3, 2]},
+                             layout="constrained")
     others = _others(res)
     ok = res.ok()
     for k, (label, names) in enumerate(panels):
@@ -156,9 +177,8 @@ def sweep_figure(res: Results, title: str, panels: list[tuple[str, list[str]]],
         ax.set_title(label, fontsize=9)
         ax.set_ylabel("average AoI (mean_aoi)")
         ax.grid(alpha=0.3)
-    grid[0][-1].legend(fontsize=7, loc="best")
+    figure_legend(fig, grid[0])
     fig.suptitle(title)
-    fig.tight_layout()
     return fig
 
 
@@ -216,32 +236,42 @@ def paper_figures(res: Results) -> list[tuple[str, str, Figure | None]]:
 
 
 def performance_profile(comp, res: Results) -> Figure | None:
-    """Dolan–Moré profile: share of instances on which a solver's mean_aoi is within a factor
-    tau of the best solver's (no plan = never)."""
+    """Dolan–Moré profile over where each solver applies: the share of those instances on which
+    its mean_aoi is within a factor tau of the best solver's there (no plan = never). The
+    legend gives the instance count of a solver that does not apply everywhere; one that
+    applies nowhere is listed there but not drawn."""
     pivot = comp.pivot_table(index="instance", columns="solver", values="mean_aoi",
                              aggfunc="mean", dropna=False)
     if pivot.empty:
         return None
-    pivot = pivot.reindex(columns=[s for s in res.solvers if s in pivot.columns])
-    best = pivot.min(axis=1)
-    ratio = pivot.div(best, axis=0).fillna(np.inf)
+    where = comp.assign(applies=applies(comp)).pivot_table(
+        index="instance", columns="solver", values="applies", aggfunc="any", fill_value=False)
+    cols = [s for s in res.solvers if s in pivot.columns]
+    pivot, where = pivot.reindex(columns=cols), where.reindex(index=pivot.index, columns=cols)
+    ratio = pivot.div(pivot.min(axis=1), axis=0).fillna(np.inf)
     finite = ratio.replace(np.inf, np.nan).max().max()
     top = max(1.05, float(finite) * 1.1 if not math.isnan(finite) else 2.0)
     taus = np.concatenate([[1.0], np.geomspace(1.0, top, 200)])
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    fig, ax = plt.subplots(figsize=(8.0, 4.2), layout="constrained")
     others = _others(res)
-    for solver in ratio.columns:
-        r = ratio[solver].to_numpy()
+    n = len(ratio)
+    for solver in cols:
+        mask = where[solver].fillna(False).astype(bool).to_numpy()
+        k = int(mask.sum())
+        if k == 0:
+            ax.plot([], [], color="none", label=f"{solver}: n/a on all {n}, not ranked")
+            continue
+        r = ratio[solver].to_numpy()[mask]
         rho = [(r <= t + 1e-12).mean() for t in taus]
-        ax.step(taus, rho, where="post", label=solver, **style(solver, others))
+        label = solver if k == n else f"{solver} ({k} of {n}; {n - k} n/a)"
+        ax.step(taus, rho, where="post", label=label, **style(solver, others))
     ax.set_xscale("log", base=2)
     ax.set_xlabel("τ (mean_aoi within a factor τ of the best)")
-    ax.set_ylabel("share of instances")
+    ax.set_ylabel("share of the instances where it applies")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"Performance profile of mean_aoi over {len(ratio)} instances")
+    ax.set_title(f"Performance profile of mean_aoi over {n} instances")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
+    figure_legend(fig, ax)
     return fig
 
 
@@ -253,7 +283,8 @@ def energy_scatter(comp, res: Results) -> Figure | None:
         return None
     ncol = min(4, len(fams))
     nrow = math.ceil(len(fams) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.3 * ncol, 3.6 * nrow), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.3 * ncol + 1.6, 3.6 * nrow), squeeze=False,
+                             layout="constrained")
     others = _others(res)
     for k, fam in enumerate(fams):
         ax = axes[k // ncol][k % ncol]
@@ -271,9 +302,8 @@ def energy_scatter(comp, res: Results) -> Figure | None:
         ax.grid(alpha=0.3)
     for k in range(len(fams), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
-    axes[0][0].legend(fontsize=6, loc="best")
+    figure_legend(fig, axes)
     fig.suptitle("AoI vs remaining energy per instance family")
-    fig.tight_layout()
     return fig
 
 
@@ -331,7 +361,8 @@ def trajectory_map(res: Results, name: str) -> Figure | None:
         return None
     ncol = min(4, len(plans))
     nrow = math.ceil(len(plans) / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.9 * ncol, 3.9 * nrow), squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.9 * ncol + 1.0, 3.9 * nrow + 0.6),
+                             squeeze=False, layout="constrained")
     xy = inst.tables.cell_xy
     norm = plt.Normalize(0, inst.horizon)
     for k, (solver, pj) in enumerate(plans):
@@ -360,12 +391,7 @@ def trajectory_map(res: Results, name: str) -> Figure | None:
         ax.set_title(f"{solver}\nmean_aoi {sc:.2f}", fontsize=8)
     for k in range(len(plans), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
-    legend: dict[str, object] = {}
-    for ax_row in axes:
-        for ax in ax_row:
-            for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
-                legend.setdefault(lab, h)
-    fig.legend(list(legend.values()), list(legend), loc="lower center", ncol=6, fontsize=7)
+    figure_legend(fig, axes, where="below", ncol=6)
     sm = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
     fig.colorbar(sm, ax=[a for row_ in axes for a in row_], shrink=0.6, label="slot")
     fig.suptitle(f"Trajectories on {name} (U={inst.n_uav}, D={inst.n_devices}, "
