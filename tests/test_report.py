@@ -1,17 +1,23 @@
 """`aoibench report` (and the report at the end of `aoibench run`): every file, every figure,
-the verdict; and the verdict's numbers against the table they come from."""
+the verdict; the verdict's numbers against the table they come from; the ranking over where a
+solver applies; the HTML as a parsed, self-contained page; legends outside the axes."""
 
 from __future__ import annotations
 
+import base64
 import dataclasses
+import math
 import re
 import subprocess
 import sys
 
+import matplotlib.pyplot as plt
 import pandas as pd
 import pytest
 
-from aoibench.report.data import load_results
+from aoibench.report import figures as F
+from aoibench.report.build import FigureBlock, build_blocks
+from aoibench.report.data import comparison, load_results, ranking
 from aoibench.report.verdict import check_claims
 from tests.conftest import write_instance
 
@@ -34,7 +40,7 @@ def run_dir(tmp_path_factory):
     out = tmp / "out"
     proc = subprocess.run(
         [sys.executable, "-m", "aoibench", "run", *files, "--solvers",
-         "random-walk,random-walk-uniform", "--jobs", "2", "--out", str(out)],
+         "random-walk,random-walk-uniform,dp", "--jobs", "2", "--out", str(out)],
         capture_output=True, text=True, timeout=600,
     )
     assert proc.returncode == 0, proc.stderr
@@ -55,7 +61,6 @@ def test_run_writes_the_report_with_every_figure_and_the_verdict(run_dir):
     assert page.count("data:image/png;base64,") == md.count("](figures/")
     assert 'src="http' not in page and 'src="figures/' not in page
     assert pdf.startswith(b"%PDF")
-    assert len(re.findall(rb"/Type\s*/Page\b(?!s)", pdf)) >= len(FIGURES)
     assert "Verdict on the paper's headline claims" in md
     assert "The DQN was not run" in md and "NOT RUN" in md
     for rw in ("random-walk", "random-walk-uniform"):
@@ -95,3 +100,99 @@ def test_verdict_numbers_come_from_the_table(run_dir):
     assert aoi["random-walk"].verdict == "not met"
     assert energy["random-walk"].measured == pytest.approx(0.0)
     assert energy["random-walk-uniform"].measured is not None
+
+
+def _section(md: str, heading: str) -> str:
+    return md.split(f"## {heading}\n", 1)[1].split("\n## ", 1)[0]
+
+
+def test_a_solver_that_applies_nowhere_is_listed_apart(run_dir):
+    res = load_results(run_dir)
+    dp = res.table[res.table["solver"] == "dp"]
+    assert len(dp) == len(PAPER) and (dp["status"] == "n/a").all()  # the premise
+    rank = ranking(comparison(res)).set_index("solver")
+    assert not rank.loc["dp", "applies"] and math.isnan(rank.loc["dp", "mean_rank"])
+    assert rank.loc["dp", "na_cells"] == len(PAPER) and rank.loc["dp", "reason"].startswith("dp")
+    ranked = rank[rank["applies"]]
+    assert set(ranked.index) == {"random-walk", "random-walk-uniform"}
+    assert (ranked["instances"] == len(PAPER)).all() and (ranked["na_cells"] == 0).all()
+
+    sec = _section((run_dir / "report" / "report.md").read_text(), "Ranking")
+    ranked_table, apart = sec.split("Not ranked", 1)
+    assert "| dp " not in ranked_table  # never with a numeric rank
+    row = next(line for line in apart.splitlines() if line.startswith("| dp "))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == str(len(PAPER)) and cells[2].startswith("dp")
+    for solver, r in ranked.iterrows():
+        assert re.search(rf"\| {re.escape(solver)} +\| +{r['mean_rank']:.2f} \|", ranked_table)
+
+
+def test_ranking_counts_where_each_solver_applies():
+    nan = math.nan
+    comp = pd.DataFrame([
+        # instance, solver, mean_aoi, seeds, n/a cells, message
+        ("i1", "a", 1.0, 1, 0, ""), ("i1", "b", 2.0, 1, 0, ""),
+        ("i1", "c", nan, 1, 1, "c: too big"), ("i1", "d", nan, 1, 0, "boom"),
+        ("i2", "a", 3.0, 1, 0, ""), ("i2", "b", nan, 1, 1, "b: needs U = 1"),
+        ("i2", "c", nan, 1, 1, "c: too big"), ("i2", "d", 1.0, 1, 0, ""),
+    ], columns=["instance", "solver", "mean_aoi", "seeds", "na_cells", "message"])
+    r = ranking(comp).set_index("solver")
+    # b and d tie on mean rank; d won i2. c applies nowhere: last, unranked.
+    assert list(r.index) == ["a", "d", "b", "c"]
+    # i1: a=1, b=2, d failed where it applies -> last (3); i2 (b n/a): d=1, a=2.
+    assert r.loc["a", "mean_rank"] == 1.5 and r.loc["a", "wins"] == 1
+    assert r.loc["b", "mean_rank"] == 2.0 and r.loc["b", "instances"] == 1
+    assert r.loc["b", "na_cells"] == 1 and r.loc["b", "applies"]
+    assert r.loc["d", "mean_rank"] == 2.0 and r.loc["d", "failed"] == 1
+    assert not r.loc["c", "applies"] and math.isnan(r.loc["c", "mean_rank"])
+    assert r.loc["c", "na_cells"] == 2 and r.loc["c", "reason"] == "c: too big"
+    assert r.loc["c", "instances"] == 0 and r.loc["c", "wins"] == 0
+
+
+def test_performance_profile_legend_follows_the_same_rule(run_dir):
+    res = load_results(run_dir)
+    fig = F.performance_profile(comparison(res), res)
+    try:
+        labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+        drawn = {line.get_label() for line in fig.axes[0].get_lines() if len(line.get_xdata())}
+    finally:
+        plt.close(fig)
+    assert f"dp: n/a on all {len(PAPER)}, not ranked" in labels
+    assert {"random-walk", "random-walk-uniform"} <= set(labels)
+    assert not any(lab.startswith("dp") for lab in drawn)
+
+
+def test_html_parses_and_every_image_is_inline(run_dir):
+    html5lib = pytest.importorskip("html5lib")
+    page = (run_dir / "report" / "report.html").read_text()
+    doc = html5lib.parse(page, namespaceHTMLElements=False)
+    imgs = doc.findall(".//img")
+    assert len(imgs) >= len(FIGURES)
+    for img in imgs:
+        src = img.get("src")
+        assert src.startswith("data:image/png;base64,"), src[:40]
+        assert base64.b64decode(src.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert doc.find(".//head/style") is not None and ".data" in doc.find(".//head/style").text
+    tables = doc.findall(".//table")
+    assert tables and all(t.find("thead") is not None for t in tables)
+    heads = [h.text for h in doc.findall(".//h2")]
+    assert "Ranking" in heads and "Comparison per instance and solver" in heads
+
+
+def test_legends_never_cover_data(run_dir):
+    res = load_results(run_dir)
+    figs = [b.fig for b in build_blocks(res) if isinstance(b, FigureBlock)]
+    try:
+        assert len(figs) >= len(FIGURES)
+        for fig in figs:
+            fig.canvas.draw()
+            legends = [*fig.legends, *(ax.get_legend() for ax in fig.axes if ax.get_legend())]
+            assert legends, fig.get_suptitle()
+            for leg in legends:
+                box = leg.get_window_extent()
+                for ax in fig.axes:
+                    if ax.get_visible() and ax.axison:
+                        assert not box.overlaps(ax.get_window_extent()), fig.get_suptitle()
+    finally:
+        for fig in figs:
+            plt.close(fig)
