@@ -250,18 +250,24 @@ def report_cmd(
 @app.command()
 def train(
     instance: Annotated[Path, typer.Argument(help="instance YAML")],
-    steps: Annotated[int | None, typer.Option(help="environment transitions to train for")] = None,
+    steps: Annotated[
+        int | None, typer.Option(help="environment transitions to train for (> 0)")
+    ] = None,
     seed: Annotated[int, typer.Option(help="seed of the weights and of exploration")] = 0,
     out_path: Annotated[
         Path | None, typer.Option("--out", help="checkpoint path (default NAME-dqn-sSEED.pt)")
     ] = None,
-    device: Annotated[str, typer.Option(help="torch device: cpu or cuda")] = "cpu",
+    device: Annotated[str, typer.Option(help="torch device: cpu, cuda or cuda:N")] = "cpu",
     time_limit: Annotated[
-        float | None, typer.Option("--time-limit", help="stop training after this many seconds")
+        float | None,
+        typer.Option("--time-limit", help="stop training after this many seconds (> 0)"),
     ] = None,
     head: Annotated[str, typer.Option(help="Q head: auto, joint or factored")] = "auto",
 ) -> None:
-    """Train the DQN on one instance; write a checkpoint and a learning-curve CSV."""
+    """Train the DQN on one instance; write a checkpoint and a learning-curve CSV.
+
+    Bad input (steps or time limit <= 0, an unknown device) exits 2 before anything is written.
+    """
     from aoibench.drl.command import train_command
 
     try:
