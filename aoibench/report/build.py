@@ -101,7 +101,7 @@ def verdict_section(ctx: ReportContext) -> list[Block]:
 
 def ranking_table(rank: pd.DataFrame) -> pd.DataFrame:
     """The ranked solvers (those that apply somewhere), formatted."""
-    r = rank[rank["applies"]]
+    r = rank[rank["applies"].astype(bool)]
     return pd.DataFrame({
         "solver": r["solver"], "mean rank": [f"{x:.2f}" for x in r["mean_rank"]],
         "wins": [str(int(x)) for x in r["wins"]],
@@ -120,9 +120,11 @@ def ranking_section(ctx: ReportContext) -> list[Block]:
              "solver that applies but returned no plan (error, timeout, killed) ranks last "
              "there (column *no plan*). Wins = instances where it ranks first (ties count for "
              "each); *n/a cells* = its cells on instances it does not apply to."),
-        TableBlock(ranking_table(rank)),
     ]
-    apart = rank[~rank["applies"]]
+    table = ranking_table(rank)
+    blocks.append(TableBlock(table) if len(table) else
+                  Para("*No solver applies to any of these instances.*"))
+    apart = rank[~rank["applies"].astype(bool)]
     if len(apart):
         blocks.append(Para("Not ranked, because they apply to none of these instances:"))
         blocks.append(TableBlock(pd.DataFrame({
