@@ -131,8 +131,8 @@ def render_html(blocks: list[Block]) -> str:
     for k, b in enumerate(b for b in blocks if isinstance(b, TableBlock)):
         tid = f"table{k + 1}"
         tables[id(b)] = b.df.to_html(index=False, table_id=tid, border=0, classes="data")
-        numeric += [f"#{tid} td:nth-child({i + 1})" for i, a in enumerate(b.align)
-                    if a == "right"]
+        numeric += [f"#{tid} {cell}:nth-child({i + 1})" for i, a in enumerate(b.align)
+                    if a == "right" for cell in ("th", "td")]
     return _environment().get_template("report.html.j2").render(
         title=TITLE, blocks=blocks, tables=tables, numeric_cells=numeric)
 
