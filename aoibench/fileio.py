@@ -13,6 +13,17 @@ from collections.abc import Callable
 from pathlib import Path
 
 
+def _default_mode() -> int:
+    """The mode `open()` would give a new file (0o666 less the umask); `mkstemp` gives 0o600,
+    which would hide results from collaborators sharing a folder."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_MODE = _default_mode()
+
+
 def atomic_write_with(path: str | Path, write: Callable[[Path], None]) -> None:
     """Call `write(tmp)` on a uniquely named temporary file beside `path`, then move it into
     place: readers see the old or the new content, never half of it."""
@@ -21,6 +32,7 @@ def atomic_write_with(path: str | Path, write: Callable[[Path], None]) -> None:
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
     os.close(fd)
     try:
+        os.chmod(tmp, _MODE)
         write(Path(tmp))
         os.replace(tmp, p)
     except BaseException:
