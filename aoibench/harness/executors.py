@@ -13,7 +13,7 @@ from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from typing import Any
 
-from aoibench.harness.campaign import CellSpec
+from aoibench.harness.cells import CellSpec
 from aoibench.harness.isolate import kill_all, run_isolated
 from aoibench.problem import InputError
 

@@ -153,8 +153,8 @@ def _child(spec_path: str, out_path: str) -> int:
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
     from aoibench.fileio import atomic_write_text
-    from aoibench.harness.campaign import CellSpec
     from aoibench.harness.cell import solve_cell
+    from aoibench.harness.cells import CellSpec
 
     cell = CellSpec.from_json({k: v for k, v in spec.items() if k != "memory_mb"})
     inst = cell.instance.load()

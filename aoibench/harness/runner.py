@@ -22,17 +22,11 @@ from rich.progress import (
 
 from aoibench import __version__
 from aoibench.fileio import atomic_write_text
-from aoibench.harness.campaign import (
-    CellSpec,
-    InstanceSource,
-    build_table,
-    is_done,
-    plan_cells,
-    write_cell,
-    write_instances,
-)
+from aoibench.harness.cells import CellSpec, InstanceSource, plan_cells
 from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
 from aoibench.harness.isolate import DEFAULT_GRACE_S, DEFAULT_MEMORY_MB
+from aoibench.harness.store import is_done, write_cell, write_instances
+from aoibench.harness.table import build_table
 from aoibench.problem import InputError, Instance
 from aoibench.solvers.base import FAILED_STATUSES
 

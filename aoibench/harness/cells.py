@@ -1,0 +1,152 @@
+"""The cells of a campaign: every (instance, solver, seed, time limit) to run, with its cache key.
+
+A cell's key hashes (instance hash, solver id, solver config, seed, time limit, the solver's code
+fingerprint): editing an instance, a solver's options or a solver's source gives new keys, so
+stale results are never reused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from aoibench.problem import InputError, Instance, load_instance, parse_instance
+
+
+@dataclass(frozen=True)
+class InstanceSource:
+    """An instance as the child process needs it: its YAML text, where it came from, and the
+    hash the parent computed (the child checks it, so a file edited mid-run is caught)."""
+
+    yaml_text: str
+    source: str
+    default_name: str
+    hash: str
+
+    def load(self) -> Instance:
+        inst = parse_instance(
+            yaml.safe_load(self.yaml_text), source=self.source, default_name=self.default_name
+        )
+        if inst.hash != self.hash:
+            raise InputError("instance changed while the campaign ran", source=self.source)
+        return inst
+
+    def to_json(self) -> dict[str, Any]:
+        return {"yaml_text": self.yaml_text, "source": self.source,
+                "default_name": self.default_name, "hash": self.hash}
+
+
+@dataclass(frozen=True)
+class CellSpec:
+    """One (instance, solver, seed) cell with everything needed to run it anywhere."""
+
+    instance: InstanceSource
+    instance_name: str
+    family: str
+    solver: str
+    config: dict[str, Any]
+    seed: int
+    time_limit_s: float | None
+    key: str = field(default="")
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "instance": self.instance.to_json(), "instance_name": self.instance_name,
+            "family": self.family, "solver": self.solver, "config": self.config,
+            "seed": self.seed, "time_limit_s": self.time_limit_s, "key": self.key,
+        }
+
+    @staticmethod
+    def from_json(d: dict[str, Any]) -> CellSpec:
+        return CellSpec(
+            instance=InstanceSource(**d["instance"]), instance_name=d["instance_name"],
+            family=d["family"], solver=d["solver"], config=d["config"], seed=d["seed"],
+            time_limit_s=d["time_limit_s"], key=d["key"],
+        )
+
+    @property
+    def label(self) -> str:
+        return f"{self.instance_name} / {self.solver} / seed {self.seed}"
+
+
+def cell_key(instance_hash: str, solver: str, config: dict[str, Any], seed: int,
+             time_limit_s: float | None) -> str:
+    """The cache key of a cell: any change of what determines its result changes the key."""
+    blob = json.dumps(
+        {"instance": instance_hash, "solver": solver, "config": config, "seed": seed,
+         "time_limit_s": time_limit_s},
+        sort_keys=True, separators=(",", ":"), default=str,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def family_of(inst: Instance) -> str:
+    """The instance family for reports: the paper's figure for `figN-...` names, else the
+    folder the file lies in (instances/tiny -> tiny), else the name's first word."""
+    head = inst.name.split("-")[0]
+    if head.startswith("fig") and head[3:].isdigit():
+        return head
+    if inst.source:
+        parent = Path(inst.source).parent.name
+        if parent and parent not in (".", ""):
+            return parent
+    return head
+
+
+def load_sources(files: list[Path]) -> list[tuple[Instance, InstanceSource]]:
+    """Load every instance file (InputError names the bad one); drop exact duplicates and refuse
+    two different instances under one name (the table is keyed on names)."""
+    out: list[tuple[Instance, InstanceSource]] = []
+    by_name: dict[str, Instance] = {}
+    for f in files:
+        inst = load_instance(f)
+        text = Path(f).read_text(encoding="utf-8")
+        if inst.name in by_name:
+            if by_name[inst.name].hash == inst.hash:
+                continue
+            raise InputError(
+                f"instance name {inst.name!r} is already used by {by_name[inst.name].source} "
+                "with different content", source=str(f), field="name",
+            )
+        by_name[inst.name] = inst
+        out.append((inst, InstanceSource(text, str(f), Path(f).stem, inst.hash)))
+    return out
+
+
+def plan_cells(
+    instances: list[tuple[Instance, InstanceSource]],
+    solvers: list[str],
+    *,
+    seeds: int,
+    time_limit_s: float | None,
+    options: dict[str, dict[str, Any]] | None = None,
+) -> list[CellSpec]:
+    """Every cell of a campaign, in a stable order (instance, solver, seed).
+
+    A solver whose `uses_seed` is False gives the same plan for every seed, so it runs seed 0
+    only. Raises InputError for an unknown solver or one that cannot be built with its options.
+    """
+    from aoibench.solvers.registry import get_solver
+
+    cells: list[CellSpec] = []
+    for name in solvers:
+        get_solver(name)  # unknown solver -> InputError before anything runs
+    for inst, src in instances:
+        for name in solvers:
+            cls = get_solver(name)
+            try:
+                config = cls(**(options or {}).get(name, {})).config()
+            except Exception as exc:  # noqa: BLE001 - a bad option is bad input
+                raise InputError(f"cannot build solver {name!r}: {exc}", field="--solvers"
+                                 ) from None
+            config = json.loads(json.dumps(config, sort_keys=True, default=str))
+            for seed in range(seeds if cls.uses_seed else 1):
+                key = cell_key(inst.hash, name, config, seed, time_limit_s)
+                cells.append(CellSpec(src, inst.name, family_of(inst), name, config, seed,
+                                      time_limit_s, key))
+    return cells

@@ -1,0 +1,53 @@
+"""The tidy table `OUT/results.parquet` / `OUT/results.csv`, rebuilt from the cell files of the
+latest run (one row per cell, in the run's order)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from aoibench.fileio import atomic_write_text, atomic_write_with
+from aoibench.harness.store import read_cell
+from aoibench.problem import Instance
+
+#: Columns of the tidy table, in order (the SPEC scores, the extra metrics, the budget).
+TABLE_COLUMNS = [
+    "instance", "solver", "seed", "status", "weighted_aoi", "mean_aoi", "mean_final_energy",
+    "wall_s", "time_limit_s", "instance_hash", "peak_aoi", "never_delivered", "stale_share",
+    "stale_threshold", "overrides", "out_of_coverage", "clipped", "objective", "bound", "gap",
+    "message", "n_uav", "n_devices", "directions", "grid", "horizon", "family", "key", "version",
+]
+
+
+def table_row(row: dict[str, Any], inst: Instance | None) -> dict[str, Any]:
+    """One tidy-table row from a cell file."""
+    meta = row.get("meta") or {}
+    out = {c: row.get(c) for c in TABLE_COLUMNS}
+    for k in ("objective", "bound", "gap"):
+        out[k] = meta.get(k)
+    if inst is not None:
+        out.update(n_uav=inst.n_uav, n_devices=inst.n_devices, directions=inst.directions,
+                   grid=inst.n, horizon=inst.horizon)
+    return out
+
+
+def build_table(out: Path, keys: list[str], instances: dict[str, Instance]):
+    """Rebuild results.parquet and results.csv from the cell files of `keys` (in that order)."""
+    import pandas as pd
+
+    rows = []
+    for key in keys:
+        row = read_cell(out, key)
+        if row is not None:
+            rows.append(table_row(row, instances.get(row.get("instance_hash", ""))))
+    df = pd.DataFrame(rows, columns=TABLE_COLUMNS)
+    for col in ("objective", "bound", "gap", "weighted_aoi", "mean_aoi", "mean_final_energy",
+                "stale_share", "stale_threshold", "wall_s", "time_limit_s"):
+        df[col] = pd.to_numeric(df[col], errors="coerce").astype("float64")
+    for col in ("message", "status", "instance", "solver", "family", "key", "version"):
+        df[col] = df[col].fillna("").astype(str)
+    for col in ("peak_aoi", "never_delivered", "overrides", "out_of_coverage", "clipped"):
+        df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
+    atomic_write_with(out / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
+    atomic_write_text(out / "results.csv", df.to_csv(index=False))
+    return df
