@@ -11,6 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from aoibench.harness import options as D
 from aoibench.problem import InputError, evaluate, load_instance, read_plan, write_plan
 from aoibench.problem.plan import validate_plan
 
@@ -136,20 +137,24 @@ def solvers_cmd() -> None:
 @app.command()
 def run(
     files: Annotated[list[Path], typer.Argument(help="instance YAML files")],
-    solvers: Annotated[str, typer.Option(help="comma-separated solver ids, or 'all'")] = "all",
+    solvers: Annotated[
+        str, typer.Option(help="comma-separated solver ids, or 'all' (those that do not apply "
+                               "to an instance are recorded n/a at no cost)")
+    ] = D.ALL_SOLVERS,
     seeds: Annotated[
         int, typer.Option(help="seeds per (instance, solver); solvers that ignore seeds run 0")
-    ] = 1,
+    ] = D.DEFAULT_SEEDS,
     time_limit: Annotated[
-        float, typer.Option("--time-limit", help="seconds per cell, handed to each solver")
-    ] = 120.0,
-    out_dir: Annotated[Path, typer.Option("--out", help="output folder")] = Path("results"),
+        str, typer.Option("--time-limit", help="seconds per cell, handed to each solver; a "
+                                               "comma list (10,60,300) runs one cell per budget")
+    ] = D.DEFAULT_TIME_LIMIT,
+    out_dir: Annotated[Path, typer.Option("--out", help="output folder")] = Path(D.DEFAULT_OUT),
     executor: Annotated[str, typer.Option(help="local (process pool) or ray")] = "local",
     address: Annotated[
         str | None, typer.Option(help="Ray cluster address (default: start a local Ray)")
     ] = None,
     jobs: Annotated[
-        int | None, typer.Option(help="cells at once (local default 1; local Ray default 2)")
+        int | None, typer.Option(help="cells at once (default: 2, or 1 on a one-core machine)")
     ] = None,
     force: Annotated[bool, typer.Option(help="redo cells that are already stored")] = False,
     dry_run: Annotated[
@@ -157,10 +162,10 @@ def run(
     ] = False,
     memory_limit: Annotated[
         int, typer.Option("--memory-limit", help="address-space limit per cell in MB (0: none)")
-    ] = 8192,
+    ] = D.DEFAULT_MEMORY_MB,
     grace: Annotated[
         float, typer.Option(help="seconds past the time limit before a cell is killed")
-    ] = 10.0,
+    ] = D.DEFAULT_GRACE_S,
     report: Annotated[
         bool, typer.Option(help="write the report into OUT/report/ at the end")
     ] = True,
@@ -169,35 +174,30 @@ def run(
         typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
     ] = None,
 ) -> None:
-    """Run every (instance, solver, seed) cell, each in its own process; resumable.
+    """Run every (instance, solver, budget, seed) cell, each in its own process; resumable.
 
     Finished cells are stored under OUT/cells/ and reused by the next run with the same
-    arguments (only missing cells run); the table is OUT/results.parquet and .csv.
+    arguments once they check out against their plans (only missing or stale cells run); the
+    table is OUT/results.parquet and .csv.
     """
     from aoibench.harness.campaign import load_sources, parse_options
     from aoibench.harness.runner import RunOptions, prepare, run_campaign
     from aoibench.solvers.registry import solver_names
 
     try:
-        names = solver_names() if solvers == "all" else [
+        names = solver_names() if solvers == D.ALL_SOLVERS else [
             s.strip() for s in solvers.split(",") if s.strip()
         ]
-        opts = RunOptions(seeds=seeds, time_limit_s=time_limit, executor=executor, jobs=jobs,
-                          address=address, force=force, memory_mb=memory_limit, grace_s=grace,
+        opts = RunOptions(seeds=seeds, time_limits_s=D.parse_time_limits(time_limit),
+                          executor=executor, jobs=jobs, address=address, force=force,
+                          memory_mb=memory_limit, grace_s=grace,
                           options=parse_options(option or [], names))
         insts = load_sources(files)
         plan = prepare(insts, names, opts, out_dir)
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     if dry_run:
-        table = Table("cell", "instance", "solver", "seed", "state", box=None)
-        cached = {c.key for c in plan.cached}
-        for c in plan.cells:
-            table.add_row(c.key, c.instance_name, c.solver, str(c.seed),
-                          "cached" if c.key in cached else "to run")
-        out.print(table)
-        out.print(f"{len(plan.todo)} to run, {len(plan.cached)} cached, "
-                  f"{len(plan.cells)} cells in all", highlight=False)
+        _print_dry_run(plan)
         return
     import signal
 
@@ -213,13 +213,50 @@ def run(
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     counts = df["status"].value_counts().to_dict()
+    stale = f", {len(plan.stale)} stale run again" if plan.stale else ""
     out.print(
-        f"{len(plan.todo)} cells run, {len(plan.cached)} cached -> {out_dir / 'results.parquet'} "
+        f"{len(plan.todo)} cells run{stale}, {len(plan.cached)} cached -> "
+        f"{out_dir / 'results.parquet'} "
         f"({', '.join(f'{k}: {v}' for k, v in sorted(counts.items()))})",
         highlight=False,
     )
     if report:
         _write_report(out_dir, out_dir / "report")
+
+
+def _print_dry_run(plan: Any) -> None:
+    table = Table("cell", "instance", "solver", "budget", "seed", "state", box=None)
+    cached = {c.key for c in plan.cached}
+    stale = {c.key for c, _ in plan.stale}
+    for c in plan.cells:
+        state = "cached" if c.key in cached else "stale" if c.key in stale else "to run"
+        table.add_row(c.key, c.instance_name, c.solver, f"{c.time_limit_s:g}s"
+                      if c.time_limit_s is not None else "none", str(c.seed), state)
+    out.print(table)
+    out.print(f"{len(plan.todo)} to run ({len(plan.stale)} stale), {len(plan.cached)} cached, "
+              f"{len(plan.cells)} cells in all", highlight=False)
+
+
+@app.command("verify")
+def verify_cmd(
+    results: Annotated[Path, typer.Argument(help="output folder of `aoibench run`")],
+) -> None:
+    """Re-validate and re-simulate every stored cell (and the table's rows against them).
+
+    Exit 0 when everything checks out, 1 listing each mismatch, 2 when RESULTS is not a
+    results folder.
+    """
+    from aoibench.harness.store import check_folder
+
+    try:
+        n, bad = check_folder(results)
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
+    for where, why in bad:
+        err.print(f"[bold red]mismatch:[/] {where}: {why}", highlight=False, soft_wrap=True)
+    out.print(f"{results}: {n} cells checked, {len(bad)} mismatch(es)", highlight=False)
+    if bad:
+        raise typer.Exit(1)
 
 
 def _write_report(results: Path, dest: Path, maps: list[str] | None = None) -> None:

@@ -8,13 +8,17 @@ stale results are never reused.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
+import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from aoibench import __version__
 from aoibench.problem import InputError, Instance, load_instance, parse_instance
 
 
@@ -75,25 +79,46 @@ class CellSpec:
 
 
 def cell_key(instance_hash: str, solver: str, config: dict[str, Any], seed: int,
-             time_limit_s: float | None) -> str:
-    """The cache key of a cell: any change of what determines its result changes the key."""
+             time_limit_s: float | None, code: str = "") -> str:
+    """The cache key of a cell: any change of what determines its result changes the key
+    (`code` is the solver's `code_fingerprint`)."""
     blob = json.dumps(
         {"instance": instance_hash, "solver": solver, "config": config, "seed": seed,
-         "time_limit_s": time_limit_s},
+         "time_limit_s": time_limit_s, "code": code},
         sort_keys=True, separators=(",", ":"), default=str,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
+def code_fingerprint(cls: type) -> str:
+    """A hash of aoibench's version and the source files of the modules that define `cls` and
+    its base classes: editing a solver's file (or a base class's) gives its cells new keys, so
+    they run again. A module without a readable source file counts by its name only."""
+    h = hashlib.sha256(__version__.encode())
+    seen: set[str] = set()
+    for klass in cls.__mro__:
+        mod = sys.modules.get(klass.__module__)
+        if mod is None or klass.__module__ in seen or klass.__module__ == "builtins":
+            continue
+        seen.add(klass.__module__)
+        h.update(klass.__module__.encode())
+        try:
+            h.update(Path(inspect.getsourcefile(mod) or "").read_bytes())
+        except (OSError, TypeError):
+            pass
+    return h.hexdigest()[:16]
+
+
 def family_of(inst: Instance) -> str:
     """The instance family for reports: the paper's figure for `figN-...` names, else the
-    folder the file lies in (instances/tiny -> tiny), else the name's first word."""
+    folder the file lies in (instances/tiny -> tiny), else the name's first word (also for the
+    curated set directly in `instances/`: plan-..., multi-...)."""
     head = inst.name.split("-")[0]
     if head.startswith("fig") and head[3:].isdigit():
         return head
     if inst.source:
         parent = Path(inst.source).parent.name
-        if parent and parent not in (".", ""):
+        if parent and parent not in (".", "", "instances"):
             return parent
     return head
 
@@ -118,35 +143,48 @@ def load_sources(files: list[Path]) -> list[tuple[Instance, InstanceSource]]:
     return out
 
 
+def _budgets(time_limit_s: float | None | Sequence[float | None]) -> list[float | None]:
+    if time_limit_s is None or isinstance(time_limit_s, (int, float)):
+        return [time_limit_s]
+    return list(time_limit_s)
+
+
 def plan_cells(
     instances: list[tuple[Instance, InstanceSource]],
     solvers: list[str],
     *,
     seeds: int,
-    time_limit_s: float | None,
+    time_limit_s: float | None | Sequence[float | None],
     options: dict[str, dict[str, Any]] | None = None,
 ) -> list[CellSpec]:
-    """Every cell of a campaign, in a stable order (instance, solver, seed).
+    """Every cell of a campaign, in a stable order (instance, solver, time limit, seed).
 
-    A solver whose `uses_seed` is False gives the same plan for every seed, so it runs seed 0
-    only. Raises InputError for an unknown solver or one that cannot be built with its options.
+    `time_limit_s` is one budget or a list of them (one cell per budget). A solver whose
+    `uses_seed` is False gives the same plan for every seed, so it runs seed 0 only. Raises
+    InputError for an unknown solver or one that cannot be built with its options (an unknown or
+    ill-typed option names `--option SOLVER.KEY`).
     """
     from aoibench.solvers.registry import get_solver
 
+    budgets = _budgets(time_limit_s)
+    built: dict[str, tuple[type, dict[str, Any], str]] = {}
+    for name in solvers:  # every solver built once, before any cell: bad options -> exit 2
+        cls = get_solver(name)
+        try:
+            config = cls(**(options or {}).get(name, {})).config()
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a bad option is bad input
+            raise InputError(f"cannot build solver {name!r}: {exc}", field="--option") from None
+        config = json.loads(json.dumps(config, sort_keys=True, default=str))
+        built[name] = (cls, config, code_fingerprint(cls))
     cells: list[CellSpec] = []
-    for name in solvers:
-        get_solver(name)  # unknown solver -> InputError before anything runs
     for inst, src in instances:
         for name in solvers:
-            cls = get_solver(name)
-            try:
-                config = cls(**(options or {}).get(name, {})).config()
-            except Exception as exc:  # noqa: BLE001 - a bad option is bad input
-                raise InputError(f"cannot build solver {name!r}: {exc}", field="--solvers"
-                                 ) from None
-            config = json.loads(json.dumps(config, sort_keys=True, default=str))
-            for seed in range(seeds if cls.uses_seed else 1):
-                key = cell_key(inst.hash, name, config, seed, time_limit_s)
-                cells.append(CellSpec(src, inst.name, family_of(inst), name, config, seed,
-                                      time_limit_s, key))
+            cls, config, code = built[name]
+            for budget in budgets:
+                for seed in range(seeds if cls.uses_seed else 1):
+                    key = cell_key(inst.hash, name, config, seed, budget, code)
+                    cells.append(CellSpec(src, inst.name, family_of(inst), name, config, seed,
+                                          budget, key))
     return cells

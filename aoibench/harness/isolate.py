@@ -27,11 +27,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-#: Seconds a cell may run past its time limit before it is killed (solvers are expected to
-#: stop at their limit; the grace covers process start-up and the re-simulation).
-DEFAULT_GRACE_S = 10.0
-#: Default address-space limit of a cell process, in MB (0 = none).
-DEFAULT_MEMORY_MB = 8192
+# Seconds a cell may run past its time limit before it is killed (solvers are expected to
+# stop at their limit; the grace covers process start-up and the re-simulation), and the
+# address-space limit of a cell process: defaults of `aoibench run`, kept in harness.options.
+from aoibench.harness.options import DEFAULT_GRACE_S, DEFAULT_MEMORY_MB  # noqa: E402
 
 # Live children of this process, so Ctrl-C can kill them all (see `kill_all`).
 _LIVE: set[subprocess.Popen] = set()

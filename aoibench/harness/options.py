@@ -28,3 +28,56 @@ def parse_options(items: list[str], solvers: list[str]) -> dict[str, dict[str, A
             raise InputError(f"cannot read the value of {item!r}", field="--option") from None
         out.setdefault(solver, {})[key] = value
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# The defaults of `aoibench run`, in one place (RunOptions and the command line both read them).
+# They are chosen so that `aoibench run instances/*.yaml` with no flag runs every applicable
+# solver family, the DRL ones included, on the curated set in about 10 minutes on 2 cores.
+
+#: Seeds per (instance, solver): one, so the first look is quick (the statistics need 3+).
+DEFAULT_SEEDS = 1
+#: Seconds per cell, handed to each solver: the DRL training budget and the exact solvers' limit.
+DEFAULT_TIME_LIMIT_S = 30.0
+#: What `--time-limit` reads when not given (a comma list is one cell per budget).
+DEFAULT_TIME_LIMIT = "30"
+#: Where results go.
+DEFAULT_OUT = "results"
+#: Address-space limit per cell process in MB (0: none).
+DEFAULT_MEMORY_MB = 8192
+#: Seconds past the time limit before a cell is killed (plus 10% of the limit).
+DEFAULT_GRACE_S = 10.0
+#: What `--solvers all` means: every registered solver (one that does not apply to an instance
+#: is recorded as `n/a` by the parent, without starting a process, so it costs nothing).
+ALL_SOLVERS = "all"
+
+
+def default_jobs() -> int:
+    """Cells at once on the local executor: 2, or 1 on a one-core machine (two cells on two
+    cores keep wall times honest enough for a first look; raise `--jobs` for throughput)."""
+    import os
+
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+def parse_time_limits(text: str | float | None) -> tuple[float, ...]:
+    """`--time-limit 10,60,300` -> (10.0, 60.0, 300.0): one cell per budget, in that order,
+    duplicates dropped. Every budget is a positive number of seconds; anything else is an
+    InputError naming `--time-limit`."""
+    if isinstance(text, (int, float)) and not isinstance(text, bool):
+        items = [str(text)]
+    else:
+        items = [t.strip() for t in str(text or "").split(",")]
+    out: list[float] = []
+    for item in items:
+        try:
+            value = float(item)
+        except ValueError:
+            raise InputError(f"expected positive seconds, or a comma list of them "
+                             f"(10,60,300); got {item!r}", field="--time-limit") from None
+        if not (value > 0 and value != float("inf")):
+            raise InputError(f"expected a positive, finite time limit, got {item!r}",
+                             field="--time-limit")
+        if value not in out:
+            out.append(value)
+    return tuple(out)

@@ -24,8 +24,14 @@ from aoibench import __version__
 from aoibench.fileio import atomic_write_text
 from aoibench.harness.cells import CellSpec, InstanceSource, plan_cells
 from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
-from aoibench.harness.isolate import DEFAULT_GRACE_S, DEFAULT_MEMORY_MB
-from aoibench.harness.store import is_done, write_cell, write_instances
+from aoibench.harness.options import (
+    DEFAULT_GRACE_S,
+    DEFAULT_MEMORY_MB,
+    DEFAULT_SEEDS,
+    DEFAULT_TIME_LIMIT_S,
+    default_jobs,
+)
+from aoibench.harness.store import read_checked_cell, write_cell, write_instances
 from aoibench.harness.table import build_table
 from aoibench.problem import InputError, Instance
 from aoibench.solvers.base import FAILED_STATUSES
@@ -35,8 +41,9 @@ from aoibench.solvers.base import FAILED_STATUSES
 class RunOptions:
     """Everything `aoibench run` was asked for, checked by `check`."""
 
-    seeds: int = 1
-    time_limit_s: float | None = 120.0
+    seeds: int = DEFAULT_SEEDS
+    #: One cell per budget (`--time-limit 10,60,300`); None: no limit.
+    time_limits_s: tuple[float | None, ...] = (DEFAULT_TIME_LIMIT_S,)
     executor: str = "local"
     jobs: int | None = None
     address: str | None = None
@@ -48,9 +55,12 @@ class RunOptions:
     def check(self) -> None:
         if self.seeds < 1:
             raise InputError(f"expected at least 1 seed, got {self.seeds}", field="--seeds")
-        if self.time_limit_s is not None and not self.time_limit_s > 0:
-            raise InputError(f"expected a positive time limit, got {self.time_limit_s}",
-                             field="--time-limit")
+        if not self.time_limits_s:
+            raise InputError("expected at least one time limit", field="--time-limit")
+        for t in self.time_limits_s:
+            if t is not None and not t > 0:
+                raise InputError(f"expected a positive time limit, got {t}",
+                                 field="--time-limit")
         if self.executor not in EXECUTORS:
             raise InputError(f"expected one of {', '.join(EXECUTORS)}, got {self.executor!r}",
                              field="--executor")
@@ -67,11 +77,13 @@ class RunOptions:
 
 @dataclass(frozen=True)
 class CampaignPlan:
-    """The cells of a run, split into those to run and those already stored."""
+    """The cells of a run, split into those to run and those already stored (a stored cell
+    that does not check out is stale: it runs again, and `stale` says why)."""
 
     cells: list[CellSpec]
     todo: list[CellSpec]
     cached: list[CellSpec]
+    stale: list[tuple[CellSpec, str]] = field(default_factory=list)
 
 
 def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str],
@@ -82,14 +94,41 @@ def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str]
         raise InputError("no instance files given", field="FILES")
     if not solvers:
         raise InputError("no solvers given", field="--solvers")
-    cells = plan_cells(instances, solvers, seeds=opts.seeds, time_limit_s=opts.time_limit_s,
+    cells = plan_cells(instances, solvers, seeds=opts.seeds, time_limit_s=opts.time_limits_s,
                        options=opts.options)
     # Two solvers configured the same way on the same cell would collide; keys are unique.
     if len({c.key for c in cells}) != len(cells):
         raise InputError("the same cell is listed twice", field="--solvers")
-    cached = [] if opts.force else [c for c in cells if is_done(out, c.key)]
+    if opts.force:
+        return CampaignPlan(cells, list(cells), [])
+    by_hash = {inst.hash: inst for inst, _ in instances}
+    cached: list[CellSpec] = []
+    stale: list[tuple[CellSpec, str]] = []
+    for c in cells:
+        row, why = read_checked_cell(out, c.key, by_hash)  # trust nothing stored
+        if row is not None:
+            cached.append(c)
+        elif why is not None:
+            stale.append((c, why))
     cached_keys = {c.key for c in cached}
-    return CampaignPlan(cells, [c for c in cells if c.key not in cached_keys], cached)
+    return CampaignPlan(cells, [c for c in cells if c.key not in cached_keys], cached, stale)
+
+
+def not_applicable(spec: CellSpec) -> dict[str, Any] | None:
+    """The `n/a` row of a cell whose solver does not apply to its instance, found in the parent
+    without starting a process (so a solver that does not apply costs nothing); None when it
+    applies, or when asking raises (then the cell process records what happens)."""
+    from aoibench.solvers.registry import make_solver
+
+    t0 = time.perf_counter()
+    try:
+        reason = make_solver(spec.solver, **spec.config).applicable(spec.instance.load())
+    except Exception:  # noqa: BLE001 - the isolated cell process reports it properly
+        return None
+    if reason is None:
+        return None
+    return {"status": "n/a", "message": str(reason), "wall_s": time.perf_counter() - t0,
+            "meta": {}, "config": spec.config, "version": __version__}
 
 
 class _Display:
@@ -151,10 +190,12 @@ def run_campaign(
         "version": __version__,
         "solvers": solvers,
         "instances": [src.source for _, src in instances],
-        "seeds": opts.seeds, "time_limit_s": opts.time_limit_s, "executor": opts.executor,
+        "seeds": opts.seeds, "time_limits_s": list(opts.time_limits_s),
+        "executor": opts.executor,
         "jobs": opts.jobs, "memory_mb": opts.memory_mb, "force": opts.force,
         "keys": [c.key for c in plan.cells],
         "cached": [c.key for c in plan.cached],
+        "stale": {c.key: why for c, why in plan.stale},
         "ran": [],
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "finished": None,
@@ -169,12 +210,24 @@ def run_campaign(
         manifest["ran"].append(spec.key)
         display.finish(spec, row)
 
+    if plan.stale:
+        console.print(f"[yellow]{len(plan.stale)} stored cell(s) did not check out against "
+                      "their plans and run again[/] (first: "
+                      f"{plan.stale[0][0].label}: {plan.stale[0][1]})", highlight=False)
     with display.progress:
+        todo = []
+        for spec in plan.todo:  # cells whose solver does not apply: n/a, no process
+            row = not_applicable(spec)
+            if row is None:
+                todo.append(spec)
+            else:
+                display.start(spec)
+                on_done(spec, row)
         if opts.executor == "ray":
-            run_ray(plan.todo, jobs=opts.jobs, address=opts.address, memory_mb=opts.memory_mb,
+            run_ray(todo, jobs=opts.jobs, address=opts.address, memory_mb=opts.memory_mb,
                     grace_s=opts.grace_s, on_start=display.start, on_done=on_done)
         else:
-            run_local(plan.todo, jobs=opts.jobs or 1, memory_mb=opts.memory_mb,
+            run_local(todo, jobs=opts.jobs or default_jobs(), memory_mb=opts.memory_mb,
                       grace_s=opts.grace_s, on_start=display.start, on_done=on_done)
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")

@@ -38,6 +38,13 @@ def read_cell(out: Path, key: str) -> dict[str, Any] | None:
         return None
 
 
+def plan_stem(spec: CellSpec) -> str:
+    """The plan file's name: instance, solver, seed and budget (one file per cell of a
+    `--time-limit 10,60,300` run)."""
+    budget = "none" if spec.time_limit_s is None else f"{spec.time_limit_s:g}"
+    return f"{spec.instance_name}__{spec.solver}__s{spec.seed}__t{budget}"
+
+
 def write_cell(out: Path, spec: CellSpec, row: dict[str, Any]) -> dict[str, Any]:
     """Complete a worker's row with the cell's identity and store it atomically (plan file
     first, cell file last: the cell file is what marks the cell done)."""
@@ -48,8 +55,8 @@ def write_cell(out: Path, spec: CellSpec, row: dict[str, Any]) -> dict[str, Any]
     row.setdefault("config", spec.config)
     row.setdefault("version", __version__)
     if "plan" in row:
-        stem = f"{spec.instance_name}__{spec.solver}__s{spec.seed}"
-        atomic_write_text(out / "plans" / f"{stem}.json", json.dumps(row["plan"]) + "\n")
+        atomic_write_text(out / "plans" / f"{plan_stem(spec)}.json",
+                          json.dumps(row["plan"]) + "\n")
     atomic_write_text(cell_path(out, spec.key), json.dumps(row, default=str) + "\n")
     return row
 
@@ -73,3 +80,128 @@ def load_stored_instances(out: Path) -> dict[str, Instance]:
             continue
         found[inst.hash] = inst
     return found
+
+
+# ---------------------------------------------------------------------------------------------
+# Trust nothing stored: every cell read back is re-validated and re-simulated.
+
+#: Stored fields compared with the plan's re-simulation (the SPEC scores and the extra metrics
+#: that go into the table).
+CHECKED_FIELDS = ("weighted_aoi", "mean_aoi", "mean_final_energy", "final_energy", "overrides",
+                  "out_of_coverage", "clipped", "peak_aoi", "never_delivered", "stale_share")
+#: Score fields a cell without a plan must not carry (a score comes only from a plan).
+SCORE_FIELDS = ("weighted_aoi", "mean_aoi", "mean_final_energy")
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, list) or isinstance(b, list):
+        return (isinstance(a, list) and isinstance(b, list) and len(a) == len(b)
+                and all(_same(x, y) for x, y in zip(a, b, strict=True)))
+    try:
+        fa, fb = float(a), float(b)
+    except (TypeError, ValueError):
+        return False
+    return abs(fa - fb) <= 1e-9 * max(1.0, abs(fa), abs(fb))
+
+
+def cell_problem(row: Any, inst: Instance | None, key: str | None = None) -> str | None:
+    """Why a stored cell cannot be trusted, or None when it checks out.
+
+    A cell with a plan status must hold a plan that validates against its instance, and every
+    stored score must equal the plan's re-simulated one (and the last point of its `anytime`
+    trace its weighted AoI); a cell without a plan must carry no score; its key must be its
+    file's name. Such a cell is stale: a run runs it again, a report leaves it out.
+    """
+    from aoibench.problem import evaluate, extra_metrics, validate_plan
+    from aoibench.problem.scoring import simulate_plan
+    from aoibench.solvers.base import NO_PLAN_STATUSES, PLAN_STATUSES, STATUSES
+
+    if not isinstance(row, dict):
+        return "not a JSON object"
+    if key is not None and row.get("key") != key:
+        return f"its key {row.get('key')!r} is not its file name {key!r}"
+    status = row.get("status")
+    if status not in STATUSES:
+        return f"unknown status {status!r}"
+    if "plan" not in row and status in NO_PLAN_STATUSES:  # `timeout` may be either
+        scored = [f for f in SCORE_FIELDS if row.get(f) is not None]
+        return f"status {status!r} without a plan but with {', '.join(scored)}" if scored \
+            else None
+    if status not in PLAN_STATUSES:
+        return f"status {status!r} with a plan"
+    if "plan" not in row:
+        return f"status {status!r} without a plan"
+    if inst is None:
+        return f"its instance {row.get('instance_hash')!r} is not stored, so it cannot be checked"
+    try:
+        plan = validate_plan(inst, row["plan"], source="<stored plan>")
+    except InputError as exc:
+        return f"its plan does not validate: {exc}"
+    score = evaluate(inst, plan).to_json()
+    fresh = {**score, **extra_metrics(inst, simulate_plan(inst, plan))}
+    for f in CHECKED_FIELDS:
+        if not _same(row.get(f), fresh[f]):
+            return f"stored {f} = {row.get(f)!r}, its plan re-simulates to {fresh[f]!r}"
+    trace = row.get("anytime")
+    if trace and not (isinstance(trace, list) and isinstance(trace[-1], list)
+                      and len(trace[-1]) == 2 and _same(trace[-1][1], fresh["weighted_aoi"])):
+        return "the last point of its anytime trace is not its plan's weighted AoI"
+    return None
+
+
+def read_checked_cell(out: Path, key: str, instances: dict[str, Instance]
+                      ) -> tuple[dict[str, Any] | None, str | None]:
+    """(cell, None) for a cell file that checks out, (None, why) for a stale one, (None, None)
+    for a missing one."""
+    p = cell_path(out, key)
+    if not p.exists():
+        return None, None
+    row = read_cell(out, key)
+    if row is None:
+        return None, "unreadable JSON"
+    why = cell_problem(row, instances.get(str(row.get("instance_hash", ""))), key)
+    return (None, why) if why else (row, None)
+
+
+def check_folder(out: Path) -> tuple[int, list[tuple[str, str]]]:
+    """What `aoibench verify` checks: every cell file of a results folder, and every row of its
+    table against its cell. Returns (cells checked, [(file, problem)]); InputError when `out`
+    is not a results folder."""
+    out = Path(out)
+    if not (out / "cells").is_dir() or not (out / "instances").is_dir():
+        raise InputError("not a results folder of `aoibench run` (no cells/ and instances/)",
+                         source=str(out), field="RESULTS_DIR")
+    instances = load_stored_instances(out)
+    bad: list[tuple[str, str]] = []
+    good: dict[str, dict[str, Any]] = {}
+    files = sorted((out / "cells").glob("*.json"))
+    for p in files:
+        row, why = read_checked_cell(out, p.stem, instances)
+        if why:
+            bad.append((str(p.relative_to(out)), why))
+        elif row is not None:
+            good[p.stem] = row
+    bad.extend(_check_table(out, good))
+    return len(files), bad
+
+
+def _check_table(out: Path, good: dict[str, dict[str, Any]]) -> list[tuple[str, str]]:
+    """Each row of results.csv must come from a cell that checks out, with the same score."""
+    import pandas as pd
+
+    table = out / "results.csv"
+    if not table.is_file():
+        return []
+    bad = []
+    for i, r in pd.read_csv(table, keep_default_na=False).iterrows():
+        row = good.get(str(r.get("key", "")))
+        where = f"results.csv row {i + 2}"
+        if row is None:
+            bad.append((where, f"cell {r.get('key')!r} is missing or stale"))
+            continue
+        stored = r.get("weighted_aoi")
+        want = row.get("weighted_aoi")
+        if (want is None) != (stored in ("", None)) or (want is not None
+                                                         and not _same(stored, want)):
+            bad.append((where, f"weighted_aoi {stored!r}, its cell says {want!r}"))
+    return bad

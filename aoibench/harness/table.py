@@ -3,11 +3,12 @@ latest run (one row per cell, in the run's order)."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Any
 
 from aoibench.fileio import atomic_write_text, atomic_write_with
-from aoibench.harness.store import read_cell
+from aoibench.harness.store import read_checked_cell
 from aoibench.problem import Instance
 
 #: Columns of the tidy table, in order (the SPEC scores, the extra metrics, the budget).
@@ -36,10 +37,15 @@ def build_table(out: Path, keys: list[str], instances: dict[str, Instance]):
     import pandas as pd
 
     rows = []
+    stale: list[tuple[str, str]] = []
     for key in keys:
-        row = read_cell(out, key)
-        if row is not None:
+        row, why = read_checked_cell(out, key, instances)  # a tampered cell never gets in
+        if why is not None:
+            stale.append((key, why))
+        elif row is not None:
             rows.append(table_row(row, instances.get(row.get("instance_hash", ""))))
+    for key, why in stale:
+        print(f"warning: cell {key} left out of the table: {why}", file=sys.stderr)
     df = pd.DataFrame(rows, columns=TABLE_COLUMNS)
     for col in ("objective", "bound", "gap", "weighted_aoi", "mean_aoi", "mean_final_energy",
                 "stale_share", "stale_threshold", "wall_s", "time_limit_s"):
@@ -50,4 +56,5 @@ def build_table(out: Path, keys: list[str], instances: dict[str, Instance]):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
     atomic_write_with(out / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
     atomic_write_text(out / "results.csv", df.to_csv(index=False))
+    df.attrs["stale"] = stale
     return df
