@@ -170,8 +170,10 @@ def plan_cells(
     built: dict[str, tuple[type, dict[str, Any], str]] = {}
     for name in solvers:  # every solver built once, before any cell: bad options -> exit 2
         cls = get_solver(name)
+        opts = (options or {}).get(name, {})
+        cls.check_options(opts)  # the one validation path: InputError `--option SOLVER.KEY`
         try:
-            config = cls(**(options or {}).get(name, {})).config()
+            config = cls(**opts).config()
         except InputError:
             raise
         except Exception as exc:  # noqa: BLE001 - a bad option is bad input

@@ -180,6 +180,7 @@ class GreedyMaxAge(Solver):
 
     name: ClassVar[str] = "greedy-max-age"
     summary: ClassVar[str] = "chase the device of max weighted age; fly, don't hover; plan return"
+    option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {}  # takes no options
 
     def index(self, weights: np.ndarray, age: np.ndarray) -> np.ndarray:
         """Urgency of each device, [B, D] (larger is more urgent)."""

@@ -173,6 +173,8 @@ class Tour(Solver):
 
     name: ClassVar[str] = "tour"
     summary: ClassVar[str] = "OR-Tools routing tour through cover cells, max-age scheduling"
+    option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
+        "search_s": float, "metaheuristic": str, "span_cost": int, "skip_fresh": float}
 
     def __init__(
         self,
