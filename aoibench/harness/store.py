@@ -205,3 +205,32 @@ def _check_table(out: Path, good: dict[str, dict[str, Any]]) -> list[tuple[str, 
                                                          and not _same(stored, want)):
             bad.append((where, f"weighted_aoi {stored!r}, its cell says {want!r}"))
     return bad
+
+
+def checked_table(out: Path, table: Any, instances: dict[str, Instance]
+                  ) -> tuple[Any, dict[str, dict[str, Any]]]:
+    """What a report may use of a stored table: the rows whose cell file checks out against
+    its plan and whose scores are the cell's, with those cells by key. Every row left out is
+    named on stderr (a tampered cell never reaches a report)."""
+    import sys
+
+    cells: dict[str, dict[str, Any]] = {}
+    keep = []
+    for i, r in table.reset_index(drop=True).iterrows():
+        key = str(r.get("key", ""))
+        row, why = read_checked_cell(out, key, instances)
+        if row is None and why is None:
+            why = "its cell file is missing"
+        for f in ("weighted_aoi", "mean_aoi") if row is not None else ():
+            a, b = row.get(f), r.get(f)
+            if not ((a is None and (b is None or b != b)) or (a is not None and _same(a, b))):
+                why = f"the table's {f} {b!r} is not its cell's {a!r}"
+        if why is not None:
+            print(f"warning: {r.get('instance')} / {r.get('solver')} / seed {r.get('seed')} "
+                  f"(cell {key}) left out of the report: {why}", file=sys.stderr)
+            continue
+        cells[key] = row
+        keep.append(i)
+    kept = table.reset_index(drop=True).loc[keep].reset_index(drop=True)
+    kept.attrs["stale"] = len(table) - len(keep)
+    return kept, cells

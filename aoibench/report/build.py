@@ -101,6 +101,10 @@ def build_blocks(res: Results, maps: list[str] | None = None) -> list:
             "instances": [str(int(x)) for x in rank["instances"]],
         })),
     ]
+    # First the question the suite exists for: DRL against classical, at equal budgets.
+    from aoibench.report.anytime import report_blocks
+
+    blocks[1:1] = report_blocks(res)
     prof = F.performance_profile(comp, res)
     if prof is not None:
         blocks.append(FigureBlock(

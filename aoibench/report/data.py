@@ -13,7 +13,8 @@ import numpy as np
 import pandas as pd
 
 from aoibench.fileio import atomic_write_text
-from aoibench.harness.campaign import load_stored_instances, read_cell
+from aoibench.harness.campaign import load_stored_instances
+from aoibench.harness.store import checked_table
 from aoibench.problem import InputError, Instance
 
 #: Solvers drawn as reference lines: the paper's baseline in both readings.
@@ -80,13 +81,10 @@ def load_results(root: Path) -> Results:
     if not table_path.is_file():
         raise InputError("no results.parquet here; run `aoibench run` first", source=str(root))
     table = pd.read_parquet(table_path)
-    table["has_plan"] = table["mean_aoi"].notna()
-    cells = {}
-    for key in table["key"]:
-        cell = read_cell(root, key)
-        if cell is not None:
-            cells[key] = cell
     by_hash = load_stored_instances(root)
+    # Trust nothing stored: rows whose cell does not re-simulate to its scores are left out.
+    table, cells = checked_table(root, table, by_hash)
+    table["has_plan"] = table["mean_aoi"].notna()
     instances = {}
     for h in table["instance_hash"].unique():
         if h in by_hash:

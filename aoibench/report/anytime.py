@@ -1,0 +1,199 @@
+"""Equal budgets in the report: DRL against classical planners, the ranking per time limit, and
+the anytime figure (weighted AoI ÷ best known against wall seconds) from the cells' `anytime`
+traces (`[wall_s, weighted_aoi]` pairs: DRL learning curves, MILP / CP-SAT / LNS incumbents,
+one point for a one-shot planner)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from aoibench.report.data import RANDOM_WALKS, Results
+
+#: Solver ids of the deep-RL family (a plugin joins it with a `dqn-`/`ppo-` prefix).
+DRL_SOLVERS = ("dqn", "ppo")
+
+
+def is_drl(solver: str) -> bool:
+    return solver in DRL_SOLVERS or solver.startswith(tuple(f"{s}-" for s in DRL_SOLVERS))
+
+
+def best_known(res: Results) -> dict[str, float]:
+    """Per instance, the lowest weighted AoI of any plan in the results (every budget)."""
+    ok = res.ok()
+    return ok.groupby("instance")["weighted_aoi"].min().to_dict()
+
+
+def _per_budget(res: Results) -> pd.DataFrame:
+    """Mean weighted AoI over seeds per (budget, instance, solver), cells with a plan only."""
+    ok = res.ok().copy()
+    ok["budget"] = ok["time_limit_s"].fillna(math.inf)
+    return ok.groupby(["budget", "instance", "solver"], as_index=False)["weighted_aoi"].mean()
+
+
+def budget_ranking(res: Results) -> pd.DataFrame:
+    """Per time limit: each solver's mean rank over the instances where it has a plan (1 = lowest
+    mean weighted AoI there), its wins and how many instances it ranked on; a solver with no
+    plan on an instance is not ranked there (it does not apply, or failed: see the cells)."""
+    per = _per_budget(res)
+    rows = []
+    for budget, g in per.groupby("budget"):
+        ranks = g.assign(rank=g.groupby("instance")["weighted_aoi"].rank(method="min"))
+        for solver, s in ranks.groupby("solver"):
+            rows.append({"budget": budget, "solver": solver, "mean_rank": s["rank"].mean(),
+                         "wins": int((s["rank"] == 1).sum()), "instances": len(s)})
+    out = pd.DataFrame(rows, columns=["budget", "solver", "mean_rank", "wins", "instances"])
+    return out.sort_values(["budget", "mean_rank", "wins"], ascending=[True, True, False])
+
+
+def _budget_text(budget: float) -> str:
+    return "no limit" if math.isinf(budget) else f"{budget:g} s"
+
+
+def _drl_budget(res: Results, solver: str, budget: float) -> str:
+    """What a DRL solver trained for at a time limit: seconds and transitions from its cells."""
+    t = res.ok()
+    keys = t[(t["solver"] == solver) & (t["time_limit_s"].fillna(math.inf) == budget)]["key"]
+    walls, steps, cached = [], [], 0
+    for k in keys:
+        meta = (res.cells.get(k) or {}).get("meta") or {}
+        if meta.get("train_wall_s") is not None:
+            walls.append(float(meta["train_wall_s"]))
+        if meta.get("train_env_steps") is not None:
+            steps.append(int(meta["train_env_steps"]))
+        cached += bool(meta.get("cached"))
+    parts = [f"time limit {_budget_text(budget)}"]
+    if walls:
+        parts.append(f"trained {np.median(walls):.1f} s")
+    if steps:
+        parts.append(f"{int(np.median(steps)):,} transitions (median per cell)")
+    if cached:
+        parts.append(f"{cached} cell(s) from the DQN cache")
+    return ", ".join(parts)
+
+
+def drl_vs_classical(res: Results) -> list[str]:
+    """The report's opening lines: at each time limit, how the best DRL solver's weighted AoI
+    compares with the best classical planner's (random walks excluded) on each instance."""
+    per = _per_budget(res)
+    drl = sorted({s for s in per["solver"] if is_drl(s)})
+    classical = sorted({s for s in per["solver"] if not is_drl(s) and s not in RANDOM_WALKS})
+    if not drl or not classical:
+        missing = "DRL solver" if not drl else "classical planner"
+        return [f"**DRL against classical:** not answered — these results hold no {missing} "
+                "with a plan."]
+    lines = [f"**DRL against classical on these instances** (DRL: {', '.join(drl)}; classical: "
+             f"{', '.join(classical)}; weighted AoI, lower is better, mean over seeds; ratio = "
+             "best DRL ÷ best classical):"]
+    for budget, g in per.groupby("budget"):
+        wins, ratios, detail = 0, [], []
+        for inst, h in g.groupby("instance", sort=False):
+            d, c = h[h["solver"].isin(drl)], h[h["solver"].isin(classical)]
+            if d.empty or c.empty:
+                continue
+            bd, bc = d.loc[d["weighted_aoi"].idxmin()], c.loc[c["weighted_aoi"].idxmin()]
+            ratio = bd["weighted_aoi"] / bc["weighted_aoi"] if bc["weighted_aoi"] > 0 else math.nan
+            wins += bool(bd["weighted_aoi"] < bc["weighted_aoi"])
+            ratios.append(ratio)
+            detail.append(f"{inst}: {bd['solver']} {bd['weighted_aoi']:.2f} vs {bc['solver']} "
+                          f"{bc['weighted_aoi']:.2f} ({ratio:.2f})")
+        if not ratios:
+            continue
+        trained = "; ".join(f"{s}: {_drl_budget(res, s, budget)}" for s in drl)
+        lines.append(f"- At {_budget_text(budget)} per cell, DRL beats the best classical planner "
+                     f"on {wins} of {len(ratios)} instances (median ratio "
+                     f"{np.nanmedian(ratios):.2f}). {'; '.join(detail)}. Budgets — {trained}.")
+    return lines
+
+
+def _traces(res: Results) -> list[dict[str, Any]]:
+    """One entry per cell with a plan: family, instance, solver, its trace normalised by the
+    instance's best known weighted AoI."""
+    best = best_known(res)
+    out = []
+    for _, row in res.ok().iterrows():
+        b = best.get(row["instance"])
+        cell = res.cells.get(row["key"]) or {}
+        trace = cell.get("anytime") or [[row["wall_s"], row["weighted_aoi"]]]
+        pts = np.asarray([p for p in trace if p[0] is not None and p[1] is not None], float)
+        if not b or b <= 0 or pts.size == 0:
+            continue
+        pts[:, 0] = np.maximum(pts[:, 0], 1e-2)  # log axis: a one-shot plan at ~0 s
+        out.append({"family": row["family"], "instance": row["instance"],
+                    "solver": row["solver"], "xy": np.column_stack([pts[:, 0], pts[:, 1] / b])})
+    return out
+
+
+def anytime_figure(res: Results):
+    """Per instance family, each solver's weighted AoI ÷ best known against wall seconds (log
+    axis): a step curve per cell for multi-point traces (DRL learning curves, incumbents), a
+    point for one-shot planners. None when no cell has a plan."""
+    import matplotlib.pyplot as plt
+
+    from aoibench.report.figures import _others, style
+
+    tr = _traces(res)
+    if not tr:
+        return None
+    families = list(dict.fromkeys(t["family"] for t in tr))
+    fig, axes = plt.subplots(1, len(families), figsize=(5.2 * len(families), 4.0), squeeze=False)
+    others = _others(res)
+    labelled: set[str] = set()
+    for ax, fam in zip(axes[0], families, strict=True):
+        for t in (t for t in tr if t["family"] == fam):
+            st = style(t["solver"], others)
+            label = t["solver"] if t["solver"] not in labelled else None
+            labelled.add(t["solver"])
+            x, y = t["xy"][:, 0], t["xy"][:, 1]
+            if len(x) > 1:
+                ax.step(x, y, where="post", color=st["color"], ls=st["ls"], lw=1.2, alpha=0.8,
+                        label=label)
+                ax.plot(x[-1:], y[-1:], "o", color=st["color"], ms=4)
+            else:
+                ax.plot(x, y, "o", color=st["color"], ms=6, alpha=0.85, label=label)
+        ax.set_xscale("log")
+        ax.axhline(1.0, color="grey", lw=0.8, ls=":")
+        ax.set_title(f"family {fam}")
+        ax.set_xlabel("wall seconds since the solve started (log)")
+        ax.set_ylabel("weighted AoI ÷ best known")
+        ax.grid(alpha=0.3, which="both")
+    handles, labels = [], []
+    for ax in axes[0]:
+        for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
+            if lab not in labels:
+                handles.append(h)
+                labels.append(lab)
+    # Legend beside the panels, never over the data.
+    fig.legend(handles, labels, loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def report_blocks(res: Results) -> list:
+    """The report's first section: DRL against classical, the anytime figure, the ranking per
+    time limit (blocks of `aoibench.report.build`)."""
+    from aoibench.report.build import FigureBlock, Heading, Para, TableBlock
+
+    blocks: list = [Heading("DRL against classical"), Para("\n".join(drl_vs_classical(res)))]
+    fig = anytime_figure(res)
+    if fig is not None:
+        blocks.append(FigureBlock(
+            "anytime",
+            "Weighted AoI ÷ best known plan of the instance against wall seconds (log axis), one "
+            "panel per instance family: a step curve per cell for solvers that improve over time "
+            "(DRL learning curves, MILP / CP-SAT / LNS incumbents), a point for one-shot "
+            "planners; every point is a re-simulated plan's score.", fig))
+    rank = budget_ranking(res)
+    if len(rank):
+        blocks.append(Para("Ranking per time limit: rank 1 = lowest mean weighted AoI on an "
+                           "instance; a solver is ranked only on the instances where it has a "
+                           "plan (`instances`)."))
+        blocks.append(TableBlock(pd.DataFrame({
+            "time limit": [_budget_text(b) for b in rank["budget"]],
+            "solver": rank["solver"], "mean rank": [f"{x:.2f}" for x in rank["mean_rank"]],
+            "wins": rank["wins"].astype(str), "instances": rank["instances"].astype(str),
+        })))
+    return blocks
