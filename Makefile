@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 PYTEST  := $(BIN)/python -m pytest
 
-.PHONY: venv demo test test-fast test-slow lint bench paper-report tiny-report clean
+.PHONY: venv demo paper test test-fast test-slow lint bench paper-report tiny-report clean
 
 venv: $(STAMP)
 
@@ -15,12 +15,19 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,ray,sb3]"
 	touch $(STAMP)
 
-## The main job: every planner on the shipped paper instances, with a report (~19 min on 2
-## cores, most of it DQN training; exact solvers are in `tiny-report`, as they cannot prove
-## anything at paper size).
+## The main job: `aoibench run instances/*.yaml` with no flag — the curated set in instances/,
+## every applicable solver family (DRL included) at the run defaults (30 s per cell, 1 seed,
+## 2 cells at once), results and report in results/. About 10 minutes on 2 cores from an empty
+## DQN cache (see docs/harness.md).
+demo: venv
+	$(BIN)/aoibench run instances/*.yaml
+	@echo "report: results/report/report.md"
+
+## The full paper reproduction: every planner on the 31 paper instances, 2 seeds, 45 s per cell
+## (the DQN's training budget: 45 s per instance and seed, the fast preset), ~19 min on 2 cores.
 PAPER_SOLVERS := random-walk,random-walk-uniform,greedy-max-age,max-weight,whittle,tour,dp,dqn
 PAPER_ARGS    := --solvers $(PAPER_SOLVERS) --seeds 2 --time-limit 45 --jobs 2 --option dqn.preset=fast
-demo: venv
+paper: venv
 	$(BIN)/aoibench run instances/paper/*.yaml $(PAPER_ARGS) --out results/paper
 	@echo "report: results/paper/report/report.md"
 
@@ -42,8 +49,8 @@ lint: venv
 bench: venv
 	$(BIN)/python benchmarks/simulator.py
 
-## Regenerate the committed reports of reports/ (paper: the demo run; tiny: the exact solvers).
-paper-report: demo
+## Regenerate the committed reports of reports/ (paper: `make paper`; tiny: the exact solvers).
+paper-report: paper
 	rm -rf reports/paper && cp -r results/paper/report reports/paper
 	cp results/paper/results.csv reports/paper/results.csv
 

@@ -218,7 +218,7 @@ def run(
         f"{len(plan.todo)} cells run{stale}, {len(plan.cached)} cached -> "
         f"{out_dir / 'results.parquet'} "
         f"({', '.join(f'{k}: {v}' for k, v in sorted(counts.items()))})",
-        highlight=False,
+        highlight=False, soft_wrap=True,
     )
     if report:
         _write_report(out_dir, out_dir / "report")
@@ -234,7 +234,7 @@ def _print_dry_run(plan: Any) -> None:
                       if c.time_limit_s is not None else "none", str(c.seed), state)
     out.print(table)
     out.print(f"{len(plan.todo)} to run ({len(plan.stale)} stale), {len(plan.cached)} cached, "
-              f"{len(plan.cells)} cells in all", highlight=False)
+              f"{len(plan.cells)} cells in all", highlight=False, soft_wrap=True)
 
 
 @app.command("verify")
@@ -254,7 +254,8 @@ def verify_cmd(
         _fail(exc)
     for where, why in bad:
         err.print(f"[bold red]mismatch:[/] {where}: {why}", highlight=False, soft_wrap=True)
-    out.print(f"{results}: {n} cells checked, {len(bad)} mismatch(es)", highlight=False)
+    out.print(f"{results}: {n} cells checked, {len(bad)} mismatch(es)", highlight=False,
+              soft_wrap=True)
     if bad:
         raise typer.Exit(1)
 

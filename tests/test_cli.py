@@ -117,3 +117,32 @@ def test_bad_plan_exits_2(tmp_path):
 def test_usage_error_exits_2():
     r = run("evaluate")
     assert r.returncode == 2
+
+
+def _dqn_declares_its_options() -> bool:
+    from aoibench.solvers.base import Solver
+    from aoibench.solvers.dqn import Dqn
+
+    return Dqn.option_types is not None or Dqn.check_options.__func__ is not \
+        Solver.check_options.__func__
+
+
+@pytest.mark.parametrize("solver", ["random-walk", "greedy-max-age", "tour", "dp", "dqn"])
+def test_unknown_solver_option_exits_2_before_any_cell(tmp_path, solver):
+    if solver == "dqn" and not _dqn_declares_its_options():
+        pytest.skip("dqn's option_types land with the DRL work (issue 11 item 4)")
+    inst = write_instance(tmp_path, {"horizon": 10, "devices": {"count": 2}})
+    out = tmp_path / "out"
+    proc = run("run", inst, "--solvers", f"random-walk,{solver}" if solver != "random-walk"
+               else solver, "--option", f"{solver}.bogus=1", "--out", out)
+    assert proc.returncode == 2, proc.stderr
+    assert f"--option {solver}.bogus" in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_ill_typed_solver_option_exits_2(tmp_path):
+    inst = write_instance(tmp_path, {"horizon": 10, "devices": {"count": 2}})
+    out = tmp_path / "out"
+    proc = run("run", inst, "--solvers", "tour", "--option", "tour.search_s=abc", "--out", out)
+    assert proc.returncode == 2 and "--option tour.search_s" in proc.stderr
+    assert not out.exists()

@@ -140,8 +140,13 @@ def test_changed_instance_or_limit_gets_new_keys(tmp_path, small):
     assert "2 to run, 0 cached" in aoibench("run", *map(str, small), *other_limit,
                                             "--dry-run").stdout
     # A solver option is part of the key too.
-    assert "2 to run, 0 cached" in aoibench("run", *map(str, small), *base, "--option",
-                                            "random-walk.note=variant", "--dry-run").stdout
+    from aoibench.harness.cells import load_sources, plan_cells
+
+    insts = load_sources(small)
+    keys = [{c.key for c in plan_cells(insts, ["tour"], seeds=1, time_limit_s=5.0,
+                                       options=opts)}
+            for opts in ({}, {"tour": {"span_cost": 101}})]
+    assert keys[0].isdisjoint(keys[1]) and len(keys[0]) == 2
     # The dry run wrote nothing.
     assert len(list((out / "cells").glob("*.json"))) == 2
 

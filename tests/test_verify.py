@@ -1,0 +1,135 @@
+"""Trust nothing stored, through the real `aoibench run`, `report` and `verify`: a tampered
+cell or a feasible cell without a plan is stale (rerun, never tabled, left out of reports),
+`verify` exits 0 / 1 / 2, and editing a solver's source gives its cells new keys."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from tests.conftest import ROOT, write_instance
+
+PLUGIN = '''
+from typing import ClassVar
+from aoibench.solvers.random_walk import RandomWalk
+
+
+class Edited(RandomWalk):
+    name: ClassVar[str] = "test-edited"
+    summary: ClassVar[str] = "a random walk whose source the test edits"
+'''
+
+
+def aoibench(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = os.pathsep.join([str(ROOT), e.get("PYTHONPATH", "")])
+    e.update(env or {})
+    return subprocess.run([sys.executable, "-m", "aoibench", *map(str, args)],
+                          capture_output=True, text=True, env=e, timeout=300)
+
+
+@pytest.fixture
+def done(tmp_path: Path) -> tuple[Path, list[str]]:
+    """A finished run of two cheap solvers on one small instance."""
+    inst = write_instance(tmp_path, {"grid": {"size": 5}, "horizon": 12,
+                                     "devices": {"count": 3, "seed": 1}}, "small")
+    out = tmp_path / "out"
+    args = [str(inst), "--solvers", "random-walk,greedy-max-age", "--time-limit", "5",
+            "--out", str(out), "--no-report"]
+    proc = aoibench("run", *args)
+    assert proc.returncode == 0, proc.stderr
+    return out, args
+
+
+def _cell(out: Path, solver: str) -> Path:
+    for p in (out / "cells").glob("*.json"):
+        if json.loads(p.read_text())["solver"] == solver:
+            return p
+    raise AssertionError(f"no cell of {solver}")
+
+
+def _edit(p: Path, **changes) -> None:
+    d = json.loads(p.read_text())
+    for k, v in changes.items():
+        if v is None:
+            d.pop(k, None)
+        else:
+            d[k] = v
+    p.write_text(json.dumps(d))
+
+
+def test_verify_is_0_on_a_clean_run_and_2_on_a_folder_that_is_not_one(done, tmp_path):
+    out, _ = done
+    proc = aoibench("verify", out)
+    assert proc.returncode == 0, proc.stderr
+    assert "2 cells checked, 0 mismatch" in proc.stdout
+    for folder in (tmp_path, tmp_path / "missing"):
+        proc = aoibench("verify", folder)
+        assert proc.returncode == 2 and "RESULTS_DIR" in proc.stderr
+        assert "Traceback" not in proc.stderr
+
+
+def test_a_tampered_cell_is_rerun_and_never_reaches_the_table(done):
+    out, args = done
+    cell = _cell(out, "greedy-max-age")
+    honest = json.loads(cell.read_text())["weighted_aoi"]
+    _edit(cell, weighted_aoi=-5)
+    proc = aoibench("verify", out)
+    assert proc.returncode == 1
+    assert cell.name in proc.stderr and "-5" in proc.stderr
+    # The report leaves it out, loudly.
+    rep = aoibench("report", out, "--out", out / "rep")
+    assert rep.returncode == 0, rep.stderr
+    assert "left out of the report" in rep.stderr and "weighted_aoi" in rep.stderr
+    assert "-5" not in (out / "rep" / "report.md").read_text()
+
+    proc = aoibench("run", *args)
+    assert proc.returncode == 0, proc.stderr
+    assert "1 cells run, 1 stale run again, 1 cached" in proc.stdout
+    df = pd.read_csv(out / "results.csv")
+    assert (df["weighted_aoi"] > 0).all() and -5 not in df["weighted_aoi"].tolist()
+    assert json.loads(cell.read_text())["weighted_aoi"] == honest
+    assert aoibench("verify", out).returncode == 0
+
+
+def test_a_feasible_cell_without_a_plan_is_stale(done):
+    out, args = done
+    cell = _cell(out, "random-walk")
+    _edit(cell, plan=None)
+    proc = aoibench("verify", out)
+    assert proc.returncode == 1 and "without a plan" in proc.stderr
+    dry = aoibench("run", *args, "--dry-run")
+    assert "1 to run (1 stale), 1 cached" in dry.stdout
+    proc = aoibench("run", *args)
+    assert "1 stale run again" in proc.stdout
+    assert "plan" in json.loads(cell.read_text())
+    assert aoibench("verify", out).returncode == 0
+
+
+def test_a_failed_cell_with_a_score_is_stale(done):
+    out, _ = done
+    _edit(_cell(out, "random-walk"), status="error", plan=None)
+    proc = aoibench("verify", out)
+    assert proc.returncode == 1 and "without a plan but with weighted_aoi" in proc.stderr
+
+
+def test_editing_a_solver_module_changes_its_key(tmp_path):
+    mod = tmp_path / "plugin_dir" / "edited_solver.py"
+    mod.parent.mkdir()
+    mod.write_text(PLUGIN)
+    env = {"AOIBENCH_EXTRA_SOLVERS": "test-edited=edited_solver:Edited",
+           "PYTHONPATH": os.pathsep.join([str(mod.parent), str(ROOT)])}
+    inst = write_instance(tmp_path, {"grid": {"size": 4}, "horizon": 8,
+                                     "devices": {"count": 2}}, "tiny")
+    args = [inst, "--solvers", "test-edited", "--time-limit", "5", "--out", tmp_path / "out",
+            "--no-report"]
+    assert aoibench("run", *args, env=env).returncode == 0
+    assert "0 to run (0 stale), 1 cached" in aoibench("run", *args, "--dry-run", env=env).stdout
+    mod.write_text(PLUGIN + "\n# edited: the same behaviour, another source\n")
+    assert "1 to run (0 stale), 0 cached" in aoibench("run", *args, "--dry-run", env=env).stdout
