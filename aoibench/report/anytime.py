@@ -132,6 +132,7 @@ def anytime_figure(res: Results):
     axis): a step curve per cell for multi-point traces (DRL learning curves, incumbents), a
     point for one-shot planners. None when no cell has a plan."""
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
     from aoibench.report.figures import _others, style
 
@@ -139,22 +140,28 @@ def anytime_figure(res: Results):
     if not tr:
         return None
     families = list(dict.fromkeys(t["family"] for t in tr))
-    fig, axes = plt.subplots(1, len(families), figsize=(5.2 * len(families), 4.0), squeeze=False)
+    fig, axes = plt.subplots(1, len(families), figsize=(5.2 * len(families), 4.0), squeeze=False,
+                             sharex=True)
     others = _others(res)
+    solvers = list(dict.fromkeys(t["solver"] for t in tr))
+    markers = "osD^vPX<>*"  # one per solver, so that solvers drawn in one colour differ
     labelled: set[str] = set()
     for ax, fam in zip(axes[0], families, strict=True):
         for t in (t for t in tr if t["family"] == fam):
             st = style(t["solver"], others)
+            mk = markers[solvers.index(t["solver"]) % len(markers)]
             label = t["solver"] if t["solver"] not in labelled else None
             labelled.add(t["solver"])
             x, y = t["xy"][:, 0], t["xy"][:, 1]
             if len(x) > 1:
                 ax.step(x, y, where="post", color=st["color"], ls=st["ls"], lw=1.2, alpha=0.8,
                         label=label)
-                ax.plot(x[-1:], y[-1:], "o", color=st["color"], ms=4)
+                ax.plot(x[-1:], y[-1:], mk, color=st["color"], ms=4)
             else:
-                ax.plot(x, y, "o", color=st["color"], ms=6, alpha=0.85, label=label)
+                ax.plot(x, y, mk, color=st["color"], ms=6, alpha=0.85, label=label,
+                        mfc="none" if st["ls"] != "-" else st["color"])
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.axhline(1.0, color="grey", lw=0.8, ls=":")
         ax.set_title(f"family {fam}")
         ax.set_xlabel("wall seconds since the solve started (log)")
