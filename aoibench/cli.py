@@ -233,8 +233,9 @@ def _print_dry_run(plan: Any) -> None:
         table.add_row(c.key, c.instance_name, c.solver, f"{c.time_limit_s:g}s"
                       if c.time_limit_s is not None else "none", str(c.seed), state)
     out.print(table)
-    out.print(f"{len(plan.todo)} to run ({len(plan.stale)} stale), {len(plan.cached)} cached, "
-              f"{len(plan.cells)} cells in all", highlight=False, soft_wrap=True)
+    stale_note = f" ({len(plan.stale)} of those to run are stale)" if plan.stale else ""
+    out.print(f"{len(plan.todo)} to run, {len(plan.cached)} cached, "
+              f"{len(plan.cells)} cells in all{stale_note}", highlight=False, soft_wrap=True)
 
 
 @app.command("verify")

@@ -105,7 +105,7 @@ def test_a_feasible_cell_without_a_plan_is_stale(done):
     proc = aoibench("verify", out)
     assert proc.returncode == 1 and "without a plan" in proc.stderr
     dry = aoibench("run", *args, "--dry-run")
-    assert "1 to run (1 stale), 1 cached" in dry.stdout
+    assert "1 to run, 1 cached, 2 cells in all (1 of those to run are stale)" in dry.stdout
     proc = aoibench("run", *args)
     assert "1 stale run again" in proc.stdout
     assert "plan" in json.loads(cell.read_text())
@@ -130,6 +130,6 @@ def test_editing_a_solver_module_changes_its_key(tmp_path):
     args = [inst, "--solvers", "test-edited", "--time-limit", "5", "--out", tmp_path / "out",
             "--no-report"]
     assert aoibench("run", *args, env=env).returncode == 0
-    assert "0 to run (0 stale), 1 cached" in aoibench("run", *args, "--dry-run", env=env).stdout
+    assert "0 to run, 1 cached" in aoibench("run", *args, "--dry-run", env=env).stdout
     mod.write_text(PLUGIN + "\n# edited: the same behaviour, another source\n")
-    assert "1 to run (0 stale), 0 cached" in aoibench("run", *args, "--dry-run", env=env).stdout
+    assert "1 to run, 0 cached" in aoibench("run", *args, "--dry-run", env=env).stdout
