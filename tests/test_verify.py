@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -34,16 +35,24 @@ def aoibench(*args: str, env: dict[str, str] | None = None) -> subprocess.Comple
                           capture_output=True, text=True, env=e, timeout=300)
 
 
-@pytest.fixture
-def done(tmp_path: Path) -> tuple[Path, list[str]]:
-    """A finished run of two cheap solvers on one small instance."""
-    inst = write_instance(tmp_path, {"grid": {"size": 5}, "horizon": 12,
-                                     "devices": {"count": 3, "seed": 1}}, "small")
-    out = tmp_path / "out"
-    args = [str(inst), "--solvers", "random-walk,greedy-max-age", "--time-limit", "5",
-            "--out", str(out), "--no-report"]
-    proc = aoibench("run", *args)
+@pytest.fixture(scope="module")
+def clean_run(tmp_path_factory) -> Path:
+    """One finished run of two cheap solvers on one small instance (copied for each test)."""
+    tmp = tmp_path_factory.mktemp("verify")
+    inst = write_instance(tmp, {"grid": {"size": 5}, "horizon": 12,
+                                "devices": {"count": 3, "seed": 1}}, "small")
+    proc = aoibench("run", inst, "--solvers", "random-walk,greedy-max-age", "--time-limit", "5",
+                    "--out", tmp / "out", "--no-report")
     assert proc.returncode == 0, proc.stderr
+    return tmp
+
+
+@pytest.fixture
+def done(clean_run: Path, tmp_path: Path) -> tuple[Path, list[str]]:
+    out = tmp_path / "out"
+    shutil.copytree(clean_run / "out", out)
+    args = [str(clean_run / "small.yaml"), "--solvers", "random-walk,greedy-max-age",
+            "--time-limit", "5", "--out", str(out), "--no-report"]
     return out, args
 
 

@@ -203,4 +203,22 @@ def report_blocks(res: Results) -> list:
             "solver": rank["solver"], "mean rank": [f"{x:.2f}" for x in rank["mean_rank"]],
             "wins": rank["wins"].astype(str), "instances": rank["instances"].astype(str),
         })))
+        unranked = _unranked(res, rank)
+        if unranked:
+            blocks.append(Para("Not ranked (no plan on any instance at that time limit): "
+                               + "; ".join(unranked) + "."))
     return blocks
+
+
+def _unranked(res: Results, rank: pd.DataFrame) -> list[str]:
+    """Solvers without a plan anywhere at a time limit, with their statuses."""
+    t = res.table.assign(budget=res.table["time_limit_s"].fillna(math.inf))
+    out = []
+    for budget, g in t.groupby("budget"):
+        ranked = set(rank.loc[rank["budget"] == budget, "solver"])
+        for solver, h in g.groupby("solver", sort=False):
+            if solver not in ranked:
+                counts = h["status"].value_counts()
+                out.append(f"{solver} at {_budget_text(budget)} ("
+                           + ", ".join(f"{s}×{n}" for s, n in counts.items()) + ")")
+    return out
