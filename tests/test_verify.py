@@ -142,3 +142,30 @@ def test_editing_a_solver_module_changes_its_key(tmp_path):
     assert "0 to run, 1 cached" in aoibench("run", *args, "--dry-run", env=env).stdout
     mod.write_text(PLUGIN + "\n# edited: the same behaviour, another source\n")
     assert "1 to run, 0 cached" in aoibench("run", *args, "--dry-run", env=env).stdout
+
+
+def test_every_kind_of_tampering_is_caught_in_process(tmp_path):
+    from aoibench.harness.cell import solve_cell
+    from aoibench.harness.store import cell_problem
+    from aoibench.problem import load_instance
+
+    inst = load_instance(write_instance(tmp_path, {"grid": {"size": 4}, "horizon": 8,
+                                                   "devices": {"count": 2}}, "t"))
+    row = solve_cell(inst, "greedy-max-age", time_limit_s=5.0)
+    row["key"] = "k"
+    assert cell_problem(row, inst, "k") is None
+    moves = [list(m) for m in row["plan"]["moves"]]
+    moves[0][0] = 99  # not a move of this instance
+    cases = {
+        "weighted_aoi": {"weighted_aoi": row["weighted_aoi"] + 1e-6},
+        "peak_aoi": {"peak_aoi": row["peak_aoi"] + 1},
+        "anytime": {"anytime": [[0.0, row["weighted_aoi"] - 1]]},
+        "unknown status": {"status": "great"},
+        "does not validate": {"plan": {**row["plan"], "moves": moves}},
+        "file name": {"key": "other"},
+    }
+    for needle, change in cases.items():
+        why = cell_problem({**row, **change}, inst, "k")
+        assert why is not None and needle in why, (needle, why)
+    assert "not stored" in cell_problem(row, None, "k")
+    assert cell_problem({"status": "n/a", "key": "k"}, None, "k") is None

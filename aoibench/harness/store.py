@@ -112,8 +112,8 @@ def cell_problem(row: Any, inst: Instance | None, key: str | None = None) -> str
     trace its weighted AoI); a cell without a plan must carry no score; its key must be its
     file's name. Such a cell is stale: a run runs it again, a report leaves it out.
     """
-    from aoibench.problem import evaluate, extra_metrics, validate_plan
-    from aoibench.problem.scoring import simulate_plan
+    from aoibench.problem import extra_metrics, validate_plan
+    from aoibench.problem.scoring import scores_from_trajectory, simulate_plan
     from aoibench.solvers.base import NO_PLAN_STATUSES, PLAN_STATUSES, STATUSES
 
     if not isinstance(row, dict):
@@ -137,8 +137,8 @@ def cell_problem(row: Any, inst: Instance | None, key: str | None = None) -> str
         plan = validate_plan(inst, row["plan"], source="<stored plan>")
     except InputError as exc:
         return f"its plan does not validate: {exc}"
-    score = evaluate(inst, plan).to_json()
-    fresh = {**score, **extra_metrics(inst, simulate_plan(inst, plan))}
+    traj = simulate_plan(inst, plan)  # one simulation for the scores and the extra metrics
+    fresh = {**scores_from_trajectory(inst, traj)[0].to_json(), **extra_metrics(inst, traj)}
     for f in CHECKED_FIELDS:
         if not _same(row.get(f), fresh[f]):
             return f"stored {f} = {row.get(f)!r}, its plan re-simulates to {fresh[f]!r}"
