@@ -149,7 +149,7 @@ def run(
                                                "comma list (10,60,300) runs one cell per budget")
     ] = D.DEFAULT_TIME_LIMIT,
     out_dir: Annotated[Path, typer.Option("--out", help="output folder")] = Path(D.DEFAULT_OUT),
-    executor: Annotated[str, typer.Option(help="local (process pool) or ray")] = "local",
+    executor: Annotated[str, typer.Option(help="local (process pool) or ray")] = D.DEFAULT_EXECUTOR,
     address: Annotated[
         str | None, typer.Option(help="Ray cluster address (default: start a local Ray)")
     ] = None,

@@ -41,6 +41,8 @@ DEFAULT_SEEDS = 1
 DEFAULT_TIME_LIMIT_S = 30.0
 #: What `--time-limit` reads when not given (a comma list is one cell per budget).
 DEFAULT_TIME_LIMIT = "30"
+#: Where cells run (`local` process pool or `ray`).
+DEFAULT_EXECUTOR = "local"
 #: Where results go.
 DEFAULT_OUT = "results"
 #: Address-space limit per cell process in MB (0: none).

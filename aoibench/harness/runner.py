@@ -25,6 +25,7 @@ from aoibench.fileio import atomic_write_text
 from aoibench.harness.cells import CellSpec, InstanceSource, plan_cells
 from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
 from aoibench.harness.options import (
+    DEFAULT_EXECUTOR,
     DEFAULT_GRACE_S,
     DEFAULT_MEMORY_MB,
     DEFAULT_SEEDS,
@@ -44,7 +45,7 @@ class RunOptions:
     seeds: int = DEFAULT_SEEDS
     #: One cell per budget (`--time-limit 10,60,300`); None: no limit.
     time_limits_s: tuple[float | None, ...] = (DEFAULT_TIME_LIMIT_S,)
-    executor: str = "local"
+    executor: str = DEFAULT_EXECUTOR
     jobs: int | None = None
     address: str | None = None
     force: bool = False
