@@ -96,7 +96,8 @@ def test_a_tampered_cell_is_rerun_and_never_reaches_the_table(done):
     rep = aoibench("report", out, "--out", out / "rep")
     assert rep.returncode == 0, rep.stderr
     assert "left out of the report" in rep.stderr and "weighted_aoi" in rep.stderr
-    assert "-5" not in (out / "rep" / "report.md").read_text()
+    md = (out / "rep" / "report.md").read_text().replace(str(out), "OUT")  # tmp names hold -5x
+    assert "-5" not in md
 
     proc = aoibench("run", *args)
     assert proc.returncode == 0, proc.stderr
