@@ -61,6 +61,9 @@ def safe_join(root: str | Path, *parts: str | int) -> Path:
     return path
 
 
-def plan_file(out: str | Path, instance: str, solver: str, seed: int) -> Path:
-    """`OUT/plans/<instance>__<solver>__s<seed>.json`, checked by `safe_join`."""
-    return safe_join(out, "plans", f"{instance}__{solver}__s{int(seed)}.json")
+def plan_file(out: str | Path, instance: str, solver: str, seed: int,
+              time_limit_s: float | None = None) -> Path:
+    """`OUT/plans/<instance>__<solver>__s<seed>__t<budget>.json` (one file per cell of a
+    `--time-limit 10,60,300` run), checked by `safe_join`."""
+    budget = "none" if time_limit_s is None else f"{float(time_limit_s):g}"
+    return safe_join(out, "plans", f"{instance}__{solver}__s{int(seed)}__t{budget}.json")

@@ -209,9 +209,17 @@ def failures_section(ctx: ReportContext) -> list[Block]:
     }))]
 
 
+def drl_vs_classical_section(ctx: ReportContext) -> list[Block]:
+    """First the question the suite exists for: DRL against classical, at equal budgets."""
+    from aoibench.report.anytime import report_blocks
+
+    return report_blocks(ctx.res)
+
+
 #: The report, in order. A new section: one function of the context returning blocks, one line.
 SECTIONS: list[Callable[[ReportContext], list[Block]]] = [
     summary_section,
+    drl_vs_classical_section,
     verdict_section,
     ranking_section,
     paper_figures_section,
