@@ -5,6 +5,7 @@ figures/anytime.png and ranks per budget; a bad list exits 2 with nothing writte
 from __future__ import annotations
 
 import json
+import re
 import os
 import subprocess
 import sys
@@ -61,7 +62,8 @@ def test_one_cell_per_budget_and_the_anytime_figure(tmp_path):
     greedy = df[df["solver"] == "greedy-max-age"]["weighted_aoi"].iloc[0]
     assert f"greedy-max-age {greedy:.2f}" in md
     assert "At 5 s per cell" in md and "At 10 s per cell" in md
-    assert "| 5 s | greedy-max-age |" in md and "| 10 s | greedy-max-age |" in md
+    for budget in ("5 s", "10 s"):
+        assert re.search(rf"\|\s*{budget}\s*\|\s*greedy-max-age\s*\|", md), budget
     assert "![anytime](figures/anytime.png)" in md
 
 

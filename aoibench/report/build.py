@@ -218,8 +218,8 @@ def drl_vs_classical_section(ctx: ReportContext) -> list[Block]:
 
 #: The report, in order. A new section: one function of the context returning blocks, one line.
 SECTIONS: list[Callable[[ReportContext], list[Block]]] = [
-    summary_section,
     drl_vs_classical_section,
+    summary_section,
     verdict_section,
     ranking_section,
     paper_figures_section,
