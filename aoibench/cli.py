@@ -295,6 +295,37 @@ def bound_cmd(
     )
 
 
+@app.command()
+def generate(
+    grid: Annotated[str, typer.Option(help="grid sides n (comma list)")] = "11",
+    uavs: Annotated[str, typer.Option(help="UAV counts (comma list)")] = "1",
+    devices: Annotated[str, typer.Option(help="device counts (comma list)")] = "5",
+    radius: Annotated[str, typer.Option(help="coverage radii in metres (comma list)")] = "250",
+    horizon: Annotated[str, typer.Option(help="horizons T in slots (comma list)")] = "60",
+    directions: Annotated[str, typer.Option(help="move sets: 5 and/or 9 (comma list)")] = "9",
+    battery: Annotated[
+        str, typer.Option(help="battery sizes in quanta, 50 J each (comma list)")
+    ] = "200",
+    weights: Annotated[
+        str, typer.Option(help="device weights: a number or 'random' (1..5) (comma list)")
+    ] = "1",
+    seeds: Annotated[int, typer.Option(help="device placements per combination: s0..sN-1")] = 1,
+    out_dir: Annotated[Path, typer.Option("--out", help="folder to write the YAML files to")] = (
+        Path("instances/generated")),
+) -> None:
+    """Write the Cartesian product of the option lists as instance YAML files."""
+    from aoibench.problem.generate import parse_specs, write_instances
+
+    try:
+        specs = parse_specs(grid=grid, uavs=uavs, devices=devices, radius=radius,
+                            horizon=horizon, directions=directions, battery=battery,
+                            weights=weights, seeds=seeds)
+        paths = write_instances(specs, out_dir)
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
+    out.print(f"{len(paths)} instances -> {out_dir}", highlight=False)
+
+
 def main() -> None:
     app()
 
