@@ -139,6 +139,11 @@ def build_blocks(res: Results, maps: list[str] | None = None) -> list:
                 "(green squares), BS (star), devices with their coverage circles to scale, "
                 "each UAV's path coloured by slot, switches to returning (x) and landings (v).",
                 fig))
+    from aoibench.report.stats import stats_section  # IQM, 95% CIs, P(improvement)
+
+    sec = stats_section(t)
+    blocks.append(Heading(sec.title))
+    blocks += [TableBlock(p) if isinstance(p, pd.DataFrame) else Para(p) for p in sec.parts]
     blocks.append(Heading("Comparison per instance and solver"))
     blocks.append(Para("mean_aoi over seeds (± population std), mean final battery (quanta), "
                        "mean solver wall time, the time limit it ran under, statuses, the ratio "
