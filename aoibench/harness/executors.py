@@ -18,6 +18,8 @@ from aoibench.harness.isolate import kill_all, run_isolated
 from aoibench.problem import InputError
 
 EXECUTORS = ("local", "ray")
+#: Times Ray reruns a cell whose worker process or node died (a lost node loses no cell).
+MAX_RAY_RETRIES = 3
 
 OnStart = Callable[[CellSpec], None]
 OnDone = Callable[[CellSpec, dict[str, Any]], None]
@@ -80,7 +82,9 @@ def run_ray(cells: Iterable[CellSpec], *, jobs: int | None, address: str | None,
         else:
             ray.init(num_cpus=jobs or 2, include_dashboard=False, log_to_driver=False)
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_isolated)
+        # A cell's own failures come back as its row (run_isolated runs it in a child
+        # process); what Ray retries is a task whose worker or node died under it.
+        task = ray.remote(num_cpus=1, max_retries=MAX_RAY_RETRIES)(run_isolated)
         refs: dict[Any, CellSpec] = {}
         # Keep about one task per cluster CPU in flight, so "running" means running and
         # Ctrl-C has little to cancel.
