@@ -80,40 +80,51 @@ def table(out: Path, specs: list[GenSpec]) -> pd.DataFrame:
     return t[cols].sort_values(["size", "solver"]).reset_index(drop=True)
 
 
+STATUS_MARK = {"n/a": ("s", "n/a: does not apply"), "timeout": ("X", "timeout: past budget"),
+               "killed": ("v", "killed: memory / crash"), "error": ("D", "error")}
+
+
 def figure(t: pd.DataFrame, sim: pd.DataFrame, path: Path, time_limit: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5))
+    fig, axes = plt.subplots(2, 2, figsize=(14, 10))
+    (wall, score), (where, thr) = axes
     solvers = list(dict.fromkeys(t["solver"]))
+    sizes = sorted(t["size"].unique())
     cmap = plt.get_cmap("tab10")
-    top = 1.15 * max(float(t["normalised"].max()), 1.0) if t["normalised"].notna().any() else 2
     for k, s in enumerate(solvers):
         g = t[t["solver"] == s].sort_values("size")
         ok = g[g["weighted_aoi"].notna()]
         c = cmap(k % 10)
-        axes[0].plot(g["size"], g["wall_s"].clip(lower=1e-3), "o-", color=c, label=s)
-        axes[1].plot(ok["size"], ok["normalised"], "o-", color=c, label=s)
-        for _, r in g[g["weighted_aoi"].isna()].iterrows():
-            axes[1].scatter([r["size"]], [top], marker="x", color=c)
-            axes[1].annotate(f"{s}: {r['status']}", (r["size"], top), fontsize=6, color=c,
-                             rotation=90, va="bottom", xytext=(2 * k - 8, 3),
-                             textcoords="offset points")
-    axes[0].set(xscale="log", yscale="log", xlabel="size n²·U·T", ylabel="wall s",
-                title=f"solver wall time (budget {time_limit:g} s per cell)")
-    axes[1].set(xscale="log", yscale="log", xlabel="size n²·U·T",
-                ylabel="weighted AoI ÷ best known (1 = best)",
-                title="normalised score (x: no plan, with its status)")
-    axes[0].legend(fontsize=7)
-    axes[2].plot(sim["size"], sim["single"], "o-", label="one plan")
-    axes[2].plot(sim["size"], sim["batched"], "s-", label="batch of 256")
-    axes[2].set(xscale="log", yscale="log", xlabel="size n²·U·T", ylabel="UAV-slots / s",
-                title="simulator throughput")
-    axes[2].legend(fontsize=7)
+        wall.plot(ok["size"], ok["wall_s"].clip(lower=1e-3), "o-", color=c, label=s)
+        bad = g[g["weighted_aoi"].isna()]
+        wall.scatter(bad["size"], bad["wall_s"].clip(lower=1e-3), marker="x", color=c)
+        score.plot(ok["size"], ok["normalised"], "o-", color=c, label=s)
+        for _, r in g.iterrows():
+            m = "o" if pd.notna(r["weighted_aoi"]) else STATUS_MARK.get(r["status"], ("$?$",))[0]
+            where.scatter([sizes.index(r["size"])], [k], marker=m, s=70, color=c)
+    wall.set(xscale="log", yscale="log", xlabel="size n²·U·T", ylabel="wall s",
+             title=f"solver wall time (budget {time_limit:g} s per cell; x: no plan)")
+    wall.legend(fontsize=7)
+    score.set(xscale="log", yscale="log", xlabel="size n²·U·T",
+              ylabel="weighted AoI ÷ best known on that rung (1 = best)",
+              title="normalised score (cells with a plan)")
+    where.set(yticks=range(len(solvers)), yticklabels=solvers, xticks=range(len(sizes)),
+              xticklabels=[f"{n}²·U{u}\nT{h}" for n, u, _, h in LADDER[:len(sizes)]],
+              title="where each solver applies (o: plan)", xlim=(-0.5, len(sizes) - 0.5))
+    for m, label in [("o", "plan"), *STATUS_MARK.values()]:
+        where.scatter([], [], marker=m, color="grey", label=label)
+    where.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    thr.plot(sim["size"], sim["single"], "o-", label="one plan")
+    thr.plot(sim["size"], sim["batched"], "s-", label="batch of 256")
+    thr.set(xscale="log", yscale="log", xlabel="size n²·U·T", ylabel="UAV-slots / s",
+            title="simulator throughput (random plans)")
+    thr.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
@@ -161,7 +172,9 @@ def readme(t: pd.DataFrame, sim: pd.DataFrame, time_limit: float, took_s: float 
         f"{time_limit:g} --grace 10 --memory-limit 4096`, one seed each).{took} Rungs "
         f"(grid/UAVs/devices/horizon, radius 250 m, 200-quanta battery, 9 directions): "
         f"{rungs}. Size on the x axes is n²·U·T. The machine is 2 cores shared with other "
-        "work, so wall times are upper figures. DQN trains within the cell budget only: its "
+        "work, so wall times (and the simulator rates) are upper and lower figures "
+        "respectively. Best known is the best plan any solver found on that rung: where only "
+        "the random walk has a plan (the largest rung) it scores 1 by definition. DQN trains within the cell budget only: its "
         f"score is what {time_limit:g} s of training buys, not what it can reach.",
         "![scaling](scaling.png)",
         "## Where each solver stops applying",
@@ -191,7 +204,10 @@ def main() -> None:
     t0 = time.perf_counter()
     if not args.skip_run:
         run_cells(files, args.out, args.time_limit, args.jobs)
-    took = None if args.skip_run else time.perf_counter() - t0
+    took_file = args.out / "scaling-run-seconds.txt"
+    if not args.skip_run:
+        atomic_write_text(took_file, f"{time.perf_counter() - t0:.1f}\n")
+    took = float(took_file.read_text()) if took_file.exists() else None
     t = table(args.out, specs)
     sim = pd.DataFrame([
         {"instance": s.name, "size": s.grid ** 2 * s.uavs * s.horizon,
