@@ -174,7 +174,8 @@ def readme(t: pd.DataFrame, sim: pd.DataFrame, time_limit: float, took_s: float 
         f"{rungs}. Size on the x axes is n²·U·T. The machine is 2 cores shared with other "
         "work, so wall times (and the simulator rates) are upper and lower figures "
         "respectively. Best known is the best plan any solver found on that rung: where only "
-        "the random walk has a plan (the largest rung) it scores 1 by definition. DQN trains within the cell budget only: its "
+        "the random walk has a plan (the largest rung) it scores 1 by definition. DQN trains "
+        "within the cell budget only: its "
         f"score is what {time_limit:g} s of training buys, not what it can reach.",
         "![scaling](scaling.png)",
         "## Where each solver stops applying",
