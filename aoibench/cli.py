@@ -297,6 +297,7 @@ def bound_cmd(
 
 @app.command()
 def generate(
+    out_dir: Annotated[Path, typer.Option("--out", help="folder to write the YAML files to")],
     grid: Annotated[str, typer.Option(help="grid sides n (comma list)")] = "11",
     uavs: Annotated[str, typer.Option(help="UAV counts (comma list)")] = "1",
     devices: Annotated[str, typer.Option(help="device counts (comma list)")] = "5",
@@ -310,8 +311,6 @@ def generate(
         str, typer.Option(help="device weights: a number or 'random' (1..5) (comma list)")
     ] = "1",
     seeds: Annotated[int, typer.Option(help="device placements per combination: s0..sN-1")] = 1,
-    out_dir: Annotated[Path, typer.Option("--out", help="folder to write the YAML files to")] = (
-        Path("instances/generated")),
 ) -> None:
     """Write the Cartesian product of the option lists as instance YAML files."""
     from aoibench.problem.generate import parse_specs, write_instances

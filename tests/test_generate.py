@@ -68,3 +68,10 @@ def test_bad_value_exits_2_naming_the_option_and_writes_nothing(
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert option in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_out_that_is_a_file_exits_2(tmp_path: Path) -> None:
+    (tmp_path / "taken").write_text("x")
+    r = _generate("--grid", "5", "--out", "taken", cwd=tmp_path)
+    assert r.returncode == 2 and "--out" in r.stderr
+    assert (tmp_path / "taken").read_text() == "x"
