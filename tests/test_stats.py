@@ -98,6 +98,7 @@ def test_fewer_than_three_seeds_gives_no_figures_and_says_why() -> None:
     sec = S.stats_section(table({"dqn": [1.0, 1.1, 1.3], "tour": 1.5}))
     tables = [p for p in sec.parts if isinstance(p, pd.DataFrame)]
     assert len(tables) == 2 and "95% CI" in tables[0].columns
+    assert [p.name for p in sec.parts if isinstance(p, S.StatsFigure)] == ["iqm"]
 
 
 def test_drl_solvers_are_recognised() -> None:
@@ -131,3 +132,5 @@ def test_report_has_the_section_with_three_seeds(tmp_path) -> None:
     assert "| solver | kind | IQM normalised score | 95% CI | runs | instances |" in md
     assert "| dqn-rw | DRL |" in md and "| greedy-max-age | classical |" in md
     assert "| dqn-rw | greedy-max-age |" in md and "P(DRL beats classical)" in md
+    assert "figures/iqm.png" in md and (out / "report" / "figures" / "iqm.png").stat().st_size
+    assert 'id="iqm"' in (out / "report" / "report.html").read_text()

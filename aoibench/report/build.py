@@ -143,7 +143,8 @@ def build_blocks(res: Results, maps: list[str] | None = None) -> list:
 
     sec = stats_section(t)
     blocks.append(Heading(sec.title))
-    blocks += [TableBlock(p) if isinstance(p, pd.DataFrame) else Para(p) for p in sec.parts]
+    blocks += [TableBlock(p) if isinstance(p, pd.DataFrame) else Para(p) if isinstance(p, str)
+               else FigureBlock(p.name, p.caption, p.fig) for p in sec.parts]
     blocks.append(Heading("Comparison per instance and solver"))
     blocks.append(Para("mean_aoi over seeds (± population std), mean final battery (quanta), "
                        "mean solver wall time, the time limit it ran under, statuses, the ratio "

@@ -52,12 +52,21 @@ class Estimate:
 
 
 @dataclass(frozen=True)
+class StatsFigure:
+    """A figure of the section: file name (no suffix), caption, matplotlib Figure."""
+
+    name: str
+    caption: str
+    fig: object
+
+
+@dataclass(frozen=True)
 class Section:
     """What the report shows: a title and its parts (paragraphs as Markdown text, tables as
     DataFrames of strings), in order."""
 
     title: str
-    parts: list[str | pd.DataFrame] = field(default_factory=list)
+    parts: list[str | pd.DataFrame | StatsFigure] = field(default_factory=list)
 
 
 def is_drl(solver: str) -> bool:
@@ -204,7 +213,7 @@ def stats_section(table: pd.DataFrame, *, min_seeds: int = MIN_SEEDS) -> Section
     sets = score_sets(table)
     n_inst = int(table["instance"].nunique())
     iq = iqm_table(sets, n_inst)
-    parts: list[str | pd.DataFrame] = [
+    parts: list[str | pd.DataFrame | StatsFigure] = [
         f"Up to {seeds} seeds per solver on {n_inst} instances. **Normalised score** = "
         "weighted AoI ÷ the best weighted AoI any cell found on that instance, so 1 is the "
         "best known plan and **lower is better**. **IQM** = interquartile mean (the mean of "
@@ -221,6 +230,9 @@ def stats_section(table: pd.DataFrame, *, min_seeds: int = MIN_SEEDS) -> Section
             "instances": [f"{a}/{b}" for a, b in zip(iq["instances"], iq["of"], strict=True)],
         }),
     ]
+    parts.append(StatsFigure(
+        "iqm", "IQM of the normalised score (weighted AoI ÷ best known; lower is better) with "
+        "its 95% stratified bootstrap interval, per solver.", iqm_figure(iq)))
     imp = improvement_table(sets)
     if imp.empty:
         parts.append("Probability of improvement: not computed — the results need a DRL "
@@ -240,3 +252,23 @@ def stats_section(table: pd.DataFrame, *, min_seeds: int = MIN_SEEDS) -> Section
         "instances": imp["instances"].astype(str),
     }))
     return Section(title, parts)
+
+
+def iqm_figure(iq: pd.DataFrame) -> object:
+    """Horizontal interval plot of `iqm_table`'s rows (rliable's style), best at the top."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 0.45 * len(iq) + 1.2))
+    ax = fig.add_subplot()
+    y = np.arange(len(iq))[::-1]
+    colors = ["tab:red" if k == "DRL" else "tab:blue" for k in iq["kind"]]
+    ax.hlines(y, iq["lo"], iq["hi"], colors=colors, linewidth=6, alpha=0.5)
+    ax.scatter(iq["iqm"], y, color=colors, zorder=3, marker="|", s=200)
+    ax.set_yticks(y, iq["solver"])
+    ax.axvline(1.0, color="grey", linestyle=":", linewidth=1)
+    ax.set_xlabel("IQM of weighted AoI ÷ best known (lower is better; red: DRL)")
+    fig.tight_layout()
+    return fig
