@@ -9,6 +9,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from aoibench.problem import InputError, evaluate, load_instance, read_plan, write_plan
@@ -26,9 +27,10 @@ err = Console(stderr=True)
 
 def _fail(exc: BaseException) -> None:
     if isinstance(exc, InputError):
-        err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+        err.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
         raise typer.Exit(2)
-    err.print(f"[bold red]internal error:[/] {type(exc).__name__}: {exc}", highlight=False)
+    err.print(f"[bold red]internal error:[/] {type(exc).__name__}: {escape(str(exc))}",
+              highlight=False)
     raise typer.Exit(1)
 
 
@@ -120,17 +122,21 @@ def solve(
 @app.command("solvers")
 def solvers_cmd() -> None:
     """List the registered solvers, one line each: id, summary, module."""
-    from aoibench.solvers.registry import get_solver, solver_targets
+    from aoibench.solvers.registry import get_solver, id_problem, solver_targets
 
     targets = solver_targets()
-    width = max(map(len, targets)) + 2
+    width = max(len(n) for n in targets if id_problem(n) is None) + 2
     for name, target in targets.items():
+        problem = id_problem(name)
         try:
-            summary = get_solver(name).summary
+            if problem is not None:  # shown as repr: a refused id may hold anything
+                name, summary = repr(name[:80]), f"refused, cannot run: {problem}"
+            else:
+                summary = get_solver(name).summary
         except Exception as exc:  # noqa: BLE001 - a broken plugin is listed, not fatal
             summary = f"cannot load: {exc}"
-        out.print(f"{name:<{width}}{summary}  [dim]({target.split(':')[0]})[/]",
-                  highlight=False, soft_wrap=True)
+        out.print(f"{escape(f'{name:<{width}}')}{escape(summary)}  "
+                  f"[dim]({escape(target.split(':')[0])})[/]", highlight=False, soft_wrap=True)
 
 
 @app.command()
@@ -168,6 +174,9 @@ def run(
         list[str] | None,
         typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
     ] = None,
+    wait: Annotated[
+        bool, typer.Option("--wait", help="wait for another run on OUT to finish (else exit 2)")
+    ] = False,
 ) -> None:
     """Run every (instance, solver, seed) cell, each in its own process; resumable.
 
@@ -184,7 +193,7 @@ def run(
         ]
         opts = RunOptions(seeds=seeds, time_limit_s=time_limit, executor=executor, jobs=jobs,
                           address=address, force=force, memory_mb=memory_limit, grace_s=grace,
-                          options=parse_options(option or [], names))
+                          options=parse_options(option or [], names), wait=wait)
         insts = load_sources(files)
         plan = prepare(insts, names, opts, out_dir)
     except Exception as exc:  # noqa: BLE001
@@ -250,18 +259,24 @@ def report_cmd(
 @app.command()
 def train(
     instance: Annotated[Path, typer.Argument(help="instance YAML")],
-    steps: Annotated[int | None, typer.Option(help="environment transitions to train for")] = None,
+    steps: Annotated[
+        int | None, typer.Option(help="environment transitions to train for (> 0)")
+    ] = None,
     seed: Annotated[int, typer.Option(help="seed of the weights and of exploration")] = 0,
     out_path: Annotated[
         Path | None, typer.Option("--out", help="checkpoint path (default NAME-dqn-sSEED.pt)")
     ] = None,
-    device: Annotated[str, typer.Option(help="torch device: cpu or cuda")] = "cpu",
+    device: Annotated[str, typer.Option(help="torch device: cpu, cuda or cuda:N")] = "cpu",
     time_limit: Annotated[
-        float | None, typer.Option("--time-limit", help="stop training after this many seconds")
+        float | None,
+        typer.Option("--time-limit", help="stop training after this many seconds (> 0)"),
     ] = None,
     head: Annotated[str, typer.Option(help="Q head: auto, joint or factored")] = "auto",
 ) -> None:
-    """Train the DQN on one instance; write a checkpoint and a learning-curve CSV."""
+    """Train the DQN on one instance; write a checkpoint and a learning-curve CSV.
+
+    Bad input (steps or time limit <= 0, an unknown device) exits 2 before anything is written.
+    """
     from aoibench.drl.command import train_command
 
     try:

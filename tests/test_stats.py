@@ -4,6 +4,7 @@ improvement, on synthetic tables whose answers are known, against rliable, and i
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 
@@ -127,7 +128,7 @@ def test_report_has_the_section_with_three_seeds(tmp_path) -> None:
          "--seeds", "3", "--jobs", "2", "--out", str(out)],
         capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr
-    md = (out / "report" / "report.md").read_text()
+    md = re.sub(r" +", " ", (out / "report" / "report.md").read_text())  # tables are padded
     assert "## Statistics over seeds" in md and "IQM" in md and "95%" in md
     assert "| solver | kind | IQM normalised score | 95% CI | runs | instances |" in md
     assert "| dqn-rw | DRL |" in md and "| greedy-max-age | classical |" in md
