@@ -213,8 +213,10 @@ def stats_section(table: pd.DataFrame, *, min_seeds: int = MIN_SEEDS) -> Section
     sets = score_sets(table)
     n_inst = int(table["instance"].nunique())
     iq = iqm_table(sets, n_inst)
+    limits = ", ".join(f"{x:g}" for x in sorted(table["time_limit_s"].dropna().unique()))
     parts: list[str | pd.DataFrame | StatsFigure] = [
-        f"Up to {seeds} seeds per solver on {n_inst} instances. **Normalised score** = "
+        f"Up to {seeds} seeds per solver on {n_inst} instances, each cell (DRL training "
+        f"included) within its time limit of {limits or 'none'} s. **Normalised score** = "
         "weighted AoI ÷ the best weighted AoI any cell found on that instance, so 1 is the "
         "best known plan and **lower is better**. **IQM** = interquartile mean (the mean of "
         "the middle 50%) of all of a solver's (seed, instance) scores; **95% CI** = percentile "
