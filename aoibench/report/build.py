@@ -197,6 +197,15 @@ def comparison_section(ctx: ReportContext) -> list[Block]:
     ]
 
 
+def stats_section(ctx: ReportContext) -> list[Block]:
+    from aoibench.report.stats import stats_section as section  # IQM, 95% CIs, P(improvement)
+
+    sec = section(ctx.res.table)
+    return [Heading(sec.title), *(
+        TableBlock(p) if isinstance(p, pd.DataFrame) else Para(p) if isinstance(p, str)
+        else FigureBlock(p.name, p.caption, p.fig) for p in sec.parts)]
+
+
 def failures_section(ctx: ReportContext) -> list[Block]:
     t = ctx.res.table
     failed = t[t["status"].isin(NO_PLAN_STATUSES)]
@@ -225,6 +234,7 @@ SECTIONS: list[Callable[[ReportContext], list[Block]]] = [
     paper_figures_section,
     energy_section,
     maps_section,
+    stats_section,
     comparison_section,
     failures_section,
 ]
