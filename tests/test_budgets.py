@@ -5,8 +5,8 @@ figures/anytime.png and ranks per budget; a bad list exits 2 with nothing writte
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
