@@ -89,7 +89,7 @@ def test_safe_join_stays_inside_its_root(parts, seed):
         except InputError:  # only a name too long for one file name
             assert len(parts[0]) > 200
         else:
-            assert q.parent == root / "plans" and q.name.endswith(f"__s{seed}.json")
+            assert q.parent == root / "plans" and q.name.endswith(f"__s{seed}__tnone.json")
 
 
 def test_safe_join_refuses_a_symlink_out_of_the_folder(tmp_path):
@@ -204,7 +204,7 @@ def _run_named(name: str, *extra: str) -> tuple[subprocess.CompletedProcess, Pat
             assert not out.exists(), "bad input must write nothing, not even OUT"
         else:
             assert proc.returncode == 0, proc.stderr
-            assert (out / "plans" / f"{name}__random-walk__s0.json").is_file()
+            assert (out / "plans" / f"{name}__random-walk__s0__t20.json").is_file()
         return proc, out, is_safe_name(name)
 
 
