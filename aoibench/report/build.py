@@ -80,12 +80,16 @@ def _split_bullets(lines: list[str]) -> list[list[str]]:
     return [part for part in (head, bullets) if part]
 
 
+def title_section(ctx: ReportContext) -> list[Block]:
+    return [Heading("aoibench report", 1)]
+
+
 def summary_section(ctx: ReportContext) -> list[Block]:
     res, t = ctx.res, ctx.res.table
     counts = t["status"].value_counts().to_dict()
     limits = sorted({_fmt(x, 0) for x in t["time_limit_s"]})
     return [
-        Heading("aoibench report", 1),
+        Heading("Results"),
         Para(f"Results `{res.root}`: {t['instance'].nunique()} instances, "
              f"{t['solver'].nunique()} solvers, {len(t)} cells "
              f"({', '.join(f'{k}: {v}' for k, v in sorted(counts.items()))}); "
@@ -227,6 +231,7 @@ def drl_vs_classical_section(ctx: ReportContext) -> list[Block]:
 
 #: The report, in order. A new section: one function of the context returning blocks, one line.
 SECTIONS: list[Callable[[ReportContext], list[Block]]] = [
+    title_section,
     drl_vs_classical_section,
     summary_section,
     verdict_section,
