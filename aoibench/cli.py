@@ -275,20 +275,28 @@ def train(
 def bound_cmd(
     instance: Annotated[Path, typer.Argument(help="instance YAML")],
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    time_limit: Annotated[float, typer.Option(
+        "--time-limit", help="wall-time budget in seconds of the fleet bound")] = 60.0,
 ) -> None:
-    """Print lower bounds on weighted_aoi: the finite-horizon relaxation and Kadota's."""
+    """Print lower bounds on weighted_aoi (relaxation R, the fleet bound) and the best."""
     from aoibench.problem.bounds import lower_bound
 
     try:
+        if not time_limit > 0:
+            raise InputError(f"must be > 0, not {time_limit}", field="--time-limit")
         inst = load_instance(instance)
-        lb = lower_bound(inst)
+        lb = lower_bound(inst, time_limit_s=time_limit)
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     if as_json:
         _print_json({"instance": inst.name, "instance_hash": inst.hash, **lb.to_json()})
         return
+    for b in lb.bounds:
+        value = "refused" if b.weighted_aoi is None else f">= {b.weighted_aoi:.4f}"
+        out.print(f"  {b.method}: {value} ({b.detail}; {b.seconds:.1f} s)", highlight=False,
+                  soft_wrap=True)
     out.print(
-        f"{inst.name}: weighted_aoi >= {lb.weighted_aoi:.4f} ({lb.method}); "
+        f"{inst.name}: weighted_aoi >= {lb.weighted_aoi:.4f} (best: {lb.method}); "
         f"Kadota steady-state {lb.kadota_steady_state:.4f}",
         highlight=False,
         soft_wrap=True,

@@ -63,14 +63,16 @@ def test_exact_relaxation_of_one_device_one_uav() -> None:
 
 def test_large_instance_uses_a_valid_lagrangian_bound(make_instance) -> None:
     inst = make_instance(
-        grid={"size": 11, "cell_m": 100}, horizon=200, uav={"count": 4},
+        grid={"size": 11, "cell_m": 100}, horizon=120, uav={"count": 4},
         devices={"count": 30, "seed": 1, "weights": [1.0 + (k % 4) for k in range(30)]},
     )
-    lb = lower_bound(inst)
-    assert lb.method.startswith("lagrangian") and not lb.exact
+    lb = lower_bound(inst, time_limit_s=10)
+    r = next(b for b in lb.bounds if b.method == "relaxation-R")
+    assert r.detail.startswith("lagrangian") and not r.exact
     assert lb.kadota_steady_state == pytest.approx(kadota_bound(np.array(inst.weights), 4))
     greedy = evaluate(inst, make_solver("greedy-max-age").solve(inst).plan).weighted_aoi
     assert 0 < lb.weighted_aoi <= greedy
+    assert lb.weighted_aoi == max(b.weighted_aoi for b in lb.bounds)
 
 
 def test_bound_command_prints_both_numbers(aoibench_cmd) -> None:
@@ -81,3 +83,6 @@ def test_bound_command_prints_both_numbers(aoibench_cmd) -> None:
     assert data["instance"] == path.stem
     assert data["weighted_aoi"] == pytest.approx(lower_bound(load_instance(path)).weighted_aoi)
     assert data["kadota_steady_state"] > 0 and data["method"]
+    methods = {b["method"]: b for b in data["bounds"]}
+    assert set(methods) == {"relaxation-R", "fleet-lagrangian"}
+    assert data["best"]["weighted_aoi"] == max(b["weighted_aoi"] for b in data["bounds"])
