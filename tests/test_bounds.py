@@ -86,3 +86,24 @@ def test_bound_command_prints_both_numbers(aoibench_cmd) -> None:
     methods = {b["method"]: b for b in data["bounds"]}
     assert set(methods) == {"relaxation-R", "fleet-lagrangian"}
     assert data["best"]["weighted_aoi"] == max(b["weighted_aoi"] for b in data["bounds"])
+
+
+def test_cell_records_the_bound_and_its_certified_gap() -> None:
+    from aoibench.harness.cell import solve_cell
+
+    inst = load_instance(TINY[0])
+    row = solve_cell(inst, "greedy-max-age")
+    assert row["status"] == "feasible"
+    assert row["best_bound"] == pytest.approx(lower_bound(inst, time_limit_s=20).weighted_aoi)
+    assert row["certified_gap"] == pytest.approx(row["weighted_aoi"] / row["best_bound"])
+    assert row["certified_gap"] >= 1.0
+
+
+def test_cell_with_a_bound_above_the_plan_is_an_internal_error(monkeypatch) -> None:
+    from aoibench.harness import cell
+
+    inst = load_instance(TINY[0])
+    monkeypatch.setitem(cell._BOUNDS, inst.hash, 1e9)
+    row = cell.solve_cell(inst, "greedy-max-age")
+    assert row["status"] == "error"
+    assert "lower bound" in row["message"] and "internal error" in row["message"]

@@ -38,6 +38,7 @@ TABLE_COLUMNS = [
     "wall_s", "time_limit_s", "instance_hash", "peak_aoi", "never_delivered", "stale_share",
     "stale_threshold", "overrides", "out_of_coverage", "clipped", "objective", "bound", "gap",
     "message", "n_uav", "n_devices", "directions", "grid", "horizon", "family", "key", "version",
+    "best_bound", "certified_gap",
 ]
 
 
@@ -260,6 +261,9 @@ def table_row(row: dict[str, Any], inst: Instance | None) -> dict[str, Any]:
     out = {c: row.get(c) for c in TABLE_COLUMNS}
     for k in ("objective", "bound", "gap"):
         out[k] = meta.get(k)
+    # best_bound: the instance's best lower bound (cell.check_bound); certified_gap = the
+    # plan's weighted_aoi / that bound (>= 1; 1 proves the plan optimal)
+    out["best_bound"], out["certified_gap"] = row.get("best_bound"), row.get("certified_gap")
     if inst is not None:
         out.update(n_uav=inst.n_uav, n_devices=inst.n_devices, directions=inst.directions,
                    grid=inst.n, horizon=inst.horizon)

@@ -14,6 +14,33 @@ from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.base import NotApplicable
 from aoibench.solvers.registry import make_solver
 
+#: Wall-time budget of the per-instance bound the cell checks plans against (any budget gives a
+#: valid bound; a longer one a tighter one). Computed once per instance and process.
+CELL_BOUND_S = 20.0
+_BOUNDS: dict[str, float] = {}
+
+
+class BoundViolation(RuntimeError):
+    """A lower bound above a plan's re-simulated score: the bound or the scorer is wrong."""
+
+
+def instance_bound(inst: Instance) -> float:
+    """The best lower bound on weighted_aoi of `inst` (cached by instance hash)."""
+    if inst.hash not in _BOUNDS:
+        from aoibench.problem.bounds import lower_bound
+
+        _BOUNDS[inst.hash] = float(lower_bound(inst, time_limit_s=CELL_BOUND_S).weighted_aoi)
+    return _BOUNDS[inst.hash]
+
+
+def check_bound(inst: Instance, weighted_aoi: float) -> float:
+    """The instance's best bound; BoundViolation when it exceeds the plan's score."""
+    bound = instance_bound(inst)
+    if bound > weighted_aoi + 1e-9 * max(1.0, abs(weighted_aoi)):
+        raise BoundViolation(f"internal error: lower bound {bound!r} of {inst.name} is above "
+                             f"the plan's re-simulated weighted_aoi {weighted_aoi!r}")
+    return bound
+
 
 def solve_cell(
     inst: Instance,
@@ -64,6 +91,9 @@ def solve_cell(
                       float(score.weighted_aoi)])
         row["anytime"] = trace
         row.update(extra_metrics(inst, simulate_plan(inst, plan)))
+        bound = check_bound(inst, float(score.weighted_aoi))
+        row.update(best_bound=bound,
+                   certified_gap=float(score.weighted_aoi) / bound if bound > 0 else None)
     except NotApplicable as exc:
         row.update(status="n/a", message=str(exc), wall_s=time.perf_counter() - t0)
     except MemoryError as exc:

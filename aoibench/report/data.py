@@ -43,6 +43,33 @@ class Results:
         return self.table[self.table["has_plan"]]
 
 
+#: Version of the bound methods whose values RESULTS/bounds.json holds (2: + the fleet bound).
+BOUND_VERSION = "fleet-1"
+
+
+def best_bounds(table: pd.DataFrame, instances: dict[str, Instance],
+                computed: dict[str, float]) -> dict[str, float]:
+    """Best lower bound on mean_aoi per instance: the larger of the computed one and every
+    cell's `best_bound` (weighted_aoi scale, checked by the harness against the cell's plan)."""
+    out = dict(computed)
+    if "best_bound" not in table:
+        return out
+    cell = pd.to_numeric(table["best_bound"], errors="coerce")
+    for name, value in cell.groupby(table["instance"]).max().items():
+        if name in instances and pd.notna(value):
+            mean = float(value) / (float(sum(instances[name].weights)) or 1.0)
+            out[name] = max(out.get(name, -math.inf), mean)
+    return out
+
+
+def certified_gaps(res: Results) -> dict[str, float]:
+    """Per instance: best plan found (mean_aoi) / best lower bound, >= 1 (1 proves the plan
+    optimal); instances without a plan or a positive bound are absent."""
+    best = res.ok().groupby("instance")["mean_aoi"].min().to_dict()
+    return {name: float(best[name]) / lb for name, lb in res.lower_bound.items()
+            if name in best and lb > 0}
+
+
 def _lower_bounds(root: Path, instances: dict[str, Instance]) -> tuple[dict[str, float], str]:
     """Lower bound on mean_aoi per instance from `aoibench.problem.bounds`, when available;
     cached in RESULTS/bounds.json by instance hash (a campaign may hold hundreds)."""
@@ -58,14 +85,15 @@ def _lower_bounds(root: Path, instances: dict[str, Instance]) -> tuple[dict[str,
     out: dict[str, float] = {}
     notes = []
     for name, inst in instances.items():
-        if inst.hash not in cache:
+        key = f"{inst.hash}:{BOUND_VERSION}"  # a tighter bound method invalidates the cache
+        if key not in cache:
             try:
                 lb = lower_bound(inst)
-                cache[inst.hash] = float(lb.weighted_aoi) / (float(sum(inst.weights)) or 1.0)
+                cache[key] = float(lb.weighted_aoi) / (float(sum(inst.weights)) or 1.0)
             except Exception as exc:  # noqa: BLE001 - a report never fails on a bound
                 notes.append(f"{name}: {type(exc).__name__}: {exc}")
                 continue
-        out[name] = cache[inst.hash]
+        out[name] = cache[key]
     try:
         atomic_write_text(cache_path, json.dumps(cache, indent=0) + "\n")
     except OSError:
@@ -92,7 +120,7 @@ def load_results(root: Path) -> Results:
         if h in by_hash:
             instances[by_hash[h].name] = by_hash[h]
     lb, note = _lower_bounds(root, instances)
-    return Results(root, table, cells, instances, lb, note)
+    return Results(root, table, cells, instances, best_bounds(table, instances, lb), note)
 
 
 def status_summary(statuses: pd.Series) -> str:
@@ -105,6 +133,7 @@ def comparison(res: Results) -> pd.DataFrame:
     wall time, statuses, ratio to the lower bound and to the best plan found, gap."""
     rows = []
     best = res.ok().groupby("instance")["mean_aoi"].min().to_dict()
+    gaps = certified_gaps(res)
     for (inst, solver), g in res.table.groupby(["instance", "solver"], sort=False):
         ok = g[g["has_plan"]]
         m = ok["mean_aoi"].mean() if len(ok) else math.nan
@@ -121,6 +150,7 @@ def comparison(res: Results) -> pd.DataFrame:
             "lower_bound": lb,
             "ratio_lb": m / lb if lb and not math.isnan(lb) and lb > 0 else math.nan,
             "ratio_best": m / best[inst] if inst in best and best[inst] > 0 else math.nan,
+            "certified_gap": gaps.get(inst, math.nan),  # best plan / best bound, per instance
             "gap": ok["gap"].mean() if "gap" in ok and ok["gap"].notna().any() else math.nan,
             "message": "; ".join(sorted(set(g.loc[~g["has_plan"], "message"].astype(str))))[:200],
         })

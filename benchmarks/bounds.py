@@ -1,0 +1,102 @@
+"""Certified gaps: every lower bound against the best classical plan, per instance.
+
+For every instance it computes each bound of `aoibench.problem.bounds` (value, method, seconds),
+runs the classical planners through the harness cell (`solve_cell` re-simulates every plan),
+and prints the best plan, best plan / best bound (the certified gap) and the wall times.
+
+    .venv/bin/python benchmarks/bounds.py                        # instances/hard/*.yaml
+    .venv/bin/python benchmarks/bounds.py --variants 2 --json    # + 2 device seeds per file
+    .venv/bin/python benchmarks/bounds.py FILES... --solvers tour,lns --solver-time-limit 120
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import yaml
+
+from aoibench.harness.cell import solve_cell
+from aoibench.problem import load_instance
+from aoibench.problem.bounds import lower_bound
+
+ROOT = Path(__file__).resolve().parents[1]
+SOLVERS = ("greedy-max-age", "max-weight", "whittle", "tour", "random-walk")
+VARIANT_DIR = Path("/tmp/aoibench-bound-variants")
+
+
+def variants(files: list[Path], count: int) -> list[Path]:
+    """Copies of each file with devices.seed replaced by 101.. (same grid, fleet, radius)."""
+    VARIANT_DIR.mkdir(parents=True, exist_ok=True)
+    out = []
+    for f in files:
+        doc = yaml.safe_load(f.read_text(encoding="utf-8"))
+        for k in range(count):
+            seed = 101 + k
+            doc["devices"]["seed"] = seed
+            doc["name"] = f"{f.stem}-s{seed}"
+            path = VARIANT_DIR / f"{doc['name']}.yaml"
+            path.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+            out.append(path)
+    return out
+
+
+def measure(path: Path, solvers: list[str], solver_limit: float, bound_limit: float) -> dict:
+    inst = load_instance(path)
+    plans = {}
+    for name in solvers:
+        r = solve_cell(inst, name, time_limit_s=solver_limit)
+        if r.get("weighted_aoi") is not None:
+            plans[name] = (float(r["weighted_aoi"]), float(r["wall_s"]), r["status"])
+    best_name = min(plans, key=lambda n: plans[n][0])
+    t0 = time.perf_counter()
+    lb = lower_bound(inst, time_limit_s=bound_limit, target=plans[best_name][0])
+    return {
+        "instance": inst.name,
+        "bounds": [b.__dict__ for b in lb.bounds],
+        "best_bound": lb.weighted_aoi,
+        "bound_s": round(time.perf_counter() - t0, 2),
+        "plans": {n: {"weighted_aoi": v, "wall_s": w, "status": s}
+                  for n, (v, w, s) in plans.items()},
+        "best_plan": plans[best_name][0],
+        "best_solver": best_name,
+        "ratio": plans[best_name][0] / lb.weighted_aoi if lb.weighted_aoi > 0 else None,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("files", nargs="*", type=Path)
+    ap.add_argument("--solvers", default=",".join(SOLVERS))
+    ap.add_argument("--solver-time-limit", type=float, default=120.0)
+    ap.add_argument("--bound-time-limit", type=float, default=60.0)
+    ap.add_argument("--variants", type=int, default=0, help="extra device seeds per file")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    files = args.files or sorted((ROOT / "instances" / "hard").glob("*.yaml"))
+    files = files + variants(files, args.variants)
+    rows = []
+    for f in files:
+        row = measure(f, args.solvers.split(","), args.solver_time_limit, args.bound_time_limit)
+        rows.append(row)
+        if not args.json:
+            per = "  ".join(
+                f"{b['method']}={b['weighted_aoi']:.1f} ({b['seconds']:.0f}s"
+                f"{', cut' if b['budget_hit'] else ''})" if b["weighted_aoi"] is not None
+                else f"{b['method']}=refused" for b in row["bounds"])
+            print(f"{row['instance']:32s} {per}  best plan {row['best_plan']:.1f} "
+                  f"({row['best_solver']}, {row['plans'][row['best_solver']]['wall_s']:.0f}s)"
+                  f"  ratio {row['ratio']:.3f}", flush=True)
+    ratios = [r["ratio"] for r in rows if r["ratio"]]
+    summary = {"max_ratio": max(ratios), "geomean_ratio": statistics.geometric_mean(ratios)}
+    if args.json:
+        print(json.dumps({"rows": rows, "summary": summary}, indent=1))
+    else:
+        print(f"max ratio {summary['max_ratio']:.3f}, geomean {summary['geomean_ratio']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
