@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 
 from aoibench.problem import Instance
 from aoibench.solvers.base import SolveResult
-from aoibench.solvers.milp import (
+from aoibench.solvers.timeexpanded import (
     DEFAULT_TIME_LIMIT_S,
     TimeExpandedSolver,
     build_network,
