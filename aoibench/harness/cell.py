@@ -33,6 +33,21 @@ def instance_bound(inst: Instance) -> float:
     return _BOUNDS[inst.hash]
 
 
+def check_row(inst: Instance, row: dict[str, Any]) -> dict[str, Any]:
+    """Add `best_bound` and `certified_gap` to a cell row with a plan; a bound above the plan's
+    score turns the row into status `error` with the message (never a silent row)."""
+    if row.get("weighted_aoi") is None or "plan" not in row:
+        return row
+    try:
+        bound = check_bound(inst, float(row["weighted_aoi"]))
+    except BoundViolation as exc:
+        row.update(status="error", message=str(exc))
+        return row
+    row.update(best_bound=bound,
+               certified_gap=float(row["weighted_aoi"]) / bound if bound > 0 else None)
+    return row
+
+
 def check_bound(inst: Instance, weighted_aoi: float) -> float:
     """The instance's best bound; BoundViolation when it exceeds the plan's score."""
     bound = instance_bound(inst)
@@ -49,6 +64,7 @@ def solve_cell(
     seed: int = 0,
     time_limit_s: float | None = None,
     options: dict[str, Any] | None = None,
+    bound_check: bool = True,
 ) -> dict[str, Any]:
     """Run and score one cell; never raises for a solver's failure (status `error`, `n/a`).
 
@@ -56,7 +72,9 @@ def solve_cell(
     Returns a JSON-ready dict: `solver`, `seed`, `status`, `message`, `wall_s`, `time_limit_s`,
     `meta`, `config`, and when a plan exists, `plan` plus every SPEC section 5 score, the
     extra metrics and `anytime` (the solver's `[wall_s, weighted_aoi]` trace, ending with the
-    final plan's score).
+    final plan's score). With `bound_check` the row is checked against the instance's best
+    bound (`check_row`); the harness's isolated children skip it and the parent checks the
+    row it receives, so the bound's time is never charged to the solver's deadline.
     """
     row: dict[str, Any] = {
         "instance": inst.name,
@@ -91,9 +109,8 @@ def solve_cell(
                       float(score.weighted_aoi)])
         row["anytime"] = trace
         row.update(extra_metrics(inst, simulate_plan(inst, plan)))
-        bound = check_bound(inst, float(score.weighted_aoi))
-        row.update(best_bound=bound,
-                   certified_gap=float(score.weighted_aoi) / bound if bound > 0 else None)
+        if bound_check:
+            check_row(inst, row)
     except NotApplicable as exc:
         row.update(status="n/a", message=str(exc), wall_s=time.perf_counter() - t0)
     except MemoryError as exc:

@@ -31,6 +31,7 @@ from aoibench.harness.campaign import (
     write_cell,
     write_instances,
 )
+from aoibench.harness.cell import check_row
 from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
 from aoibench.harness.isolate import DEFAULT_GRACE_S, DEFAULT_MEMORY_MB
 from aoibench.problem import InputError, Instance
@@ -171,6 +172,7 @@ def run_campaign(
     display = _Display(len(plan.cells), console, cached=len(plan.cached))
 
     def on_done(spec: CellSpec, row: dict[str, Any]) -> None:
+        check_row(spec.instance.load(), row)  # a bound above the plan: status error
         write_cell(out, spec, row)
         manifest["ran"].append(spec.key)
         display.finish(spec, row)

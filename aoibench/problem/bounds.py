@@ -66,6 +66,7 @@ EXACT_STATES = 200_000  # largest age-vector layer the exact DP of R expands
 EXACT_COMBOS = 2_000  # largest number of delivery sets per slot for the exact DP
 LAGRANGE_ITERS = 200
 FLEET_MAX_ENTRIES = 60_000_000  # T * cells * devices: the reward table F's UAV step builds
+STALL_STEPS = 60  # fleet bound: stop when the best value rose by < 1e-5 over this many steps
 DEFAULT_BUDGET_S = 60.0  # wall time `lower_bound` gives relaxation F when the caller gives none
 
 
@@ -307,6 +308,7 @@ def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = 3000,
     best, beta, stall, done = -math.inf, 1.0, 0, 0
     t0 = time.perf_counter()
     est = target
+    history: list[float] = []
     for done in range(1, iters + 1):  # noqa: B007 - the count is reported
         dev_val, x = _device_subproblem(theta, lam, fd.device_ok, seg, horizon)
         uav_val, z = _uav_subproblem(fd, lam, horizon)
@@ -319,6 +321,9 @@ def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = 3000,
                 beta, stall = beta * 0.7, 0
         if time.perf_counter() - t0 > time_limit_s:
             return best, done, True
+        history.append(best)
+        if done > STALL_STEPS and best - history[-STALL_STEPS] <= 1e-5 * max(1.0, abs(best)):
+            break  # stalled: further steps would change the bound by under 1e-5
         sub = x - z
         sub = np.where((lam <= 0) & (sub < 0), 0.0, sub)
         sub[~fd.device_ok] = 0.0

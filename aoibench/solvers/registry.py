@@ -26,6 +26,7 @@ BUILTIN: dict[str, str] = {
     "dp": "aoibench.solvers.dp:DynamicProgramming",
     "milp": "aoibench.solvers.milp:Milp",
     "cpsat": "aoibench.solvers.cpsat:CpSat",
+    "lns": "aoibench.solvers.lns:Lns",
 }
 
 

@@ -1,0 +1,271 @@
+"""`lns`: large-neighbourhood search over the time-expanded model, for instances too big for
+the exact models.
+
+Start: the best plan of the heuristic planners (`STARTS`: greedy-max-age, max-weight, whittle,
+tour), by re-simulated score. Then, until the time limit: pick one UAV u and a window of W slots
+a..b in which u flies in the incumbent, fix everything else (the other UAVs, u outside the
+window, u's cell and battery at the start of slot a, its cell at the start of slot b+1) and
+re-optimise u's moves and schedules inside the window with CP-SAT on the slice of the
+time-expanded model of `timeexpanded.py` (cells reachable from the window's start and able to
+reach its end, arcs, battery with the reserve, one covered device a slot, the exact AoI recursion
+with cap inside the window, and each device's ages after the window until its next fixed
+delivery as a table of its age at b+1). The window model charges the relay energy on every arc
+where it costs extra (more than the plan spends, so its path never trips the safety rule) and
+asks u to end the window with at least its incumbent battery; the later slots then play out as
+before. Whatever the model says, a candidate replaces the incumbent only when the simulator
+scores it strictly better: the model steers, the simulator judges.
+
+Anytime: every accepted incumbent's re-simulated score is recorded with its wall time. The
+search stops at the time limit (default `DEFAULT_TIME_LIMIT_S`) with status `feasible` (LNS
+proves nothing; `meta` has the start, the iterations and the improvements).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+
+from aoibench.problem import Instance, Plan, evaluate, make_plan
+from aoibench.problem.anytime import AnytimeTrace
+from aoibench.problem.scoring import simulate_plan
+from aoibench.solvers.base import Solver, SolveResult
+from aoibench.solvers.timeexpanded import Network, build_network
+
+STARTS = ("greedy-max-age", "max-weight", "whittle", "tour")
+DEFAULT_TIME_LIMIT_S = 60.0
+FLYING, LANDED = 0, 2  # simulator modes
+
+
+def _start_plan(inst: Instance, starts: tuple[str, ...]) -> tuple[Plan, str, float]:
+    from aoibench.solvers.registry import make_solver
+
+    best: tuple[Plan, str, float] | None = None
+    for name in starts:
+        plan = make_solver(name).solve(inst, seed=0).plan
+        score = float(evaluate(inst, plan).weighted_aoi)
+        if best is None or score < best[2]:
+            best = (plan, name, score)
+    assert best is not None
+    return best
+
+
+def _canonical(inst: Instance, plan: Plan) -> tuple[np.ndarray, np.ndarray]:
+    """The plan with the moves the simulator applied (forced returns become voluntary moves)
+    and no schedules once landed: the same trajectory, robust to a window that saves energy."""
+    tr = simulate_plan(inst, plan)
+    moves = tr.applied_move[0].copy()
+    sched = plan.schedule.copy()
+    sched[tr.mode[0, :-1] == LANDED] = 0
+    return moves, sched
+
+
+def _dist(inst: Instance) -> np.ndarray:
+    """[C, C] fewest moves between cells under the direction model."""
+    n = inst.n
+    k = np.arange(inst.n_cells)
+    i, j = k % n, k // n
+    di, dj = np.abs(i[:, None] - i[None, :]), np.abs(j[:, None] - j[None, :])
+    return np.maximum(di, dj) if inst.directions == 9 else di + dj
+
+
+class Lns(Solver):
+    """LNS of the module docstring. Options: `window` (slots re-optimised at once, default 12),
+    `sub_time_s` (CP-SAT limit per window, default 2.0), `starts` (comma-separated heuristic
+    planners to start from, default the four of `STARTS`)."""
+
+    name: ClassVar[str] = "lns"
+    summary: ClassVar[str] = "large-neighbourhood search: CP-SAT re-optimises one UAV's window"
+    uses_seed: ClassVar[bool] = True
+    deterministic: ClassVar[bool] = False  # CP-SAT windows stop on wall time
+    option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
+        "window": int, "sub_time_s": float, "starts": str}
+
+    def __init__(self, window: int = 12, sub_time_s: float = 2.0,
+                 starts: str = ",".join(STARTS)) -> None:
+        super().__init__(window=window, sub_time_s=sub_time_s, starts=starts)
+        from aoibench.problem.errors import InputError
+
+        if window < 1:
+            raise InputError(f"must be >= 1, not {window}", field="--option lns.window")
+        if not sub_time_s > 0:
+            raise InputError(f"must be > 0, not {sub_time_s}", field="--option lns.sub_time_s")
+        self.window, self.sub_time_s = int(window), float(sub_time_s)
+        self.starts = tuple(s.strip() for s in starts.split(",") if s.strip())
+
+    def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
+              ) -> SolveResult:
+        limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
+        trace = AnytimeTrace(inst, self.name)
+        rng = np.random.default_rng(seed)
+        plan, start_name, best = _start_plan(inst, self.starts)
+        trace.record_score(best)
+        start_score = best
+        moves, sched = _canonical(inst, plan)
+        net, dist = build_network(inst), _dist(inst)
+        iters = improved = 0
+        while trace.elapsed() < limit - 0.05 and inst.n_devices:
+            iters += 1
+            left = limit - trace.elapsed()
+            cand = self._window_step(inst, net, dist, moves, sched, rng,
+                                     min(self.sub_time_s, max(0.01, left - 0.05)))
+            if cand is None:
+                continue
+            score = float(evaluate(inst, make_plan(inst, self.name, *cand)).weighted_aoi)
+            if score < best - 1e-9:
+                best, improved = score, improved + 1
+                moves, sched = _canonical(inst, make_plan(inst, self.name, *cand))
+                trace.record_score(score)
+        meta: dict[str, Any] = {"start": start_name, "start_weighted_aoi": start_score,
+                                "iterations": iters, "improvements": improved,
+                                "window": self.window, "time_limit_s": limit}
+        return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
+                           meta=meta, anytime=trace.points())
+
+    def _window_step(self, inst: Instance, net: Network, dist: np.ndarray, moves: np.ndarray,
+                     sched: np.ndarray, rng: np.random.Generator, sub_s: float
+                     ) -> tuple[np.ndarray, np.ndarray] | None:
+        """One neighbourhood: a random UAV and window; the re-optimised plan or None."""
+        tr = simulate_plan(inst, make_plan(inst, self.name, moves, sched))
+        u = int(rng.integers(inst.n_uav))
+        # rows (start of slot t -> row t-1) in which u flies of its own accord: a prefix
+        active = np.flatnonzero(np.cumprod(tr.mode[0, :, u] == FLYING))
+        last = int(active.max()) if len(active) else -1  # last row (start of slot last+1)
+        w = min(self.window, last)  # the window ends at the start of a slot it is active in
+        if w < 1:
+            return None
+        a = int(rng.integers(1, last - w + 2))  # slots a..b, rows a-1..b all active
+        b = a + w - 1
+        others = sched.copy()
+        others[a - 1:b, u] = 0
+        fixed = simulate_plan(inst, make_plan(inst, self.name, moves, others)).delivered[0]
+        res = _solve_window(inst, net, dist, tr, fixed, u, a, b, sub_s)
+        if res is None:
+            return None
+        new_moves, new_sched = moves.copy(), sched.copy()
+        new_moves[a - 1:b, u], new_sched[a - 1:b, u] = res
+        return new_moves, new_sched
+
+
+def _tail_table(inst: Instance, fixed: np.ndarray, b: int) -> np.ndarray:
+    """[D, A_max + 1]: sum of A_d(t) over t = b+1..n_d given A_d(b+1) = k, where n_d is the
+    slot of d's next fixed delivery after b (its age resets after it), else T."""
+    horizon, amax = inst.horizon, inst.aoi_max
+    d = fixed.shape[1]
+    later = fixed[b:horizon - 1].T  # slots b+1..T-1 as columns 0..
+    has = later.any(axis=1)
+    n_d = np.where(has, b + 1 + later.argmax(axis=1), horizon)
+    length = n_d - b  # number of ages A(b+1)..A(n_d)
+    k = np.arange(amax + 1)[None, :, None]
+    steps = np.arange(horizon)[None, None, :]
+    ages = np.minimum(k + steps, amax)  # [1, A+1, T]
+    mask = steps < length[:, None, None]
+    return (ages * mask).sum(axis=2).reshape(d, amax + 1)
+
+
+def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed: np.ndarray,
+                  u: int, a: int, b: int, sub_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """CP-SAT on UAV u's slots a..b (module docstring); (moves, schedules) of length b-a+1."""
+    from ortools.sat.python import cp_model
+
+    from aoibench.solvers.cpsat import weight_scale
+
+    tb, amax = inst.tables, inst.aoi_max
+    p, q = int(tr.pos[0, a - 1, u]), int(tr.pos[0, b, u])
+    e_a, e_end = int(tr.energy[0, a - 1, u]), int(tr.energy[0, b, u])
+    slots = range(a, b + 1)
+    # --- data: cells per slot boundary t = a..b+1 (start of slot t)
+    layer = {t: [c for c in range(inst.n_cells) if dist[p, c] <= t - a and dist[c, q] <= b + 1 - t]
+             for t in range(a, b + 2)}
+    scale, _ = weight_scale(net.weights)
+    theta = [round(x * scale) for x in net.weights]
+    md = cp_model.CpModel()
+    # --- variables
+    x = {(c, t): md.NewBoolVar("") for t in layer for c in layer[t]}
+    y = {(c, c2, t): md.NewBoolVar("") for t in slots for c in layer[t] for c2 in net.arcs[c]
+         if (c2, t + 1) in x}
+    s = {(d, t): md.NewBoolVar("") for t in slots for d in net.devices
+         if any(tb.cover[c, d] for c in layer[t])}
+    e = {t: md.NewIntVar(0, net.battery, "") for t in range(a, b + 2)}
+    # --- constraints
+    md.Add(x[p, a] == 1)
+    md.Add(e[a] == e_a)
+    md.Add(x[q, b + 1] == 1)
+    md.Add(e[b + 1] >= e_end)  # the rest of the plan keeps at least its battery
+    for t in slots:
+        for c in layer[t]:  # flow: leave every occupied cell by one arc, enter by one
+            md.Add(x[c, t] == sum(y[c, c2, t] for c2 in net.arcs[c] if (c, c2, t) in y))
+        for c2 in layer[t + 1]:
+            md.Add(x[c2, t + 1] == sum(y[c, c2, t] for c in layer[t] if (c, c2, t) in y))
+        # battery: relay extra charged whenever it could apply (never less than the simulator)
+        spent = sum((net.cost[(c, c2)] + net.relay_extra[(c, c2)]) * y[c, c2, t]
+                    for c in layer[t] for c2 in net.arcs[c] if (c, c2, t) in y)
+        md.Add(e[t + 1] == e[t] - spent)
+        md.Add(e[t + 1] >= sum(net.reserve[c] * x[c, t + 1] for c in layer[t + 1]))
+        here = [v for (d, tt), v in s.items() if tt == t]
+        if here:
+            md.AddAtMostOne(here)  # one schedule per slot
+        for (d, tt), v in s.items():
+            if tt == t:  # schedule_needs_coverage
+                md.Add(v <= sum(x[c, t] for c in layer[t] if tb.cover[c, d]))
+    # ages of the devices u may serve in the window; the others do not change
+    tail = _tail_table(inst, fixed, b)
+    cost_terms = []
+    for d in sorted({d for (d, _) in s}):
+        age = md.NewConstant(int(tr.age[0, a - 1, d]))
+        for t in slots:
+            grown = md.NewIntVar(1, amax, "")
+            md.AddMinEquality(grown, [age + 1, amax])
+            nxt = md.NewIntVar(1, amax, "")
+            # hints: the incumbent's ages (its schedule is the hinted one)
+            md.AddHint(grown, min(int(tr.age[0, t - 1, d]) + 1, amax))
+            md.AddHint(nxt, int(tr.age[0, t, d]))
+            if fixed[t - 1, d]:
+                md.Add(nxt == 1)
+            elif (d, t) in s:
+                md.Add(nxt == 1).OnlyEnforceIf(s[d, t])
+                md.Add(nxt == grown).OnlyEnforceIf(s[d, t].Not())
+            else:
+                md.Add(nxt == grown)
+            age = nxt
+            if t < b:
+                cost_terms.append(theta[d] * age)  # A_d(t+1) for t+1 = a+1..b
+        tcost = md.NewIntVar(0, int(tail[d].max()), "")
+        md.AddElement(age, [int(v) for v in tail[d]], tcost)  # A_d(b+1) .. A_d(n_d)
+        md.AddHint(tcost, int(tail[d][int(tr.age[0, b, d])]))
+        cost_terms.append(theta[d] * tcost)
+    md.Minimize(sum(cost_terms))
+    # hint: the incumbent's own window, complete (CP-SAT then starts from a solution)
+    energy = e_a
+    for t in slots:
+        c, c2 = int(tr.pos[0, t - 1, u]), int(tr.pos[0, t, u])
+        for cc in layer[t]:
+            md.AddHint(x[cc, t], int(cc == c))
+        for key in [k for k in y if k[2] == t]:
+            md.AddHint(y[key], int(key[:2] == (c, c2)))
+        w = int(tr.schedule[0, t - 1, u])
+        for (d, tt), v in s.items():
+            if tt == t:
+                md.AddHint(v, int(w == d + 1 and bool(tb.cover[c, d])))
+        md.AddHint(e[t], energy)
+        energy -= net.cost[(c, c2)] + net.relay_extra[(c, c2)]
+    md.AddHint(e[b + 1], energy)
+    for cc in layer[b + 1]:
+        md.AddHint(x[cc, b + 1], int(cc == q))
+    solver = cp_model.CpSolver()
+    solver.parameters.max_time_in_seconds = sub_s
+    solver.parameters.num_workers = 1
+    solver.parameters.symmetry_level = 0
+    solver.parameters.cp_model_probing_level = 0
+    code = solver.Solve(md)
+    if code not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
+        return None
+    mv = np.zeros(b - a + 1, dtype=np.int64)
+    sc = np.zeros(b - a + 1, dtype=np.int64)
+    for (c, c2, t), v in y.items():
+        if solver.Value(v):
+            mv[t - a] = net.move_of_arc[(c, c2)]
+    for (d, t), v in s.items():
+        if solver.Value(v):
+            sc[t - a] = d + 1
+    return mv, sc
