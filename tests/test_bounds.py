@@ -1,4 +1,6 @@
-"""The AoI lower bound: valid against the exact optimum, exact DP vs Lagrangian, CLI."""
+"""The AoI lower bounds (relaxation R, the fleet bound): valid against exact optima on tiny and
+generated instances and against every plan found on the hard ones; budgets, refusals, CLI,
+and the harness check of every cell."""
 
 from __future__ import annotations
 
@@ -7,6 +9,8 @@ import subprocess
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from aoibench.problem import evaluate, load_instance
 from aoibench.problem.bounds import (
@@ -15,6 +19,7 @@ from aoibench.problem.bounds import (
     lagrangian_bound,
     lower_bound,
 )
+from aoibench.problem.instance import parse_instance
 from aoibench.solvers.dp import DynamicProgramming
 from aoibench.solvers.milp import Milp
 from aoibench.solvers.registry import make_solver
@@ -107,3 +112,95 @@ def test_cell_with_a_bound_above_the_plan_is_an_internal_error(monkeypatch) -> N
     row = cell.solve_cell(inst, "greedy-max-age")
     assert row["status"] == "error"
     assert "lower bound" in row["message"] and "internal error" in row["message"]
+
+
+# --- validity on generated instances: short batteries, sparse coverage, 2 UAVs -------------
+
+
+
+def _generated(n: int, horizon: int, uavs: int, devices: int, seed: int, radius: float | None,
+               quanta: int, dirs: int):
+    dev: dict = {"count": devices, "seed": seed, "weights": [1.0 + (seed + k) % 3
+                                                               for k in range(devices)]}
+    if radius is not None:
+        dev["coverage_radius_m"] = radius
+    return parse_instance(
+        {"grid": {"size": n}, "horizon": horizon, "directions": dirs, "uav": {"count": uavs},
+         "devices": dev, "energy": {"battery_j": 50.0 * quanta, "quanta": quanta}},
+        source="<hypothesis>", default_name="gen")
+
+
+SMALL = dict(
+    n=st.integers(3, 4), horizon=st.integers(4, 12), devices=st.integers(1, 3),
+    seed=st.integers(0, 50), radius=st.sampled_from([None, 0.0, 100.0, 150.0]),
+    quanta=st.sampled_from([12, 20, 30, 200]), dirs=st.sampled_from([5, 9]),
+)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**SMALL)
+def test_bound_never_exceeds_the_dp_optimum_on_generated_instances(
+        n, horizon, devices, seed, radius, quanta, dirs) -> None:
+    # quanta 12-30 at 3-5 quanta a slot: the UAV must land before the horizon ends
+    inst = _generated(n, horizon, 1, devices, seed, radius, quanta, dirs)
+    opt = DynamicProgramming().solve(inst).meta["objective"]
+    lb = lower_bound(inst, time_limit_s=10)
+    assert all(b.weighted_aoi <= opt + 1e-9 for b in lb.bounds if b.weighted_aoi is not None)
+
+
+@pytest.mark.slow
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.just(3), horizon=st.integers(4, 8), devices=st.integers(1, 3),
+       seed=st.integers(0, 50), radius=st.sampled_from([0.0, 100.0, None]),
+       quanta=st.sampled_from([12, 20, 200]), dirs=st.sampled_from([5, 9]))
+def test_bound_never_exceeds_the_exact_optimum_with_two_uavs(
+        n, horizon, devices, seed, radius, quanta, dirs) -> None:
+    inst = _generated(n, horizon, 2, devices, seed, radius, quanta, dirs)
+    res = Milp(warm_start=None).solve(inst, time_limit_s=60)
+    assert res.status == "optimal"
+    assert lower_bound(inst, time_limit_s=10).weighted_aoi <= res.meta["objective"] + 1e-9
+
+
+HARD = sorted((ROOT / "instances" / "hard").glob("*.yaml"))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", HARD, ids=lambda p: p.stem)
+def test_bound_is_below_every_plan_found_on_the_hard_instances(path) -> None:
+    inst = load_instance(path)
+    lb = lower_bound(inst, time_limit_s=15).weighted_aoi
+    for name, seed in (("greedy-max-age", 0), ("tour", 0), ("random-walk", 0), ("random-walk", 1)):
+        plan = make_solver(name).solve(inst, seed=seed).plan
+        assert lb <= evaluate(inst, plan).weighted_aoi + 1e-9, name
+
+
+def test_a_bound_cut_by_its_budget_says_so_and_stays_valid() -> None:
+    inst = load_instance(HARD[0])
+    lb = lower_bound(inst, time_limit_s=0.6)
+    fleet = next(b for b in lb.bounds if b.method == "fleet-lagrangian")
+    assert fleet.budget_hit and "budget" in fleet.detail
+    greedy = evaluate(inst, make_solver("greedy-max-age").solve(inst).plan).weighted_aoi
+    assert 0 < lb.weighted_aoi <= greedy
+
+
+def test_a_method_refused_for_size_names_the_method_and_the_limit(monkeypatch) -> None:
+    from aoibench.problem import bounds
+
+    monkeypatch.setattr(bounds, "FLEET_MAX_ENTRIES", 10)
+    lb = lower_bound(load_instance(TINY[0]))
+    fleet = next(b for b in lb.bounds if b.method == "fleet-lagrangian")
+    assert fleet.weighted_aoi is None and "FLEET_MAX_ENTRIES = 10" in fleet.detail
+    assert lb.method.startswith("relaxation-R")
+
+
+def test_fleet_bound_sees_the_battery(make_instance) -> None:
+    # One UAV, 30 quanta (about 10 slots of flight) on a horizon of 40: relaxation R lets it
+    # deliver in every slot; the fleet bound knows it lands by slot ~10 and ages then climb.
+    inst = make_instance(grid={"size": 5}, horizon=40, devices={"count": 3, "seed": 2},
+                         energy={"battery_j": 1500, "quanta": 30})
+    lb = lower_bound(inst, time_limit_s=10)
+    r, f = (next(b for b in lb.bounds if b.method == m)
+            for m in ("relaxation-R", "fleet-lagrangian"))
+    assert f.weighted_aoi > 3 * r.weighted_aoi
+    opt = DynamicProgramming().solve(inst).meta["objective"]
+    assert f.weighted_aoi <= opt + 1e-9
