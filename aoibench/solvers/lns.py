@@ -153,8 +153,10 @@ def _tail_table(inst: Instance, fixed: np.ndarray, b: int) -> np.ndarray:
     horizon, amax = inst.horizon, inst.aoi_max
     d = fixed.shape[1]
     later = fixed[b:horizon - 1].T  # slots b+1..T-1 as columns 0..
-    has = later.any(axis=1)
-    n_d = np.where(has, b + 1 + later.argmax(axis=1), horizon)
+    if later.shape[1] == 0:  # the window reaches slot T-1: no fixed delivery after it
+        n_d = np.full(d, horizon)
+    else:
+        n_d = np.where(later.any(axis=1), b + 1 + later.argmax(axis=1), horizon)
     length = n_d - b  # number of ages A(b+1)..A(n_d)
     k = np.arange(amax + 1)[None, :, None]
     steps = np.arange(horizon)[None, None, :]
