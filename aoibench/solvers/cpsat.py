@@ -18,6 +18,7 @@ import time
 from typing import Any, ClassVar
 
 from aoibench.problem import Instance
+from aoibench.problem.anytime import AnytimeTrace
 from aoibench.solvers.base import SolveResult
 from aoibench.solvers.timeexpanded import (
     DEFAULT_TIME_LIMIT_S,
@@ -25,6 +26,9 @@ from aoibench.solvers.timeexpanded import (
     build_network,
     check_size,
     index_sets,
+    merge_bounds,
+    plan_from_solution,
+    problem_bound,
     solution_from_plan,
     status_from,
     warm_start_plan,
@@ -44,6 +48,39 @@ def weight_scale(weights: tuple[float, ...]) -> tuple[int, bool]:
     return 10**MAX_SCALE_EXP, True
 
 
+def _incumbent_class() -> type:
+    from ortools.sat.python import cp_model
+
+    class Incumbents(cp_model.CpSolverSolutionCallback):
+        """Re-simulates every incumbent CP-SAT reports and records it in the anytime trace."""
+
+        def __init__(self, inst: Instance, name: str, net: Any, ix: Any, y: dict, s: dict,
+                     trace: AnytimeTrace) -> None:
+            super().__init__()
+            self.args = (inst, name, net, ix, y, s)
+            self.trace = trace
+
+        def on_solution_callback(self) -> None:
+            inst, name, net, ix, y, s = self.args
+            arc_taken: dict[tuple[int, int], tuple[int, int] | None] = {
+                (u, t): None for u in net.uavs for t in range(1, net.slots + 1)}
+            scheduled: dict[tuple[int, int], int] = {}
+            for (u, c, c2, t), v in y.items():
+                if self.Value(v):
+                    arc_taken[(u, t)] = (c, c2)
+            for (u, d, t), v in s.items():
+                if self.Value(v) and (u, t) not in scheduled:
+                    scheduled[(u, t)] = d + 1
+            plan = plan_from_solution(inst, name, net, arc_taken, scheduled)
+            self.trace.record_plan(plan.moves, plan.schedule)
+
+    return Incumbents
+
+
+def _Incumbents(*args: Any) -> Any:  # noqa: N802 - builds the callback (ortools is lazy)
+    return _incumbent_class()(*args)
+
+
 class CpSat(TimeExpandedSolver):
     """The integer program of `milp.py` in OR-Tools CP-SAT (integer-scaled weights).
 
@@ -54,14 +91,22 @@ class CpSat(TimeExpandedSolver):
     proves it; at the time limit it returns the incumbent as `feasible` with bound and gap (the
     warm-start plan when CP-SAT found none of its own, said in `meta.incumbent`), and an
     all-hover placeholder with status `timeout` only with no warm start and no incumbent.
+    `root_bound` (default True): the fleet bound is computed first and meta's `bound` is the
+    larger of it and CP-SAT's (as in `milp`). Every incumbent CP-SAT finds is re-simulated
+    and recorded in the anytime trace (a solution callback).
     """
 
     name: ClassVar[str] = "cpsat"
     summary: ClassVar[str] = "the time-expanded integer program of P1 in OR-Tools CP-SAT, exact"
 
+    option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
+        "max_vars": int, "workers": int, "warm_start": (str, type(None)), "root_bound": bool}
+
     def __init__(self, max_vars: int = 150_000, workers: int = 1,
-                 warm_start: str | None = "greedy-max-age") -> None:
-        super().__init__(max_vars=max_vars, workers=workers, warm_start=warm_start)
+                 warm_start: str | None = "greedy-max-age", root_bound: bool = True) -> None:
+        super().__init__(max_vars=max_vars, workers=workers, warm_start=warm_start,
+                         root_bound=root_bound)
+        self.root_bound = bool(root_bound)
         self.warm_start = warm_start
         self.max_vars = int(max_vars)
         self.workers = int(workers)
@@ -171,6 +216,7 @@ class CpSat(TimeExpandedSolver):
                 for idx, v in var.items():
                     md.AddHint(v, val[name].get(idx, 0))
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
+        pbound = problem_bound(inst, limit) if self.root_bound else None
         solver = cp_model.CpSolver()
         solver.parameters.max_time_in_seconds = max(0.01, limit - (time.perf_counter() - t_start))
         solver.parameters.num_workers = self.workers
@@ -178,16 +224,21 @@ class CpSat(TimeExpandedSolver):
         # Full LP relaxation in the search: on the tiny instances it is ~10x faster than the
         # default level 1 (the AoI one-hot model has a strong LP).
         solver.parameters.linearization_level = 2
-        code = solver.Solve(md)
+        trace = AnytimeTrace(inst, self.name, t0=t_start)
+        code = solver.Solve(md, _Incumbents(inst, self.name, net, ix, y, s, trace))
         has = code in (cp_model.OPTIMAL, cp_model.FEASIBLE)
         proven = code == cp_model.OPTIMAL
         norm = scale * T
         objective = solver.ObjectiveValue() / norm if has else None
         bnd = solver.BestObjectiveBound()
         bound = bnd / norm if math.isfinite(bnd) else None
+        meta: dict[str, Any] = {}
+        bound = merge_bounds(meta, bound, "cp-sat", pbound)
+        if proven and objective is not None:
+            bound = objective if bound is None else min(bound, objective)
         status, gap = status_from(objective, bound, proven)
         proto = md.Proto()
-        meta: dict[str, Any] = {
+        meta.update({
             "objective": objective,
             "bound": bound,
             "gap": gap,
@@ -197,10 +248,11 @@ class CpSat(TimeExpandedSolver):
             "n_constraints": len(proto.constraints),
             "weight_scale": scale,
             "weights_rounded": rounded,
-        }
+        })
         if rounded:
             meta["note"] = "weights rounded at 1e6: optimal for the rounded weights only"
 
         # --- extract
         chosen = (lambda var, i: bool(solver.Value({"y": y, "s": s}[var][i]))) if has else None
-        return self.result(inst, net, ix, chosen, start, val, bound, status, meta)
+        out = self.result(inst, net, ix, chosen, start, val, bound, status, meta)
+        return SolveResult(out.plan, status=out.status, meta=out.meta, anytime=trace.points())

@@ -56,7 +56,9 @@ from aoibench.solvers.timeexpanded import (  # noqa: F401 - re-exported for olde
     build_network,
     check_size,
     index_sets,
+    merge_bounds,
     plan_from_solution,
+    problem_bound,
     solution_from_plan,
     status_from,
     warm_start_plan,
@@ -75,15 +77,26 @@ class Milp(TimeExpandedSolver):
     only with no warm start and no incumbent does it return an all-hover placeholder with
     status `timeout`. The meta bound is on the weighted_aoi scale. The time limit covers the
     model build (Pyomo), which `max_vars` keeps to a few seconds.
+
+    Root bound (`root_bound`, default True): before HiGHS runs, the fleet bound of
+    `aoibench.problem.bounds` is computed with a tenth of the time limit (at most 20 s); meta's
+    `bound` is the larger of it and HiGHS's bound (`bound_source` says which; `engine_bound` and
+    `problem_bound` hold both). The model's own LP root is weak at paper size: the one-hot age
+    levels relax to fractions, so HiGHS's bound stays near 0 within minutes.
     """
 
     name: ClassVar[str] = "milp"
     summary: ClassVar[str] = "time-expanded integer program of P1 (Pyomo + HiGHS), exact"
 
+    option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
+        "max_vars": int, "mip_gap": float, "threads": int, "warm_start": (str, type(None)),
+        "root_bound": bool}
+
     def __init__(self, max_vars: int = 150_000, mip_gap: float = 0.0, threads: int = 1,
-                 warm_start: str | None = "greedy-max-age") -> None:
+                 warm_start: str | None = "greedy-max-age", root_bound: bool = True) -> None:
         super().__init__(max_vars=max_vars, mip_gap=mip_gap, threads=threads,
-                         warm_start=warm_start)
+                         warm_start=warm_start, root_bound=root_bound)
+        self.root_bound = bool(root_bound)
         self.warm_start = warm_start
         self.max_vars = int(max_vars)
         self.mip_gap = float(mip_gap)
@@ -222,6 +235,8 @@ class Milp(TimeExpandedSolver):
                 for idx in var:
                     var[idx].set_value(val[name].get(idx, 0), skip_validation=True)
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
+        # The root bound: the fleet bound first (the LP root of this model is weak at scale)
+        pbound = problem_bound(inst, limit) if self.root_bound else None
         opt = Highs()
         opt.config.warmstart = start is not None
         opt.config.mip_gap = self.mip_gap
@@ -245,10 +260,12 @@ class Milp(TimeExpandedSolver):
         objective = res.best_feasible_objective / T if has else None
         bnd = res.best_objective_bound
         bound = bnd / T if bnd is not None and math.isfinite(bnd) else None
+        meta: dict[str, Any] = {}
+        bound = merge_bounds(meta, bound, "highs", pbound)
         if proven and objective is not None:
             bound = objective if bound is None else min(bound, objective)
         status, gap = status_from(objective, bound, proven)
-        meta: dict[str, Any] = {
+        meta.update({
             "objective": objective,
             "bound": bound,
             "gap": gap,
@@ -256,7 +273,7 @@ class Milp(TimeExpandedSolver):
             "termination": str(res.termination_condition.name),
             "n_vars": int(m.nvariables()),
             "n_constraints": int(m.nconstraints()),
-        }
+        })
 
         # --- extract
         if has:

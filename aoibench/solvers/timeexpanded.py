@@ -303,3 +303,34 @@ class TimeExpandedSolver(Solver):
             meta["message"] = "no incumbent within the time limit; the plan is all-hover"
             plan = plan_from_solution(inst, self.name, net, arc_taken, scheduled)
         return SolveResult(plan, status=status, meta=meta)
+
+
+#: Share of an exact solver's time limit (at most BOUND_MAX_S) spent first on the fleet bound of
+#: `aoibench.problem.bounds`: the model's own LP root is weak at paper size (the one-hot ages
+#: relax to fractional levels), so the bound in meta is the better of the two.
+BOUND_SHARE = 0.1
+BOUND_MAX_S = 20.0
+
+
+def problem_bound(inst: Instance, limit_s: float) -> tuple[float, str]:
+    """(best lower bound on weighted_aoi, its method) within BOUND_SHARE of `limit_s`."""
+    from aoibench.problem.bounds import lower_bound
+
+    lb = lower_bound(inst, time_limit_s=max(0.2, min(BOUND_MAX_S, BOUND_SHARE * limit_s)))
+    return lb.weighted_aoi, lb.method
+
+
+def merge_bounds(meta: dict[str, Any], engine_bound: float | None, engine: str,
+                 problem: tuple[float, str] | None) -> float | None:
+    """The larger of the engine's bound and the problem bound (both valid), recorded in meta
+    with where each came from; returns it."""
+    meta["engine_bound"] = engine_bound
+    if problem is None:
+        meta["bound_source"] = engine
+        return engine_bound
+    meta["problem_bound"], meta["problem_bound_method"] = problem
+    if engine_bound is None or problem[0] > engine_bound:
+        meta["bound_source"] = problem[1]
+        return problem[0]
+    meta["bound_source"] = engine
+    return engine_bound
