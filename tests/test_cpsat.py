@@ -51,3 +51,12 @@ def test_cpsat_conforms() -> None:
     inst = load_instance(TINY / "tiny-4x4-u2-d2-5dir-lowbat.yaml")
     res = check_solver(CpSat(), inst)
     assert res is not None and res.status == "optimal" and res.meta["engine"] == "cp-sat"
+
+
+def test_cpsat_records_its_incumbents_in_the_anytime_trace() -> None:
+    inst = load_instance(TINY / "tiny-3x3-u1-d2-5dir.yaml")
+    res = CpSat(warm_start=None).solve(inst, time_limit_s=30)
+    assert res.status == "optimal" and res.anytime
+    scores = [s for _, s in res.anytime]
+    assert scores[-1] == pytest.approx(evaluate(inst, res.plan).weighted_aoi)
+    assert res.meta["bound"] <= scores[-1] + 1e-9

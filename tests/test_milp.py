@@ -72,3 +72,26 @@ def test_milp_conforms() -> None:
     inst = load_instance(TINY / "tiny-3x3-u2-d3-5dir-r100.yaml")
     res = check_solver(Milp(), inst)
     assert res is not None and res.status == "optimal" and res.meta["engine"] == "highs"
+
+
+def test_milp_root_bound_is_the_better_of_highs_and_the_fleet_bound(make_instance) -> None:
+    inst = make_instance(
+        grid={"size": 6, "cell_m": 100}, horizon=30, directions=9, uav={"count": 1},
+        devices={"count": 5, "seed": 2, "coverage_radius_m": 150},
+        energy={"battery_j": 2000, "quanta": 40},
+    )
+    res = Milp().solve(inst, time_limit_s=3.0)
+    meta = res.meta
+    assert meta["problem_bound"] is not None and meta["bound_source"]
+    assert meta["bound"] >= max(meta["problem_bound"], meta["engine_bound"] or 0.0) - 1e-9 or (
+        res.status == "optimal")
+    assert meta["bound"] <= evaluate(inst, res.plan).weighted_aoi + 1e-9
+    plain = Milp(root_bound=False).solve(inst, time_limit_s=1.0).meta
+    assert "problem_bound" not in plain and plain["bound_source"] == "highs"
+
+
+def test_milp_options_are_typed() -> None:
+    from aoibench.problem import InputError
+
+    with pytest.raises(InputError, match="root_bound"):
+        Milp.check_options({"root_bound": "yes"})
