@@ -16,7 +16,7 @@ from aoibench.solvers.registry import make_solver
 
 #: Wall-time budget of the per-instance bound the cell checks plans against (any budget gives a
 #: valid bound; a longer one a tighter one). Computed once per instance and process.
-CELL_BOUND_S = 20.0
+CELL_BOUND_S = 10.0
 _BOUNDS: dict[str, float] = {}
 
 

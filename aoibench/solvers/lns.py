@@ -70,7 +70,9 @@ def _dist(inst: Instance) -> np.ndarray:
 
 
 class Lns(Solver):
-    """LNS of the module docstring. Options: `window` (slots re-optimised at once, default 12),
+    """LNS of the module docstring. Options: `window` (slots re-optimised at once at the start,
+    default 12; it grows by one after each window CP-SAT proves optimal, up to 3x, and shrinks
+    by one, down to 4, after each it does not),
     `sub_time_s` (CP-SAT limit per window, default 2.0), `starts` (comma-separated heuristic
     planners to start from, default the four of `STARTS`)."""
 
@@ -103,12 +105,16 @@ class Lns(Solver):
         start_score = best
         moves, sched = _canonical(inst, plan)
         net, dist = build_network(inst), _dist(inst)
-        iters = improved = 0
+        iters = improved = proven = 0
+        width = self.window
         while trace.elapsed() < limit - 0.05 and inst.n_devices:
             iters += 1
             left = limit - trace.elapsed()
-            cand = self._window_step(inst, net, dist, moves, sched, rng,
-                                     min(self.sub_time_s, max(0.01, left - 0.05)))
+            cand, solved = self._window_step(inst, net, dist, moves, sched, rng, width,
+                                             min(self.sub_time_s, max(0.01, left - 0.05)))
+            # adapt the window: wider while CP-SAT proves its windows, narrower when it cannot
+            proven += int(solved)
+            width = min(width + 1, 3 * self.window) if solved else max(4, width - 1)
             if cand is None:
                 continue
             score = float(evaluate(inst, make_plan(inst, self.name, *cand)).weighted_aoi)
@@ -118,33 +124,35 @@ class Lns(Solver):
                 trace.record_score(score)
         meta: dict[str, Any] = {"start": start_name, "start_weighted_aoi": start_score,
                                 "iterations": iters, "improvements": improved,
-                                "window": self.window, "time_limit_s": limit}
+                                "windows_proven": proven, "window": self.window,
+                                "final_window": width, "time_limit_s": limit}
         return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
                            meta=meta, anytime=trace.points())
 
     def _window_step(self, inst: Instance, net: Network, dist: np.ndarray, moves: np.ndarray,
-                     sched: np.ndarray, rng: np.random.Generator, sub_s: float
-                     ) -> tuple[np.ndarray, np.ndarray] | None:
-        """One neighbourhood: a random UAV and window; the re-optimised plan or None."""
+                     sched: np.ndarray, rng: np.random.Generator, width: int, sub_s: float
+                     ) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
+        """One neighbourhood: a random UAV and window of `width` slots; the re-optimised plan
+        (or None) and whether CP-SAT proved the window optimal."""
         tr = simulate_plan(inst, make_plan(inst, self.name, moves, sched))
         u = int(rng.integers(inst.n_uav))
         # rows (start of slot t -> row t-1) in which u flies of its own accord: a prefix
         active = np.flatnonzero(np.cumprod(tr.mode[0, :, u] == FLYING))
         last = int(active.max()) if len(active) else -1  # last row (start of slot last+1)
-        w = min(self.window, last)  # the window ends at the start of a slot it is active in
+        w = min(width, last)  # the window ends at the start of a slot it is active in
         if w < 1:
-            return None
+            return None, False
         a = int(rng.integers(1, last - w + 2))  # slots a..b, rows a-1..b all active
         b = a + w - 1
         others = sched.copy()
         others[a - 1:b, u] = 0
         fixed = simulate_plan(inst, make_plan(inst, self.name, moves, others)).delivered[0]
-        res = _solve_window(inst, net, dist, tr, fixed, u, a, b, sub_s)
+        res, solved = _solve_window(inst, net, dist, tr, fixed, u, a, b, sub_s)
         if res is None:
-            return None
+            return None, solved
         new_moves, new_sched = moves.copy(), sched.copy()
         new_moves[a - 1:b, u], new_sched[a - 1:b, u] = res
-        return new_moves, new_sched
+        return (new_moves, new_sched), solved
 
 
 def _tail_table(inst: Instance, fixed: np.ndarray, b: int) -> np.ndarray:
@@ -166,8 +174,10 @@ def _tail_table(inst: Instance, fixed: np.ndarray, b: int) -> np.ndarray:
 
 
 def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed: np.ndarray,
-                  u: int, a: int, b: int, sub_s: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """CP-SAT on UAV u's slots a..b (module docstring); (moves, schedules) of length b-a+1."""
+                  u: int, a: int, b: int, sub_s: float
+                  ) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
+    """CP-SAT on UAV u's slots a..b (module docstring): (moves, schedules) of length b-a+1 or
+    None, and whether the window was solved to optimality."""
     from ortools.sat.python import cp_model
 
     from aoibench.solvers.cpsat import weight_scale
@@ -261,7 +271,7 @@ def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed
     solver.parameters.cp_model_probing_level = 0
     code = solver.Solve(md)
     if code not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
-        return None
+        return None, False
     mv = np.zeros(b - a + 1, dtype=np.int64)
     sc = np.zeros(b - a + 1, dtype=np.int64)
     for (c, c2, t), v in y.items():
@@ -270,4 +280,4 @@ def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed
     for (d, t), v in s.items():
         if solver.Value(v):
             sc[t - a] = d + 1
-    return mv, sc
+    return (mv, sc), code == cp_model.OPTIMAL
