@@ -87,9 +87,11 @@ def main() -> None:
                 f"{b['method']}={b['weighted_aoi']:.1f} ({b['seconds']:.0f}s"
                 f"{', cut' if b['budget_hit'] else ''})" if b["weighted_aoi"] is not None
                 else f"{b['method']}=refused" for b in row["bounds"])
-            print(f"{row['instance']:32s} {per}  best plan {row['best_plan']:.1f} "
-                  f"({row['best_solver']}, {row['plans'][row['best_solver']]['wall_s']:.0f}s)"
-                  f"  ratio {row['ratio']:.3f}", flush=True)
+            plans = "  ".join(f"{n}={p['weighted_aoi']:.1f} ({p['wall_s']:.0f}s)"
+                              for n, p in row["plans"].items())
+            print(f"{row['instance']:32s} {per}\n    {plans}\n    best plan "
+                  f"{row['best_plan']:.1f} ({row['best_solver']})  ratio {row['ratio']:.3f}",
+                  flush=True)
     ratios = [r["ratio"] for r in rows if r["ratio"]]
     summary = {"max_ratio": max(ratios), "geomean_ratio": statistics.geometric_mean(ratios)}
     if args.json:

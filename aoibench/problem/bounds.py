@@ -41,8 +41,16 @@ give L_F(mu) = sum_d min_{S_d} [theta_d cost(S_d) + sum_{t in S_d} mu_{d,t}]
 - sum_u max_{path of u} sum_t max(0, max_{d covered} mu_{d,t}) <= opt(F) for every mu >= 0
 (weak duality: the penalty sum mu (x - z) is <= 0 at any feasible point). The device part is
 R's segment DP with slot-dependent costs; the UAV part is a longest path over (slot, cell), exact
-by backward DP. Projected subgradient steps raise mu; the best L_F seen is returned, so a run
-cut by its time budget still returns a valid bound (the JSON says it was cut).
+by backward DP. Projected subgradient steps raise mu (Polyak steps towards a target: a plan's
+score when the caller gives one, else 5% above the best value so far; the step factor shrinks
+after 10 steps without progress); the best L_F seen is returned, so a run cut by its time budget
+still returns a valid bound (the JSON says it was cut). It stops at its budget, when the best
+value rose by under 1e-5 over STALL_STEPS steps, or after `iters` steps. The reward table is
+T x cells x D floats: larger instances than FLEET_MAX_ENTRIES are refused (the JSON names the
+method and the limit) and relaxation R's value is the best. Validity is tested against dp's
+optimum on instances/tiny and on generated instances with short batteries, sparse coverage and
+2 UAVs, and against the plans of the planners on instances/hard (tests/test_bounds.py); the
+harness checks it against every plan (`aoibench.harness.cell.check_row`).
 
 Kadota et al. (2018) give the steady-state bound (1/2)((sum_d sqrt(theta_d))^2 / U +
 sum_d theta_d) for the long-run average under at most U deliveries per slot and no cap; it is
