@@ -204,3 +204,9 @@ def test_fleet_bound_sees_the_battery(make_instance) -> None:
     assert f.weighted_aoi > 3 * r.weighted_aoi
     opt = DynamicProgramming().solve(inst).meta["objective"]
     assert f.weighted_aoi <= opt + 1e-9
+
+
+def test_bound_command_refuses_a_bad_budget(aoibench_cmd) -> None:
+    proc = subprocess.run([*aoibench_cmd, "bound", str(TINY[0]), "--time-limit", "0"],
+                          capture_output=True, text=True)
+    assert proc.returncode == 2 and "--time-limit" in proc.stderr + proc.stdout
