@@ -203,6 +203,7 @@ class FleetData:
     active_ok: np.ndarray  # [T+1, C] row t: an active UAV may stand on c at the start of t
     deliver_ok: np.ndarray  # [T+1, C] row t: a UAV on c at the start of t may deliver in t
     cover: np.ndarray  # [C, D]
+    cover_idx: np.ndarray  # [C, K] devices each cell covers, padded with D (none)
     reach: np.ndarray  # [U, T+1, C] row t: c is within t-1 moves of u's start
     device_ok: np.ndarray  # [D, T] column t (1..T-1): some UAV may deliver d in slot t
     start: np.ndarray  # [U]
@@ -233,8 +234,14 @@ def fleet_data(inst: Instance) -> FleetData:
     can = (reach & deliver_ok[None]).any(axis=0)  # [T+1, C]
     device_ok = (can[:, :, None] & tb.cover[None, :, :]).any(axis=1).T[:, :horizon]  # [D, T]
     device_ok[:, 0] = False
-    return FleetData(move_next, active_ok, deliver_ok, np.asarray(tb.cover), reach,
-                     device_ok, np.asarray(tb.start_cell))
+    cover = np.asarray(tb.cover)
+    width = max(1, int(cover.sum(axis=1).max()))
+    cover_idx = np.full((nc, width), cover.shape[1], dtype=np.int64)
+    for c in range(nc):
+        devs = np.flatnonzero(cover[c])
+        cover_idx[c, : len(devs)] = devs
+    return FleetData(move_next, active_ok, deliver_ok, cover, cover_idx, reach, device_ok,
+                     np.asarray(tb.start_cell))
 
 
 def _device_subproblem(theta: np.ndarray, lam: np.ndarray, ok: np.ndarray, seg: np.ndarray,
@@ -273,9 +280,11 @@ def _uav_subproblem(fd: FleetData, lam: np.ndarray, horizon: int
     """Each UAV's most rewarding path (reward lam[d, t] for one covered device per slot),
     summed, and the deliveries z [D, T] those paths make."""
     d = lam.shape[0]
-    r = np.where(fd.cover[None, :, :], lam.T[:, None, :], 0.0)  # [T, C, D]
-    best_dev = r.argmax(axis=2)  # [T, C]
-    reward = np.take_along_axis(r, best_dev[:, :, None], axis=2)[:, :, 0]
+    padded = np.vstack([lam, np.zeros((1, horizon))])  # row D: "no device", reward 0
+    r = padded[fd.cover_idx]  # [C, K, T]: lam of the devices each cell covers
+    k = r.argmax(axis=1)  # [C, T]
+    reward = np.take_along_axis(r, k[:, None, :], axis=1)[:, 0, :].T  # [T, C]
+    best_dev = np.take_along_axis(fd.cover_idx, k, axis=1).T  # [T, C] (D: none)
     reward = np.where(fd.deliver_ok[:horizon], reward, 0.0)  # row 0 is all False anyway
     nc = fd.move_next.shape[0]
     w = np.zeros((horizon + 2, nc))  # w[t, c]: best reward from slot t on, at c
