@@ -16,8 +16,9 @@ before. Whatever the model says, a candidate replaces the incumbent only when th
 scores it strictly better: the model steers, the simulator judges.
 
 Anytime: every accepted incumbent's re-simulated score is recorded with its wall time. The
-search stops at the time limit (default `DEFAULT_TIME_LIMIT_S`) with status `feasible` (LNS
-proves nothing; `meta` has the start, the iterations and the improvements).
+search stops at the time limit (default `DEFAULT_TIME_LIMIT_S`), or earlier at a local optimum
+(`patience` windows in a row proven optimal without a gain), with status `feasible` (LNS proves
+nothing; `meta` has the start, the iterations, the improvements and why it stopped).
 """
 
 from __future__ import annotations
@@ -74,18 +75,22 @@ class Lns(Solver):
     default 12; it grows by one after each window CP-SAT proves optimal, up to 3x, and shrinks
     by one, down to 4, after each it does not),
     `sub_time_s` (CP-SAT limit per window, default 2.0), `starts` (comma-separated heuristic
-    planners to start from, default the four of `STARTS`)."""
+    planners to start from, default the four of `STARTS`), `patience` (stop before the time
+    limit after this many windows in a row that CP-SAT proved optimal without a gain, default
+    60: a local optimum of the neighbourhood; `meta.stopped` says which stop applied)."""
 
     name: ClassVar[str] = "lns"
     summary: ClassVar[str] = "large-neighbourhood search: CP-SAT re-optimises one UAV's window"
     uses_seed: ClassVar[bool] = True
     deterministic: ClassVar[bool] = False  # CP-SAT windows stop on wall time
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
-        "window": int, "sub_time_s": float, "starts": str}
+        "window": int, "sub_time_s": float, "starts": str, "patience": int}
 
     def __init__(self, window: int = 12, sub_time_s: float = 2.0,
-                 starts: str = ",".join(STARTS)) -> None:
-        super().__init__(window=window, sub_time_s=sub_time_s, starts=starts)
+                 starts: str = ",".join(STARTS), patience: int = 60) -> None:
+        super().__init__(window=window, sub_time_s=sub_time_s, starts=starts,
+                         patience=patience)
+        self.patience = int(patience)
         from aoibench.problem.errors import InputError
 
         if window < 1:
@@ -106,7 +111,7 @@ class Lns(Solver):
         moves, sched = _canonical(inst, plan)
         net, dist = build_network(inst), _dist(inst)
         iters = improved = proven = 0
-        width = self.window
+        width, stale = self.window, 0
         while trace.elapsed() < limit - 0.05 and inst.n_devices:
             iters += 1
             left = limit - trace.elapsed()
@@ -114,18 +119,23 @@ class Lns(Solver):
                                              min(self.sub_time_s, max(0.01, left - 0.05)))
             # adapt the window: wider while CP-SAT proves its windows, narrower when it cannot
             proven += int(solved)
+            stale = stale + 1 if solved else 0
+            if stale >= self.patience:
+                break  # that many windows in a row proven without a gain: a local optimum
             width = min(width + 1, 3 * self.window) if solved else max(4, width - 1)
             if cand is None:
                 continue
             score = float(evaluate(inst, make_plan(inst, self.name, *cand)).weighted_aoi)
             if score < best - 1e-9:
-                best, improved = score, improved + 1
+                best, improved, stale = score, improved + 1, 0
                 moves, sched = _canonical(inst, make_plan(inst, self.name, *cand))
                 trace.record_score(score)
         meta: dict[str, Any] = {"start": start_name, "start_weighted_aoi": start_score,
                                 "iterations": iters, "improvements": improved,
                                 "windows_proven": proven, "window": self.window,
-                                "final_window": width, "time_limit_s": limit}
+                                "final_window": width, "time_limit_s": limit,
+                                "stopped": "local optimum" if stale >= self.patience
+                                else "time limit"}
         return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
                            meta=meta, anytime=trace.points())
 
