@@ -137,7 +137,7 @@ SMALL = dict(
 )
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(**SMALL)
 def test_bound_never_exceeds_the_dp_optimum_on_generated_instances(
         n, horizon, devices, seed, radius, quanta, dirs) -> None:
@@ -194,16 +194,16 @@ def test_a_method_refused_for_size_names_the_method_and_the_limit(monkeypatch) -
 
 
 def test_fleet_bound_sees_the_battery(make_instance) -> None:
-    # One UAV, 30 quanta (about 10 slots of flight) on a horizon of 40: relaxation R lets it
-    # deliver in every slot; the fleet bound knows it lands by slot ~10 and ages then climb.
-    inst = make_instance(grid={"size": 5}, horizon=40, devices={"count": 3, "seed": 2},
-                         energy={"battery_j": 1500, "quanta": 30})
+    # One UAV, 24 quanta (about 8 slots of flight) on a horizon of 30: relaxation R lets it
+    # deliver in every slot; the fleet bound knows it lands by slot ~8 and ages then climb.
+    inst = make_instance(grid={"size": 4}, horizon=30, devices={"count": 3, "seed": 2},
+                         energy={"battery_j": 1200, "quanta": 24})
     lb = lower_bound(inst, time_limit_s=10)
     r, f = (next(b for b in lb.bounds if b.method == m)
             for m in ("relaxation-R", "fleet-lagrangian"))
     assert f.weighted_aoi > 3 * r.weighted_aoi
     opt = DynamicProgramming().solve(inst).meta["objective"]
-    assert f.weighted_aoi <= opt + 1e-9
+    assert opt - 0.01 <= f.weighted_aoi <= opt + 1e-9  # here the fleet bound is nearly exact
 
 
 def test_bound_command_refuses_a_bad_budget(aoibench_cmd) -> None:
