@@ -112,24 +112,26 @@ class Lns(Solver):
         net, dist = build_network(inst), _dist(inst)
         iters = improved = proven = 0
         width, stale = self.window, 0
-        while trace.elapsed() < limit - 0.05 and inst.n_devices:
+        overhead = 0.0  # the longest model build + scoring of a window so far (seconds)
+        while trace.elapsed() < limit - overhead - 0.1 and inst.n_devices:
             iters += 1
-            left = limit - trace.elapsed()
-            cand, solved = self._window_step(inst, net, dist, moves, sched, rng, width,
-                                             min(self.sub_time_s, max(0.01, left - 0.05)))
+            t_iter = trace.elapsed()
+            sub_s = min(self.sub_time_s, max(0.01, limit - t_iter - overhead - 0.05))
+            cand, solved = self._window_step(inst, net, dist, moves, sched, rng, width, sub_s)
             # adapt the window: wider while CP-SAT proves its windows, narrower when it cannot
             proven += int(solved)
             stale = stale + 1 if solved else 0
+            width = min(width + 1, 3 * self.window) if solved else max(4, width - 1)
+            if cand is not None:
+                score = float(evaluate(inst, make_plan(inst, self.name, *cand)).weighted_aoi)
+                if score < best - 1e-9:
+                    best, improved, stale = score, improved + 1, 0
+                    moves, sched = _canonical(inst, make_plan(inst, self.name, *cand))
+                    trace.record_score(score)
+            # CP-SAT stops at sub_s; the rest of an iteration is what the next must leave room for
+            overhead = max(overhead, trace.elapsed() - t_iter - sub_s)
             if stale >= self.patience:
                 break  # that many windows in a row proven without a gain: a local optimum
-            width = min(width + 1, 3 * self.window) if solved else max(4, width - 1)
-            if cand is None:
-                continue
-            score = float(evaluate(inst, make_plan(inst, self.name, *cand)).weighted_aoi)
-            if score < best - 1e-9:
-                best, improved, stale = score, improved + 1, 0
-                moves, sched = _canonical(inst, make_plan(inst, self.name, *cand))
-                trace.record_score(score)
         meta: dict[str, Any] = {"start": start_name, "start_weighted_aoi": start_score,
                                 "iterations": iters, "improvements": improved,
                                 "windows_proven": proven, "window": self.window,
