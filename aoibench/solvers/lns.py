@@ -2,10 +2,11 @@
 the exact models.
 
 Start: the best plan of the heuristic planners (`STARTS`: greedy-max-age, max-weight, whittle,
-tour), by re-simulated score. Then, until the time limit: pick one UAV u and a window of W slots
-a..b in which u flies in the incumbent, fix everything else (the other UAVs, u outside the
-window, u's cell and battery at the start of slot a, its cell at the start of slot b+1) and
-re-optimise u's moves and schedules inside the window with CP-SAT on the slice of the
+tour), by re-simulated score. Then, until the time limit: pick one UAV u (or, in half of the
+windows when U >= 2, two UAVs over a window half as long) and a window of W slots a..b in which
+it flies in the incumbent, fix everything else (the other UAVs, u outside the window, u's cell
+and battery at the start of slot a, its cell at the start of slot b+1) and re-optimise u's
+moves and schedules inside the window with CP-SAT on the slice of the
 time-expanded model of `timeexpanded.py` (cells reachable from the window's start and able to
 reach its end, arcs, battery with the reserve, one covered device a slot, the exact AoI recursion
 with cap inside the window, and each device's ages after the window until its next fixed
@@ -147,23 +148,27 @@ class Lns(Solver):
         """One neighbourhood: a random UAV and window of `width` slots; the re-optimised plan
         (or None) and whether CP-SAT proved the window optimal."""
         tr = simulate_plan(inst, make_plan(inst, self.name, moves, sched))
-        u = int(rng.integers(inst.n_uav))
-        # rows (start of slot t -> row t-1) in which u flies of its own accord: a prefix
-        active = np.flatnonzero(np.cumprod(tr.mode[0, :, u] == FLYING))
+        # one UAV, or two at once (half of the windows when U >= 2: they can trade devices)
+        k = 2 if inst.n_uav >= 2 and rng.random() < 0.5 else 1
+        us = sorted(int(u) for u in rng.choice(inst.n_uav, size=k, replace=False))
+        # rows (start of slot t -> row t-1) in which they all fly of their own accord: a prefix
+        flying = np.all(tr.mode[0][:, us] == FLYING, axis=1)
+        active = np.flatnonzero(np.cumprod(flying))
         last = int(active.max()) if len(active) else -1  # last row (start of slot last+1)
-        w = min(width, last)  # the window ends at the start of a slot it is active in
+        w = min(width if k == 1 else max(4, width // 2), last)  # ends where they all fly
         if w < 1:
             return None, False
         a = int(rng.integers(1, last - w + 2))  # slots a..b, rows a-1..b all active
         b = a + w - 1
         others = sched.copy()
-        others[a - 1:b, u] = 0
+        others[a - 1:b, us] = 0
         fixed = simulate_plan(inst, make_plan(inst, self.name, moves, others)).delivered[0]
-        res, solved = _solve_window(inst, net, dist, tr, fixed, u, a, b, sub_s)
+        res, solved = _solve_window(inst, net, dist, tr, fixed, us, a, b, sub_s)
         if res is None:
             return None, solved
         new_moves, new_sched = moves.copy(), sched.copy()
-        new_moves[a - 1:b, u], new_sched[a - 1:b, u] = res
+        for u, (mv, sc) in res.items():
+            new_moves[a - 1:b, u], new_sched[a - 1:b, u] = mv, sc
         return (new_moves, new_sched), solved
 
 
@@ -185,25 +190,17 @@ def _tail_table(inst: Instance, fixed: np.ndarray, b: int) -> np.ndarray:
     return (ages * mask).sum(axis=2).reshape(d, amax + 1)
 
 
-def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed: np.ndarray,
-                  u: int, a: int, b: int, sub_s: float
-                  ) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
-    """CP-SAT on UAV u's slots a..b (module docstring): (moves, schedules) of length b-a+1 or
-    None, and whether the window was solved to optimality."""
-    from ortools.sat.python import cp_model
-
-    from aoibench.solvers.cpsat import weight_scale
-
-    tb, amax = inst.tables, inst.aoi_max
+def _uav_part(md: Any, inst: Instance, net: Network, dist: np.ndarray, tr: Any, u: int,
+              a: int, b: int) -> tuple[dict, dict]:
+    """UAV u's variables and constraints on slots a..b, hinted with its incumbent window:
+    (arcs y[(c, c', t)], schedules s[(d, t)])."""
+    tb = inst.tables
     p, q = int(tr.pos[0, a - 1, u]), int(tr.pos[0, b, u])
     e_a, e_end = int(tr.energy[0, a - 1, u]), int(tr.energy[0, b, u])
     slots = range(a, b + 1)
     # --- data: cells per slot boundary t = a..b+1 (start of slot t)
     layer = {t: [c for c in range(inst.n_cells) if dist[p, c] <= t - a and dist[c, q] <= b + 1 - t]
              for t in range(a, b + 2)}
-    scale, _ = weight_scale(net.weights)
-    theta = [round(x * scale) for x in net.weights]
-    md = cp_model.CpModel()
     # --- variables
     x = {(c, t): md.NewBoolVar("") for t in layer for c in layer[t]}
     y = {(c, c2, t): md.NewBoolVar("") for t in slots for c in layer[t] for c2 in net.arcs[c]
@@ -217,49 +214,21 @@ def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed
     md.Add(x[q, b + 1] == 1)
     md.Add(e[b + 1] >= e_end)  # the rest of the plan keeps at least its battery
     for t in slots:
+        out = [(c, c2) for c in layer[t] for c2 in net.arcs[c] if (c, c2, t) in y]
         for c in layer[t]:  # flow: leave every occupied cell by one arc, enter by one
-            md.Add(x[c, t] == sum(y[c, c2, t] for c2 in net.arcs[c] if (c, c2, t) in y))
+            md.Add(x[c, t] == sum(y[k, c2, t] for (k, c2) in out if k == c))
         for c2 in layer[t + 1]:
-            md.Add(x[c2, t + 1] == sum(y[c, c2, t] for c in layer[t] if (c, c2, t) in y))
+            md.Add(x[c2, t + 1] == sum(y[c, k, t] for (c, k) in out if k == c2))
         # battery: relay extra charged whenever it could apply (never less than the simulator)
-        spent = sum((net.cost[(c, c2)] + net.relay_extra[(c, c2)]) * y[c, c2, t]
-                    for c in layer[t] for c2 in net.arcs[c] if (c, c2, t) in y)
-        md.Add(e[t + 1] == e[t] - spent)
+        md.Add(e[t + 1] == e[t] - sum((net.cost[k] + net.relay_extra[k]) * y[(*k, t)]
+                                      for k in out))
         md.Add(e[t + 1] >= sum(net.reserve[c] * x[c, t + 1] for c in layer[t + 1]))
-        here = [v for (d, tt), v in s.items() if tt == t]
+        here = [(d, v) for (d, tt), v in s.items() if tt == t]
         if here:
-            md.AddAtMostOne(here)  # one schedule per slot
-        for (d, tt), v in s.items():
-            if tt == t:  # schedule_needs_coverage
-                md.Add(v <= sum(x[c, t] for c in layer[t] if tb.cover[c, d]))
-    # ages of the devices u may serve in the window; the others do not change
-    tail = _tail_table(inst, fixed, b)
-    cost_terms = []
-    for d in sorted({d for (d, _) in s}):
-        age = md.NewConstant(int(tr.age[0, a - 1, d]))
-        for t in slots:
-            grown = md.NewIntVar(1, amax, "")
-            md.AddMinEquality(grown, [age + 1, amax])
-            nxt = md.NewIntVar(1, amax, "")
-            # hints: the incumbent's ages (its schedule is the hinted one)
-            md.AddHint(grown, min(int(tr.age[0, t - 1, d]) + 1, amax))
-            md.AddHint(nxt, int(tr.age[0, t, d]))
-            if fixed[t - 1, d]:
-                md.Add(nxt == 1)
-            elif (d, t) in s:
-                md.Add(nxt == 1).OnlyEnforceIf(s[d, t])
-                md.Add(nxt == grown).OnlyEnforceIf(s[d, t].Not())
-            else:
-                md.Add(nxt == grown)
-            age = nxt
-            if t < b:
-                cost_terms.append(theta[d] * age)  # A_d(t+1) for t+1 = a+1..b
-        tcost = md.NewIntVar(0, int(tail[d].max()), "")
-        md.AddElement(age, [int(v) for v in tail[d]], tcost)  # A_d(b+1) .. A_d(n_d)
-        md.AddHint(tcost, int(tail[d][int(tr.age[0, b, d])]))
-        cost_terms.append(theta[d] * tcost)
-    md.Minimize(sum(cost_terms))
-    # hint: the incumbent's own window, complete (CP-SAT then starts from a solution)
+            md.AddAtMostOne(v for _, v in here)  # one schedule per slot
+        for d, v in here:  # schedule_needs_coverage
+            md.Add(v <= sum(x[c, t] for c in layer[t] if tb.cover[c, d]))
+    # --- hint: the incumbent's own window, complete (CP-SAT then starts from a solution)
     energy = e_a
     for t in slots:
         c, c2 = int(tr.pos[0, t - 1, u]), int(tr.pos[0, t, u])
@@ -276,20 +245,81 @@ def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed
     md.AddHint(e[b + 1], energy)
     for cc in layer[b + 1]:
         md.AddHint(x[cc, b + 1], int(cc == q))
+    return y, s
+
+
+def _age_part(md: Any, inst: Instance, tr: Any, fixed: np.ndarray, sched: dict, a: int,
+              b: int, theta: list[int]) -> list[Any]:
+    """The exact AoI recursion (cap A_max) on slots a..b for the devices the window's UAVs may
+    serve (sched[(d, t)]: their schedule variables), and each one's ages after the window as
+    a table of A_d(b+1); returns the objective terms."""
+    amax = inst.aoi_max
+    tail = _tail_table(inst, fixed, b)
+    terms = []
+    for d in sorted({d for (d, _) in sched}):
+        age = md.NewConstant(int(tr.age[0, a - 1, d]))
+        for t in range(a, b + 1):
+            grown = md.NewIntVar(1, amax, "")
+            md.AddMinEquality(grown, [age + 1, amax])
+            nxt = md.NewIntVar(1, amax, "")
+            # hints: the incumbent's ages (its schedules are the hinted ones)
+            md.AddHint(grown, min(int(tr.age[0, t - 1, d]) + 1, amax))
+            md.AddHint(nxt, int(tr.age[0, t, d]))
+            if fixed[t - 1, d]:
+                md.Add(nxt == 1)
+            elif (d, t) in sched:
+                got = md.NewBoolVar("")  # delivered by one of the window's UAVs
+                md.AddMaxEquality(got, sched[d, t])
+                md.AddHint(got, int(tr.age[0, t, d]) == 1)
+                md.Add(nxt == 1).OnlyEnforceIf(got)
+                md.Add(nxt == grown).OnlyEnforceIf(got.Not())
+            else:
+                md.Add(nxt == grown)
+            age = nxt
+            if t < b:
+                terms.append(theta[d] * age)  # A_d(t+1) for t+1 = a+1..b
+        tcost = md.NewIntVar(0, int(tail[d].max()), "")
+        md.AddElement(age, [int(v) for v in tail[d]], tcost)  # A_d(b+1) .. A_d(n_d)
+        md.AddHint(tcost, int(tail[d][int(tr.age[0, b, d])]))
+        terms.append(theta[d] * tcost)
+    return terms
+
+
+def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed: np.ndarray,
+                  us: list[int], a: int, b: int, sub_s: float
+                  ) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]] | None, bool]:
+    """CP-SAT on the slots a..b of the UAVs `us` (module docstring): per UAV (moves,
+    schedules) of length b-a+1, or None; and whether the window was solved to optimality."""
+    from ortools.sat.python import cp_model
+
+    from aoibench.solvers.cpsat import weight_scale
+
+    scale, _ = weight_scale(net.weights)
+    theta = [round(x * scale) for x in net.weights]
+    md = cp_model.CpModel()
+    parts = {u: _uav_part(md, inst, net, dist, tr, u, a, b) for u in us}
+    sched: dict[tuple[int, int], list[Any]] = {}
+    for _, s in parts.values():
+        for key, v in s.items():
+            sched.setdefault(key, []).append(v)
+    md.Minimize(sum(_age_part(md, inst, tr, fixed, sched, a, b, theta)))
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = sub_s
     solver.parameters.num_workers = 1
-    solver.parameters.symmetry_level = 0
+    solver.parameters.symmetry_level = 0  # symmetry and probing cost more than they save here
     solver.parameters.cp_model_probing_level = 0
     code = solver.Solve(md)
     if code not in (cp_model.OPTIMAL, cp_model.FEASIBLE):
         return None, False
-    mv = np.zeros(b - a + 1, dtype=np.int64)
-    sc = np.zeros(b - a + 1, dtype=np.int64)
-    for (c, c2, t), v in y.items():
-        if solver.Value(v):
-            mv[t - a] = net.move_of_arc[(c, c2)]
-    for (d, t), v in s.items():
-        if solver.Value(v):
-            sc[t - a] = d + 1
-    return (mv, sc), code == cp_model.OPTIMAL
+    out = {}
+    for u, (y, s) in parts.items():
+        mv = np.zeros(b - a + 1, dtype=np.int64)
+        sc = np.zeros(b - a + 1, dtype=np.int64)
+        for (c, c2, t), v in y.items():
+            if solver.Value(v):
+                mv[t - a] = net.move_of_arc[(c, c2)]
+        for (d, t), v in s.items():
+            if solver.Value(v):
+                sc[t - a] = d + 1
+        out[u] = (mv, sc)
+    return out, code == cp_model.OPTIMAL
