@@ -45,6 +45,7 @@ class Results:
 
 #: Version of the bound methods whose values RESULTS/bounds.json holds (2: + the fleet bound).
 BOUND_VERSION = "fleet-1"
+REPORT_BOUND_S = 20.0  # wall-time budget of the fleet bound per instance (cached afterwards)
 
 
 def best_bounds(table: pd.DataFrame, instances: dict[str, Instance],
@@ -88,7 +89,7 @@ def _lower_bounds(root: Path, instances: dict[str, Instance]) -> tuple[dict[str,
         key = f"{inst.hash}:{BOUND_VERSION}"  # a tighter bound method invalidates the cache
         if key not in cache:
             try:
-                lb = lower_bound(inst)
+                lb = lower_bound(inst, time_limit_s=REPORT_BOUND_S)
                 cache[key] = float(lb.weighted_aoi) / (float(sum(inst.weights)) or 1.0)
             except Exception as exc:  # noqa: BLE001 - a report never fails on a bound
                 notes.append(f"{name}: {type(exc).__name__}: {exc}")
