@@ -83,6 +83,10 @@ class Milp(TimeExpandedSolver):
     `bound` is the larger of it and HiGHS's bound (`bound_source` says which; `engine_bound` and
     `problem_bound` hold both). The model's own LP root is weak at paper size: the one-hot age
     levels relax to fractions, so HiGHS's bound stays near 0 within minutes.
+
+    Anytime: the cell's trace holds the final incumbent only; HiGHS's improving-solution
+    callback is not reachable through Pyomo's APPSI interface used here (`cpsat` records every
+    incumbent).
     """
 
     name: ClassVar[str] = "milp"
