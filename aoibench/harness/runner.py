@@ -23,6 +23,7 @@ from rich.progress import (
 
 from aoibench import __version__
 from aoibench.fileio import atomic_write_text
+from aoibench.harness.cell import check_row
 from aoibench.harness.cells import CellSpec, InstanceSource, plan_cells
 from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
 from aoibench.harness.lock import run_lock
@@ -234,6 +235,7 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
     display = _Display(len(plan.cells), console, cached=len(plan.cached))
 
     def on_done(spec: CellSpec, row: dict[str, Any]) -> None:
+        check_row(spec.instance.load(), row)  # a bound above the plan: status error
         write_cell(out, spec, row)
         manifest["ran"].append(spec.key)
         display.finish(spec, row)
