@@ -196,3 +196,19 @@ def test_legends_never_cover_data(run_dir):
     finally:
         for fig in figs:
             plt.close(fig)
+
+
+def test_certified_gaps_are_the_best_plan_over_the_best_bound(run_dir):
+    import re
+
+    from aoibench.report.data import certified_gaps, load_results
+
+    res = load_results(run_dir)
+    gaps = certified_gaps(res)
+    assert gaps and all(g >= 1.0 - 1e-9 for g in gaps.values())
+    best = res.ok().groupby("instance")["mean_aoi"].min()
+    for name, g in gaps.items():
+        assert g == pytest.approx(best[name] / res.lower_bound[name])
+    md = _section((run_dir / "report" / "report.md").read_text(), "Certified gaps")
+    for name, g in gaps.items():
+        assert re.search(rf"{re.escape(name)}\s*\|.*\|\s*{g:.3f}\s*\|", md), name

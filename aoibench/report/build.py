@@ -22,7 +22,7 @@ from aoibench import __version__
 from aoibench.fileio import atomic_write_bytes, atomic_write_text, atomic_write_with
 from aoibench.problem import InputError
 from aoibench.report import figures as F
-from aoibench.report.data import Results, comparison, load_results, ranking
+from aoibench.report.data import Results, certified_gaps, comparison, load_results, ranking
 from aoibench.report.render import (
     Block,
     FigureBlock,
@@ -96,6 +96,29 @@ def summary_section(ctx: ReportContext) -> list[Block]:
              f"time limit per cell {', '.join(limits)} s; aoibench {__version__}. "
              "Every score is the harness's re-simulation of the solver's plan."),
     ]
+
+
+def certified_gap_section(ctx: ReportContext) -> list[Block]:
+    """Per instance: the best plan found against the best lower bound (`aoibench bound`)."""
+    gaps = certified_gaps(ctx.res)
+    if not gaps:
+        return []
+    ok = ctx.res.ok()
+    best = ok.loc[ok.groupby("instance")["mean_aoi"].idxmin()].set_index("instance")
+    names = [n for n in ctx.res.table["instance"].drop_duplicates() if n in gaps]
+    table = pd.DataFrame({
+        "instance": names,
+        "best plan (solver)": [f"{best.loc[n, 'mean_aoi']:.3f} ({best.loc[n, 'solver']})"
+                               for n in names],
+        "best bound": [f"{ctx.res.lower_bound[n]:.3f}" for n in names],
+        "certified gap": [f"{gaps[n]:.3f}" for n in names],
+    })
+    worst = max(gaps.values())
+    return [Heading("Certified gaps"),
+            Para("Best plan found (mean AoI) ÷ the best proven lower bound of the instance: the "
+                 "optimum lies between the two, so a gap of g means no solver can beat the best "
+                 f"plan by more than a factor g. Worst here: {worst:.3f}."),
+            TableBlock(table)]
 
 
 def verdict_section(ctx: ReportContext) -> list[Block]:
@@ -236,6 +259,7 @@ SECTIONS: list[Callable[[ReportContext], list[Block]]] = [
     summary_section,
     verdict_section,
     ranking_section,
+    certified_gap_section,
     paper_figures_section,
     energy_section,
     maps_section,
