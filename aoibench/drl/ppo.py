@@ -1,0 +1,591 @@
+"""Proximal Policy Optimisation (Schulman et al. 2017) on the batched env, in one file, CleanRL
+style (after CleanRL's ppo.py, with invalid-action masking as in Huang & Ontanon 2020).
+
+The loop: collect `num_steps` slots from `num_envs` copies of `VecUAVEnv` (one batched simulator
+call per slot, no Python loop per copy), compute advantages by GAE(lambda), then `update_epochs`
+passes of the clipped surrogate objective with an entropy bonus and a value loss over shuffled
+minibatches. Repeat until the time limit (budget-true) or `total_steps` when it is set.
+
+Policy head: factored (MultiDiscrete): one categorical per action component, all from one
+torso, log pi(a|s) = sum over components. Which components the network chooses is the
+`schedule` switch:
+- ``"rule"`` (default): the network chooses each UAV's move only; each UAV schedules the
+  covered device of largest theta_d * A_d (`schedule_by_index` of `aoibench.solvers.common`,
+  the random walk's schedule). This is a choice of action space, not a planner in the loop:
+  what is learned is the trajectory.
+- ``"learned"``: the network chooses (move, schedule) per UAV, the paper's action space; with
+  `mask_uncovered` the schedules of devices the UAV does not cover are masked (they can only
+  cost the penalty z).
+
+Masking: the logits of invalid actions are set to -inf before the softmax (moves that would
+leave the grid, by `aoibench.drl.env.move_masks`, and uncovered schedules when asked), so a
+masked action has probability exactly 0: sampling (Gumbel-max with numpy noise) and the greedy
+argmax never pick one, and the entropy sums only over valid actions.
+
+Observations: `aoibench.drl.env.encode`, plus with ``features="geometry"`` per UAV which devices
+it covers now and the offset (dx, dy) / (n-1) to each device's nearest covering cell (a fixed
+instance gives the map, but the offsets tell the network where to go in one linear step).
+
+Design choices, fixed here: rewards scaled by `reward_scale` (default 1 / (10 sum theta)) for the
+value loss; advantages normalised per minibatch; separate actor and critic MLPs (tanh,
+orthogonal init, CleanRL's); the greedy plan (argmax of every component, re-simulated by
+`aoibench.problem.evaluate`) is evaluated every `eval_every` iterations and with `keep_best` the
+weights of the best evaluation are kept (the MDP is deterministic, so that is the plan's true
+score). Seeding: init by `torch.manual_seed(seed)` inside `torch.random.fork_rng`, every draw
+(actions, minibatch order) from `numpy.random.default_rng(seed)`: the same seed and the same
+step cap give the same weights on the same machine.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from aoibench.drl.env import VecUAVEnv, encode, join_actions, move_masks
+from aoibench.problem import InputError, Instance, SimState, evaluate, make_plan, rollout
+from aoibench.solvers.common import schedule_by_index, weighted_age
+
+if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
+    import torch
+
+SCHEDULES = ("rule", "learned")
+FEATURES = ("env", "geometry")
+
+
+@dataclass(frozen=True)
+class PpoConfig:
+    """Every knob of the PPO. `None` fields resolve per instance (see `resolve`)."""
+
+    schedule: str = "rule"
+    """Who schedules: "rule" (covered device of max theta*A; the network moves) or "learned"."""
+    features: str = "geometry"
+    """Observation: "env" (`aoibench.drl.env.encode`) or "geometry" (plus coverage and offsets)."""
+    mask_uncovered: bool = True
+    """With schedule="learned", mask schedules of devices the UAV does not cover."""
+    total_steps: int | None = None
+    """Cap on environment transitions (None: train until the time limit)."""
+    num_envs: int = 64
+    """Copies of the environment stepped together by one batched simulator call."""
+    num_steps: int | None = None
+    """Slots per copy per rollout; None = the horizon T (one whole episode per copy)."""
+    hidden: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the actor and of the critic."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """lambda of generalised advantage estimation."""
+    update_epochs: int = 4
+    """Passes over each rollout."""
+    num_minibatches: int = 4
+    """Minibatches per pass."""
+    clip_coef: float = 0.2
+    """Clip range of the probability ratio."""
+    ent_coef: float = 0.01
+    """Weight of the entropy bonus."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    max_grad_norm: float = 0.5
+    """Clip the gradient norm at this value."""
+    target_kl: float | None = None
+    """Stop an update's epochs early when the approximate KL exceeds this (None: never)."""
+    reward_scale: float | None = None
+    """Factor on rewards for the value function; None = 1 / (10 sum_d theta_d)."""
+    eval_every: int = 2
+    """Iterations (rollout + update) between greedy evaluations."""
+    keep_best: bool = True
+    """Keep the weights of the best greedy evaluation rather than the last ones."""
+    device: str = "cpu"
+    """Torch device (cpu or cuda); not part of a checkpoint's identity."""
+    threads: int = 1
+    """torch.set_num_threads for training (1 is fastest for these small nets on 2 cores)."""
+
+    def resolve(self, inst: Instance) -> PpoConfig:
+        """Check the values and fill the None fields for this instance."""
+        for name, allowed in (("schedule", SCHEDULES), ("features", FEATURES)):
+            if getattr(self, name) not in allowed:
+                raise InputError(f"unknown {name} {getattr(self, name)!r}; expected one of "
+                                 f"{', '.join(allowed)}", field=name)
+        positive = ("num_envs", "update_epochs", "num_minibatches", "eval_every", "threads")
+        for name in (*positive, "num_steps", "total_steps"):
+            v = getattr(self, name)
+            if v is not None and v < 1:
+                raise InputError(f"{name} must be >= 1, got {v}", field=name)
+        for name in ("lr", "clip_coef", "max_grad_norm"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"{name} must be > 0", field=name)
+        if not (0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1):
+            raise InputError("gamma must be in (0, 1] and gae_lambda in [0, 1]", field="gamma")
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise InputError("hidden must be a non-empty list of positive widths", field="hidden")
+        steps = self.num_steps or inst.horizon
+        if self.num_envs * steps < self.num_minibatches:
+            raise InputError("num_envs * num_steps must be >= num_minibatches",
+                             field="num_minibatches")
+        scale = self.reward_scale or 1.0 / (10.0 * float(sum(inst.weights) or 1.0))
+        return replace(self, num_steps=int(steps), reward_scale=float(scale),
+                       hidden=tuple(int(h) for h in self.hidden))
+
+    def identity(self) -> dict[str, Any]:
+        """What a checkpoint must match: every field but where and how fast it runs."""
+        d = asdict(self)
+        for k in ("device", "threads"):
+            d.pop(k)
+        d["hidden"] = list(d["hidden"])
+        return d
+
+    @staticmethod
+    def from_options(options: dict[str, Any]) -> PpoConfig:
+        """Build a config from keyword options, refusing unknown ones."""
+        known = {f.name for f in fields(PpoConfig)}
+        bad = sorted(set(options) - known)
+        if bad:
+            raise InputError(f"unknown PPO option(s) {', '.join(bad)}; known: "
+                             f"{', '.join(sorted(known))}")
+        opts = dict(options)
+        if opts.get("hidden") is not None:
+            opts["hidden"] = tuple(int(h) for h in opts["hidden"])
+        return PpoConfig(**opts)
+
+
+#: The type of each option (for `Solver.check_options`): one entry per `PpoConfig` field.
+OPTION_TYPES: dict[str, type | tuple[type, ...]] = {
+    "schedule": str, "features": str, "mask_uncovered": bool, "total_steps": (int, type(None)),
+    "num_envs": int, "num_steps": (int, type(None)), "hidden": (list, tuple), "lr": float,
+    "gamma": float, "gae_lambda": float, "update_epochs": int, "num_minibatches": int,
+    "clip_coef": float, "ent_coef": float, "vf_coef": float, "max_grad_norm": float,
+    "target_kl": (float, type(None)), "reward_scale": (float, type(None)), "eval_every": int,
+    "keep_best": bool, "device": str, "threads": int,
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# Observations, action components, masks
+
+
+def obs_dim(inst: Instance, cfg: PpoConfig) -> int:
+    base = 5 * inst.n_uav + inst.n_devices + 1
+    return base + (3 * inst.n_uav * inst.n_devices if cfg.features == "geometry" else 0)
+
+
+def nearest_cover_offsets(inst: Instance) -> np.ndarray:
+    """[C, D, 2] (dx, dy) / (n-1) from each cell to the nearest cell covering each device (by
+    the number of moves: Chebyshev distance with 9 directions, Manhattan with 5; ties to the
+    straighter path; 0 where no cell covers it)."""
+    n = inst.n
+    cells = np.arange(n * n)
+    col, row = cells % n, cells // n
+    dx = col[None, :] - col[:, None]  # [from, to]
+    dy = row[None, :] - row[:, None]
+    manhattan = np.abs(dx) + np.abs(dy)
+    moves = np.maximum(np.abs(dx), np.abs(dy)) if inst.directions == 9 else manhattan
+    cheb = moves + 1e-3 * manhattan
+    out = np.zeros((n * n, inst.n_devices, 2))
+    cover = inst.tables.cover  # [C, D]
+    for d in range(inst.n_devices):  # once per instance, not per step
+        if not cover[:, d].any():
+            continue
+        dist = np.where(cover[None, :, d], cheb, np.inf)
+        best = dist.argmin(axis=1)
+        out[:, d, 0], out[:, d, 1] = dx[cells, best], dy[cells, best]
+    return out / max(n - 1, 1)
+
+
+def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.ndarray]:
+    """state -> [B, obs_dim] float32 observations of the config's `features`."""
+    if cfg.features == "env":
+        return lambda state: encode(inst, state)
+    offsets = nearest_cover_offsets(inst)
+    cover = inst.tables.cover
+
+    def observe(state: SimState) -> np.ndarray:
+        b = state.batch
+        geo = [cover[state.pos].reshape(b, -1), offsets[state.pos].reshape(b, -1)]
+        return np.concatenate([encode(inst, state), *geo], axis=1).astype(np.float32)
+
+    return observe
+
+
+def component_sizes(inst: Instance, cfg: PpoConfig) -> list[int]:
+    """Sizes of the categoricals: per UAV [directions] (rule) or [directions, D+1] (learned)."""
+    per = [inst.directions] if cfg.schedule == "rule" else [inst.directions, inst.n_devices + 1]
+    return per * inst.n_uav
+
+
+def policy_mask(inst: Instance, cfg: PpoConfig, state: SimState) -> np.ndarray:
+    """[B, sum(component_sizes)] True for the actions the policy may take."""
+    mm = move_masks(inst, state)
+    if cfg.schedule == "rule":
+        return mm.reshape(state.batch, -1)
+    sm = np.ones((state.batch, inst.n_uav, inst.n_devices + 1), dtype=bool)
+    if cfg.mask_uncovered:
+        sm[:, :, 1:] = inst.tables.cover[state.pos]
+    return np.concatenate([mm, sm], axis=2).reshape(state.batch, -1)
+
+
+def to_env_actions(inst: Instance, cfg: PpoConfig, state: SimState, comp: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Policy components [B, K] -> (moves [B, U], schedule [B, U]) for the simulator."""
+    if cfg.schedule == "rule":
+        return comp, schedule_by_index(inst, state, weighted_age(inst, state))
+    a = comp.reshape(state.batch, inst.n_uav, 2)
+    return a[:, :, 0], a[:, :, 1]
+
+
+# ---------------------------------------------------------------------------------------------
+# Networks and the masked factored categorical
+
+
+def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
+    """Actor (one logit per action of every component) and critic MLPs, CleanRL's init."""
+    import torch
+    from torch import nn
+
+    def layer(i: int, o: int, std: float = math.sqrt(2)) -> nn.Linear:
+        lin = nn.Linear(i, o)
+        nn.init.orthogonal_(lin.weight, std)
+        nn.init.constant_(lin.bias, 0.0)
+        return lin
+
+    def mlp(out: int, std: float) -> nn.Sequential:
+        mods: list[nn.Module] = []
+        width = obs_dim(inst, cfg)
+        for h in cfg.hidden:
+            mods += [layer(width, h), nn.Tanh()]
+            width = h
+        return nn.Sequential(*mods, layer(width, out, std))
+
+    class Agent(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.actor = mlp(sum(component_sizes(inst, cfg)), 0.01)
+            self.critic = mlp(1, 1.0)
+
+        def value(self, x: torch.Tensor) -> torch.Tensor:
+            return self.critic(x)[:, 0]
+
+    with torch.random.fork_rng(devices=[]):
+        return Agent()
+
+
+def masked_log_probs(logits: torch.Tensor, mask: torch.Tensor, sizes: list[int]
+                     ) -> list[torch.Tensor]:
+    """Per component, log-softmax of the logits with invalid actions at -inf."""
+    import torch
+
+    masked = logits.masked_fill(~mask, -torch.inf)
+    return [torch.log_softmax(p, dim=1) for p in torch.split(masked, sizes, dim=1)]
+
+
+def logp_entropy(logp: list[torch.Tensor], mask: torch.Tensor, sizes: list[int],
+                 actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Joint log pi(a|s) [B] of component actions [B, K] and the summed entropy [B] (over the
+    valid actions only: 0 * -inf is taken as 0)."""
+    import torch
+
+    lp = sum(p.gather(1, actions[:, k:k + 1])[:, 0] for k, p in enumerate(logp))
+    ent = 0.0
+    for p, m in zip(logp, torch.split(mask, sizes, dim=1), strict=True):
+        safe = torch.where(m, p, torch.zeros_like(p))  # no -inf reaches the product's gradient
+        ent = ent - torch.where(m, safe.exp() * safe, torch.zeros_like(p)).sum(dim=1)
+    return lp, ent
+
+
+def sample(logp: list[torch.Tensor], rng: np.random.Generator | None) -> np.ndarray:
+    """[B, K] actions: Gumbel-max with numpy noise (argmax when `rng` is None). A masked action
+    has log-probability -inf and is never chosen."""
+    out = []
+    for p in logp:
+        x = p.detach().cpu().numpy()
+        if rng is not None:
+            x = x - np.log(-np.log(rng.random(x.shape) + 1e-300) + 1e-300)
+        out.append(x.argmax(axis=1))
+    return np.stack(out, axis=1).astype(np.int64)
+
+
+# ---------------------------------------------------------------------------------------------
+# Greedy plan
+
+
+def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
+                  ) -> Callable[[SimState], tuple[np.ndarray, np.ndarray]]:
+    """The closed-loop argmax policy, for `aoibench.problem.rollout`."""
+    import torch
+
+    sizes = component_sizes(inst, cfg)
+    observe = make_observer(inst, cfg)
+    dev = next(agent.parameters()).device
+
+    def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
+        with torch.no_grad():
+            obs = torch.as_tensor(observe(state), device=dev)
+            mask = torch.as_tensor(policy_mask(inst, cfg, state), device=dev)
+            comp = sample(masked_log_probs(agent.actor(obs), mask, sizes), None)
+        return to_env_actions(inst, cfg, state, comp)
+
+    return policy
+
+
+def greedy_plan(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The open-loop plan (moves [T, U], schedule [T, U]) of the greedy rollout."""
+    moves, sched = rollout(inst, greedy_policy(inst, agent, cfg), 1)
+    return moves[0], sched[0]
+
+
+def greedy_score(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig) -> float:
+    """weighted_aoi of the greedy plan, re-simulated by the scorer."""
+    moves, sched = greedy_plan(inst, agent, cfg)
+    return float(evaluate(inst, make_plan(inst, "ppo", moves, sched)).weighted_aoi)
+
+
+# ---------------------------------------------------------------------------------------------
+# Training
+
+
+@dataclass
+class TrainResult:
+    """Trained weights (CPU state dict), the resolved config and what happened."""
+
+    state_dict: dict[str, Any]
+    config: PpoConfig
+    stats: dict[str, Any]
+    curve: list[dict[str, Any]] = field(default_factory=list)
+
+
+CURVE_FIELDS = ("iteration", "env_steps", "updates", "wall_s", "episode_return", "entropy",
+                "approx_kl", "greedy_weighted_aoi", "best_weighted_aoi")
+
+
+@dataclass
+class Rollout:
+    """One rollout of `num_steps` x `num_envs` transitions (numpy, [S, B, ...])."""
+
+    obs: np.ndarray
+    mask: np.ndarray
+    act: np.ndarray
+    logp: np.ndarray
+    val: np.ndarray
+    rew: np.ndarray
+    done: np.ndarray  # the episode ended after this step
+    last_val: np.ndarray  # V of the observation after the last step (0 where it ended)
+
+
+def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.random.Generator,
+            observe: Callable[[SimState], np.ndarray], ep_return: np.ndarray,
+            returns: list[float]) -> Rollout:
+    """Step every copy `num_steps` slots with the sampled policy (autoreset at the horizon)."""
+    import torch
+
+    inst, s, b = env.inst, cfg.num_steps or env.inst.horizon, env.num_envs
+    sizes = component_sizes(inst, cfg)
+    dim, k = obs_dim(inst, cfg), len(sizes)
+    ro = Rollout(np.zeros((s, b, dim), np.float32), np.zeros((s, b, sum(sizes)), bool),
+                 np.zeros((s, b, k), np.int64), np.zeros((s, b), np.float32),
+                 np.zeros((s, b), np.float32), np.zeros((s, b), np.float32),
+                 np.zeros((s, b), np.float32), np.zeros(b, np.float32))
+    for t in range(s):
+        state = env.state
+        ro.obs[t], ro.mask[t] = observe(state), policy_mask(inst, cfg, state)
+        with torch.no_grad():
+            o = torch.as_tensor(ro.obs[t])
+            m = torch.as_tensor(ro.mask[t])
+            logp = masked_log_probs(agent.actor(o), m, sizes)
+            ro.act[t] = sample(logp, rng)
+            a = torch.as_tensor(ro.act[t])
+            ro.logp[t] = sum(p.gather(1, a[:, j:j + 1])[:, 0] for j, p in enumerate(logp))
+            ro.val[t] = agent.value(o).numpy()
+        moves, sched = to_env_actions(inst, cfg, state, ro.act[t])
+        nxt, _, r = env.step_state(join_actions(moves, sched))
+        ro.rew[t] = r * cfg.reward_scale
+        ep_return += r
+        if nxt.t > inst.horizon:  # every copy ends together: a true terminal, reset all
+            ro.done[t] = 1.0
+            returns.append(float(ep_return.mean()))
+            ep_return[:] = 0.0
+            env.reset()
+    if not ro.done[-1].all():
+        with torch.no_grad():
+            ro.last_val = agent.value(torch.as_tensor(observe(env.state))).numpy()
+    return ro
+
+
+def gae(ro: Rollout, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """(advantages, returns) [S, B] by GAE(lambda), cut at episode ends."""
+    s = ro.rew.shape[0]
+    adv = np.zeros_like(ro.rew)
+    last = np.zeros_like(ro.last_val)
+    for t in reversed(range(s)):
+        nxt_val = ro.last_val if t == s - 1 else ro.val[t + 1]
+        live = 1.0 - ro.done[t]
+        delta = ro.rew[t] + gamma * nxt_val * live - ro.val[t]
+        last = delta + gamma * lam * live * last
+        adv[t] = last
+    return adv, adv + ro.val
+
+
+def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, sizes: list[int],
+           ro: Rollout, rng: np.random.Generator) -> dict[str, float]:
+    """`update_epochs` passes of the clipped PPO loss over shuffled minibatches."""
+    import torch
+
+    adv, ret = gae(ro, cfg.gamma, cfg.gae_lambda)
+    n = adv.size
+    flat = {
+        "obs": torch.as_tensor(ro.obs.reshape(n, -1)), "mask": torch.as_tensor(ro.mask.reshape(n, -1)),
+        "act": torch.as_tensor(ro.act.reshape(n, -1)), "logp": torch.as_tensor(ro.logp.reshape(n)),
+        "adv": torch.as_tensor(adv.reshape(n)), "ret": torch.as_tensor(ret.reshape(n)),
+    }
+    mb = max(n // cfg.num_minibatches, 1)
+    steps, kl, ent_mean = 0, 0.0, 0.0
+    for _ in range(cfg.update_epochs):
+        order = rng.permutation(n)
+        for start in range(0, n - mb + 1, mb):
+            i = torch.as_tensor(order[start:start + mb])
+            logp = masked_log_probs(agent.actor(flat["obs"][i]), flat["mask"][i], sizes)
+            new_lp, ent = logp_entropy(logp, flat["mask"][i], sizes, flat["act"][i])
+            log_ratio = new_lp - flat["logp"][i]
+            ratio = log_ratio.exp()
+            a = flat["adv"][i]
+            a = (a - a.mean()) / (a.std() + 1e-8)
+            pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef))
+            v_loss = 0.5 * ((agent.value(flat["obs"][i]) - flat["ret"][i]) ** 2).mean()
+            loss = pg.mean() - cfg.ent_coef * ent.mean() + cfg.vf_coef * v_loss
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
+            opt.step()
+            steps += 1
+            with torch.no_grad():
+                kl = float(((ratio - 1) - log_ratio).mean())
+                ent_mean = float(ent.mean())
+        if cfg.target_kl is not None and kl > cfg.target_kl:
+            break
+    return {"updates": steps, "approx_kl": kl, "entropy": ent_mean}
+
+
+def check_device(device: str) -> None:
+    """Refuse a CUDA device when torch sees none (nothing requires a GPU)."""
+    import torch
+
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError(f"device {device!r} asked for, but torch sees no CUDA device",
+                         field="device")
+    if not (device == "cpu" or device.startswith("cuda")):
+        raise InputError(f"unknown device {device!r}; expected cpu or cuda", field="device")
+
+
+def train(
+    inst: Instance,
+    cfg: PpoConfig | None = None,
+    *,
+    seed: int = 0,
+    time_limit_s: float | None = None,
+    on_eval: Callable[[dict[str, Any]], None] | None = None,
+) -> TrainResult:
+    """Train until `time_limit_s` (seconds from this call) or `cfg.total_steps` transitions,
+    whichever comes first (at least one of them must be set). `on_eval` gets each curve row."""
+    import torch
+
+    cfg = (cfg or PpoConfig()).resolve(inst)
+    if time_limit_s is None and cfg.total_steps is None:
+        raise InputError("PPO needs a time limit or total_steps", field="total_steps")
+    check_device(cfg.device)
+    if cfg.device != "cpu":  # rollouts and updates here run on CPU tensors
+        raise InputError("the PPO trains on cpu only (its nets are tiny)", field="device")
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(1, cfg.threads))
+    try:
+        return _train(inst, cfg, seed, time_limit_s, on_eval)
+    finally:
+        torch.set_num_threads(before)  # leave the caller's process as it was
+
+
+def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None,
+           on_eval: Callable[[dict[str, Any]], None] | None) -> TrainResult:
+    import torch
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        agent = build_agent(inst, cfg)
+    opt = torch.optim.Adam(agent.parameters(), lr=cfg.lr, eps=1e-5, foreach=True)
+    sizes = component_sizes(inst, cfg)
+    observe = make_observer(inst, cfg)
+    env = VecUAVEnv(inst, cfg.num_envs)
+    env.reset(seed=seed)
+    ep_return, returns = np.zeros(cfg.num_envs), [math.nan]
+    env_steps = updates = it = 0
+    best: tuple[float, dict[str, Any] | None] = (math.inf, None)
+    curve: list[dict[str, Any]] = []
+    info: dict[str, float] = {"approx_kl": math.nan, "entropy": math.nan}
+    per_iter = cfg.num_envs * (cfg.num_steps or inst.horizon)
+    stopped_by = "steps"
+
+    def evaluate_now() -> None:
+        nonlocal best
+        score = greedy_score(inst, agent, cfg)
+        if score < best[0]:
+            best = (score, {k: v.detach().clone() for k, v in agent.state_dict().items()})
+        row = {"iteration": it, "env_steps": env_steps, "updates": updates,
+               "wall_s": round(time.perf_counter() - t0, 3), "episode_return": returns[-1],
+               "entropy": info["entropy"], "approx_kl": info["approx_kl"],
+               "greedy_weighted_aoi": score, "best_weighted_aoi": best[0]}
+        curve.append(row)
+        if on_eval is not None:
+            on_eval(dict(row))
+
+    evaluate_now()  # the untrained policy: the trace starts with a plan in hand
+    while cfg.total_steps is None or env_steps + per_iter <= cfg.total_steps:
+        if time_limit_s is not None and time.perf_counter() - t0 > time_limit_s:
+            stopped_by = "time_limit"
+            break
+        ro = collect(env, agent, cfg, rng, observe, ep_return, returns)
+        env_steps += per_iter
+        info = update(agent, opt, cfg, sizes, ro, rng)
+        updates += int(info["updates"])
+        it += 1
+        if it % cfg.eval_every == 0:
+            evaluate_now()
+    if curve[-1]["iteration"] != it:
+        evaluate_now()
+    wall = time.perf_counter() - t0
+    weights = {k: v.detach().clone() for k, v in agent.state_dict().items()}
+    if cfg.keep_best and best[1] is not None and best[0] < curve[-1]["greedy_weighted_aoi"]:
+        weights = best[1]
+    stats = {
+        "env_steps": env_steps, "updates": updates, "iterations": it, "wall_s": round(wall, 3),
+        "stopped_by": stopped_by,
+        "complete": cfg.total_steps is not None and stopped_by == "steps",
+        "env_steps_per_s": round(env_steps / max(wall, 1e-9), 1),
+        "updates_per_s": round(updates / max(wall, 1e-9), 2),
+        "best_weighted_aoi": best[0], "final_weighted_aoi": curve[-1]["greedy_weighted_aoi"],
+        "seed": seed,
+    }
+    return TrainResult(weights, cfg, stats, curve)
+
+
+def load_agent(inst: Instance, cfg: PpoConfig, state_dict: dict[str, Any]) -> torch.nn.Module:
+    """An agent of a resolved config with the given weights, in eval mode."""
+    agent = build_agent(inst, cfg)
+    agent.load_state_dict(state_dict)
+    return agent.eval()
+
+
+def write_curve(path: str | Path, curve: list[dict[str, Any]]) -> None:
+    """The learning curve as CSV, one row per evaluation."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with p.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(CURVE_FIELDS), extrasaction="ignore")
+        w.writeheader()
+        w.writerows(curve)
