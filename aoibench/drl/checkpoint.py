@@ -143,3 +143,72 @@ def load_checkpoint(path: str | Path, inst: Instance | None = None,
         stats=dict(blob.get("stats", {})),
         versions=dict(blob.get("versions", {})),
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# Generic model checkpoints (any algorithm: a format tag, weights, a config identity)
+
+
+def save_model_checkpoint(path: str | Path, inst: Instance, *, fmt: str,
+                          state_dict: dict[str, Any], identity: dict[str, Any], seed: int,
+                          stats: dict[str, Any]) -> Path:
+    """Write a checkpoint of format `fmt` (e.g. "aoibench-ppo/1") atomically: plain data only,
+    so that `load_model_checkpoint` reads it with `weights_only=True`."""
+    import torch
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    blob = {
+        "format": fmt, "state_dict": state_dict,
+        "config": json.loads(json.dumps(identity)),
+        "instance_hash": inst.hash, "instance_name": inst.name, "seed": int(seed),
+        "stats": json.loads(json.dumps(stats, default=str)), "versions": library_versions(),
+    }
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name, suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(blob, tmp)
+        os.replace(tmp, p)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return p
+
+
+def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None = None,
+                          identity: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Read a checkpoint of format `fmt` (`weights_only=True`); with `inst` / `identity` given,
+    refuse one made for another instance or another config with an `InputError` naming the
+    difference. Returns the stored dict (state_dict, config, instance_hash, seed, stats, ...)."""
+    import torch
+
+    src = str(path)
+    try:
+        blob = torch.load(src, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise InputError("checkpoint not found", source=src) from None
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is bad input
+        raise InputError(f"not a readable checkpoint ({type(exc).__name__})", source=src) from None
+    if not isinstance(blob, dict) or blob.get("format") != fmt:
+        raise InputError(f"not an {fmt} checkpoint", source=src)
+    if inst is not None and blob.get("instance_hash") != inst.hash:
+        raise InputError(
+            f"checkpoint was trained on instance {blob.get('instance_name')!r} "
+            f"(hash {blob.get('instance_hash')}), not on {inst.name!r} (hash {inst.hash})",
+            source=src,
+        )
+    if identity is not None:
+        want = json.loads(json.dumps(identity))
+        have = blob.get("config", {})
+        diff = sorted(k for k in set(want) | set(have) if want.get(k) != have.get(k))
+        if diff:
+            shown = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs asked {want.get(k)!r}"
+                              for k in diff)
+            raise InputError(f"checkpoint was trained with another config ({shown})", source=src)
+    return blob
+
+
+def identity_hash(identity: dict[str, Any]) -> str:
+    """Short stable hash of a config identity (for cache file names)."""
+    blob = json.dumps(identity, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(blob.encode()).hexdigest()[:12]

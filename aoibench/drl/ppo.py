@@ -108,8 +108,8 @@ class PpoConfig:
     threads: int = 1
     """torch.set_num_threads for training (1 is fastest for these small nets on 2 cores)."""
 
-    def resolve(self, inst: Instance) -> PpoConfig:
-        """Check the values and fill the None fields for this instance."""
+    def check(self) -> None:
+        """InputError (field: the option's name) for a value out of its range."""
         for name, allowed in (("schedule", SCHEDULES), ("features", FEATURES)):
             if getattr(self, name) not in allowed:
                 raise InputError(f"unknown {name} {getattr(self, name)!r}; expected one of "
@@ -126,6 +126,10 @@ class PpoConfig:
             raise InputError("gamma must be in (0, 1] and gae_lambda in [0, 1]", field="gamma")
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise InputError("hidden must be a non-empty list of positive widths", field="hidden")
+
+    def resolve(self, inst: Instance) -> PpoConfig:
+        """Check the values and fill the None fields for this instance."""
+        self.check()
         steps = self.num_steps or inst.horizon
         if self.num_envs * steps < self.num_minibatches:
             raise InputError("num_envs * num_steps must be >= num_minibatches",
@@ -439,11 +443,9 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
 
     adv, ret = gae(ro, cfg.gamma, cfg.gae_lambda)
     n = adv.size
-    flat = {
-        "obs": torch.as_tensor(ro.obs.reshape(n, -1)), "mask": torch.as_tensor(ro.mask.reshape(n, -1)),
-        "act": torch.as_tensor(ro.act.reshape(n, -1)), "logp": torch.as_tensor(ro.logp.reshape(n)),
-        "adv": torch.as_tensor(adv.reshape(n)), "ret": torch.as_tensor(ret.reshape(n)),
-    }
+    flat = {k: torch.as_tensor(v.reshape(n, -1) if v.ndim > 2 else v.reshape(n))
+            for k, v in (("obs", ro.obs), ("mask", ro.mask), ("act", ro.act), ("logp", ro.logp),
+                         ("adv", adv), ("ret", ret))}
     mb = max(n // cfg.num_minibatches, 1)
     steps, kl, ent_mean = 0, 0.0, 0.0
     for _ in range(cfg.update_epochs):

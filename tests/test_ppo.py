@@ -1,0 +1,188 @@
+"""The PPO: masking, GAE, seeding, the solver's budget, trace, options and checkpoints."""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from aoibench.drl.checkpoint import load_model_checkpoint
+from aoibench.drl.env import VecUAVEnv, move_masks
+from aoibench.drl.ppo import (
+    OPTION_TYPES,
+    PpoConfig,
+    Rollout,
+    build_agent,
+    collect,
+    component_sizes,
+    gae,
+    make_observer,
+    masked_log_probs,
+    obs_dim,
+    policy_mask,
+    sample,
+    train,
+)
+from aoibench.problem import InputError, evaluate, initial_state, parse_instance
+from aoibench.problem.anytime import check_trace
+from aoibench.solvers.ppo import FORMAT, Ppo
+from aoibench.solvers.registry import make_solver
+from aoibench.solvers.testing import check_solver
+
+TINY = {"num_envs": 8, "hidden": [16, 16], "total_steps": 8 * 12 * 3, "eval_every": 1}
+
+
+def inst_of(uavs: int = 1, devices: int = 3, directions: int = 9, name: str = "ppo-test"):
+    return parse_instance({
+        "name": f"{name}-u{uavs}", "grid": {"size": 5}, "horizon": 12, "directions": directions,
+        "uav": {"count": uavs}, "devices": {"count": devices, "seed": 2,
+                                           "coverage_radius_m": 150},
+        "energy": {"quanta": 40},
+    })
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    monkeypatch.setenv("AOIBENCH_CACHE", str(tmp_path / "cache"))
+    return tmp_path / "cache"
+
+
+def test_option_types_cover_every_field() -> None:
+    assert set(OPTION_TYPES) == {f.name for f in fields(PpoConfig)}
+
+
+@pytest.mark.parametrize("schedule", ["rule", "learned"])
+def test_masked_actions_are_never_sampled(schedule: str) -> None:
+    inst = inst_of(uavs=2)
+    cfg = PpoConfig(schedule=schedule, hidden=(16,)).resolve(inst)
+    agent = build_agent(inst, cfg)
+    sizes = component_sizes(inst, cfg)
+    # Push the logits of every action far up, so an unmasked sampler would pick masked ones.
+    with torch.no_grad():
+        agent.actor[-1].bias.fill_(50.0)
+        agent.actor[-1].bias[0] = -50.0
+    state = initial_state(inst, 64)  # both UAVs in their depot corners: some moves leave the grid
+    mask = policy_mask(inst, cfg, state)
+    assert not mask.all()
+    assert np.array_equal(mask[:, : inst.directions], move_masks(inst, state)[:, 0])
+    logits = agent.actor(torch.as_tensor(make_observer(inst, cfg)(state)))
+    logp = masked_log_probs(logits, torch.as_tensor(mask), sizes)
+    rng = np.random.default_rng(0)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    for a in [sample(logp, None)] + [sample(logp, rng) for _ in range(50)]:
+        for k in range(len(sizes)):
+            assert mask[np.arange(64), offsets[k] + a[:, k]].all()
+    for p, m in zip(logp, np.split(mask, offsets[1:-1], axis=1), strict=True):
+        assert torch.all(p[torch.as_tensor(~m)] == -torch.inf)
+
+
+def test_rollout_actions_respect_their_masks() -> None:
+    inst = inst_of(directions=5)
+    cfg = PpoConfig(schedule="learned", num_envs=16, hidden=(8,)).resolve(inst)
+    env = VecUAVEnv(inst, cfg.num_envs)
+    env.reset(seed=0)
+    ro = collect(env, build_agent(inst, cfg), cfg, np.random.default_rng(0),
+                 make_observer(inst, cfg), np.zeros(16), [])
+    sizes = component_sizes(inst, cfg)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    assert ro.obs.shape == (inst.horizon, 16, obs_dim(inst, cfg))
+    for k in range(len(sizes)):
+        chosen = np.take_along_axis(ro.mask, (offsets[k] + ro.act[:, :, k])[..., None], axis=2)
+        assert chosen.all()
+    assert ro.done[-1].all() and not ro.done[:-1].any()
+
+
+def test_gae_matches_monte_carlo_returns_with_lambda_one() -> None:
+    rng = np.random.default_rng(1)
+    s, b = 6, 3
+    ro = Rollout(np.zeros((s, b, 1), np.float32), np.zeros((s, b, 1), bool),
+                 np.zeros((s, b, 1), np.int64), np.zeros((s, b), np.float32),
+                 rng.normal(size=(s, b)).astype(np.float32),
+                 rng.normal(size=(s, b)).astype(np.float32),
+                 np.zeros((s, b), np.float32), np.zeros(b, np.float32))
+    ro.done[2] = 1.0
+    ro.done[-1] = 1.0
+    _, ret = gae(ro, 0.9, 1.0)
+    want = np.zeros((s, b))
+    for t in reversed(range(s)):
+        nxt = 0.0 if ro.done[t, 0] else want[t + 1]
+        want[t] = ro.rew[t] + 0.9 * nxt
+    np.testing.assert_allclose(ret, want, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("schedule", ["rule", "learned"])
+def test_training_improves_weights_and_counts(schedule: str) -> None:
+    inst = inst_of()
+    cfg = PpoConfig.from_options({**TINY, "schedule": schedule})
+    res = train(inst, cfg, seed=0)
+    assert res.stats["complete"] and res.stats["env_steps"] == TINY["total_steps"]
+    assert res.stats["updates"] == 3 * cfg.update_epochs * cfg.num_minibatches
+    assert np.isfinite([r["entropy"] for r in res.curve[1:]]).all()
+    assert res.stats["best_weighted_aoi"] == min(r["greedy_weighted_aoi"] for r in res.curve)
+
+
+def test_same_seed_same_plan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    inst = inst_of()
+    plans = []
+    for k in range(2):  # two caches: both plans come from training, not from a cache hit
+        monkeypatch.setenv("AOIBENCH_CACHE", str(tmp_path / f"c{k}"))
+        res = Ppo(**TINY, keep_best=False).solve(inst, seed=3, time_limit_s=60)
+        assert res.meta["cached"] is False
+        plans.append(res.plan)
+    assert np.array_equal(plans[0].moves, plans[1].moves)
+    assert np.array_equal(plans[0].schedule, plans[1].schedule)
+
+
+def test_trace_is_well_formed_and_within_a_3s_limit() -> None:
+    inst = parse_instance({"name": "ppo-3s", "grid": {"size": 3}, "horizon": 10,
+                           "uav": {"count": 1}, "devices": {"count": 2, "seed": 0}})
+    res = Ppo(num_envs=8, hidden=[16]).solve(inst, seed=0, time_limit_s=3.0)
+    pts = check_trace(res.anytime)
+    assert len(pts) >= 2
+    assert pts[-1][0] <= 3.0
+    assert pts[-1][1] == pytest.approx(evaluate(inst, res.plan).weighted_aoi)
+    assert all(b[1] <= a[1] + 1e-9 for a, b in zip(pts[:-1], pts[1:-1], strict=False))
+    assert res.meta["train_complete"] is False and res.meta["train_env_steps"] > 0
+
+
+@pytest.mark.parametrize(("options", "key"), [
+    ({"learning_rate": 0.1}, "learning_rate"),
+    ({"lr": "fast"}, "lr"),
+    ({"num_envs": 2.5}, "num_envs"),
+    ({"keep_best": 1}, "keep_best"),
+    ({"hidden": [16, 1.5]}, "hidden"),
+    ({"schedule": "planner"}, "schedule"),
+    ({"features": 3}, "features"),
+    ({"num_envs": 0}, "num_envs"),
+])
+def test_bad_options_name_the_option(options: dict, key: str) -> None:
+    with pytest.raises(InputError) as exc:
+        make_solver("ppo", **options)
+    assert exc.value.field == f"--option ppo.{key}"
+
+
+def test_checkpoint_is_reused_and_refused_elsewhere(_cache: Path) -> None:
+    inst = inst_of()
+    first = Ppo(**TINY).solve(inst, seed=0, time_limit_s=60)
+    again = Ppo(**TINY).solve(inst, seed=0, time_limit_s=60)
+    assert first.meta["cached"] is False and again.meta["cached"] is True
+    assert np.array_equal(first.plan.moves, again.plan.moves)
+    assert len(again.anytime) == 1
+    path = first.meta["checkpoint"]
+    assert Path(path).parent == _cache
+    cfg = PpoConfig.from_options(TINY).resolve(inst)
+    with pytest.raises(InputError, match="instance"):
+        load_model_checkpoint(path, fmt=FORMAT, inst=inst_of(devices=4, name="other"),
+                              identity=cfg.identity())
+    other = PpoConfig.from_options({**TINY, "lr": 0.01}).resolve(inst)
+    with pytest.raises(InputError, match="lr"):
+        load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=other.identity())
+    with pytest.raises(InputError, match="not an aoibench-dqn"):
+        load_model_checkpoint(path, fmt="aoibench-dqn/1", inst=inst)
+
+
+def test_solver_conforms() -> None:
+    assert check_solver(Ppo(**TINY), inst_of(uavs=2, directions=5)) is not None
