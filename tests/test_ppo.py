@@ -186,3 +186,18 @@ def test_checkpoint_is_reused_and_refused_elsewhere(_cache: Path) -> None:
 
 def test_solver_conforms() -> None:
     assert check_solver(Ppo(**TINY), inst_of(uavs=2, directions=5)) is not None
+
+
+@pytest.mark.parametrize("directions", [5, 9])
+def test_offsets_lead_to_a_nearest_covering_cell(directions: int) -> None:
+    from aoibench.drl.ppo import nearest_cover_offsets
+
+    inst = inst_of(directions=directions)
+    n, cover = inst.n, inst.tables.cover
+    off = np.rint(nearest_cover_offsets(inst) * (n - 1)).astype(int)
+    for c in range(n * n):
+        for d in range(inst.n_devices):
+            col, row = c % n + off[c, d, 0], c // n + off[c, d, 1]
+            assert cover[row * n + col, d]
+            if cover[c, d]:
+                assert (off[c, d] == 0).all()

@@ -23,8 +23,11 @@ masked action has probability exactly 0: sampling (Gumbel-max with numpy noise) 
 argmax never pick one, and the entropy sums only over valid actions.
 
 Observations: `aoibench.drl.env.encode`, plus with ``features="geometry"`` per UAV which devices
-it covers now and the offset (dx, dy) / (n-1) to each device's nearest covering cell (a fixed
-instance gives the map, but the offsets tell the network where to go in one linear step).
+it covers now, the offset (dx, dy) / (n-1) to each device's nearest covering cell (a fixed
+instance gives the map, but the offsets tell the network where to go in one linear step) and a
+fuel ratio: battery margin over what the remaining slots cost at the cheapest rate (hovering
+often costs more than flying, and a UAV that hovers early is sent home by the safety rule long
+before the horizon: the ratio makes that visible at once rather than 30 slots later).
 
 Design choices, fixed here: rewards scaled by `reward_scale` (default 1 / (10 sum theta)) for the
 value loss; advantages normalised per minibatch; separate actor and critic MLPs (tanh,
@@ -177,7 +180,7 @@ OPTION_TYPES: dict[str, type | tuple[type, ...]] = {
 
 def obs_dim(inst: Instance, cfg: PpoConfig) -> int:
     base = 5 * inst.n_uav + inst.n_devices + 1
-    return base + (3 * inst.n_uav * inst.n_devices if cfg.features == "geometry" else 0)
+    return base + ((3 * inst.n_devices + 1) * inst.n_uav if cfg.features == "geometry" else 0)
 
 
 def nearest_cover_offsets(inst: Instance) -> np.ndarray:
@@ -207,12 +210,17 @@ def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.nda
     """state -> [B, obs_dim] float32 observations of the config's `features`."""
     if cfg.features == "env":
         return lambda state: encode(inst, state)
+    tb = inst.tables
     offsets = nearest_cover_offsets(inst)
-    cover = inst.tables.cover
+    cheapest = float(max(tb.cost[:, :, 0].min(), 1))  # quanta of the cheapest slot anywhere
 
     def observe(state: SimState) -> np.ndarray:
         b = state.batch
-        geo = [cover[state.pos].reshape(b, -1), offsets[state.pos].reshape(b, -1)]
+        left = max(inst.horizon - state.t + 1, 1)
+        # Battery over what the rest of the horizon needs at the cheapest rate (hovering can
+        # cost more than flying): below 1 the UAV will be sent home before the horizon ends.
+        fuel = np.clip((state.energy - tb.reserve[state.pos]) / (cheapest * left), 0.0, 2.0) / 2
+        geo = [tb.cover[state.pos].reshape(b, -1), offsets[state.pos].reshape(b, -1), fuel]
         return np.concatenate([encode(inst, state), *geo], axis=1).astype(np.float32)
 
     return observe
