@@ -68,7 +68,7 @@ def test_masked_actions_are_never_sampled(schedule: str) -> None:
     mask = policy_mask(inst, cfg, state)
     assert not mask.all()
     assert np.array_equal(mask[:, : inst.directions], move_masks(inst, state)[:, 0])
-    logits = agent.actor(torch.as_tensor(make_observer(inst, cfg)(state)))
+    logits = agent.logits(torch.as_tensor(make_observer(inst, cfg)(state)))
     logp = masked_log_probs(logits, torch.as_tensor(mask), sizes)
     rng = np.random.default_rng(0)
     offsets = np.concatenate([[0], np.cumsum(sizes)])
@@ -201,3 +201,17 @@ def test_offsets_lead_to_a_nearest_covering_cell(directions: int) -> None:
             assert cover[row * n + col, d]
             if cover[c, d]:
                 assert (off[c, d] == 0).all()
+
+
+def test_random_starts_vary_cells_and_ages_only() -> None:
+    from aoibench.drl.ppo import start_states
+
+    inst = inst_of(uavs=2)
+    base = initial_state(inst, 200)
+    rnd = start_states(inst, 200, 0.5, np.random.default_rng(0))
+    moved = (rnd.pos != base.pos).any(axis=1) | (rnd.age != base.age).any(axis=1)
+    assert 0.3 < moved.mean() < 0.7
+    assert np.array_equal(rnd.energy, base.energy) and rnd.t == 1
+    assert rnd.age.min() >= 1 and rnd.age.max() <= inst.aoi_max
+    assert start_states(inst, 5, 0.0, np.random.default_rng(0)).pos.tolist() == \
+        base.pos[:5].tolist()

@@ -52,13 +52,22 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from aoibench.drl.env import VecUAVEnv, encode, join_actions, move_masks
-from aoibench.problem import InputError, Instance, SimState, evaluate, make_plan, rollout
+from aoibench.problem import (
+    InputError,
+    Instance,
+    SimState,
+    evaluate,
+    initial_state,
+    make_plan,
+    rollout,
+)
 from aoibench.solvers.common import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
     import torch
 
 SCHEDULES = ("rule", "learned")
+HEADS = ("mlp", "field")
 FEATURES = ("env", "geometry")
 
 
@@ -70,6 +79,10 @@ class PpoConfig:
     """Who schedules: "rule" (covered device of max theta*A; the network moves) or "learned"."""
     features: str = "geometry"
     """Observation: "env" (`aoibench.drl.env.encode`) or "geometry" (plus coverage and offsets)."""
+    head: str = "field"
+    """Move logits: "mlp" (an MLP of the observation) or "field" (the MLP plus a learned
+    per-device urgency, one small network shared by all devices, times how much each move
+    shortens the way to the device's coverage; see `build_agent`)."""
     mask_uncovered: bool = True
     """With schedule="learned", mask schedules of devices the UAV does not cover."""
     total_steps: int | None = None
@@ -102,6 +115,9 @@ class PpoConfig:
     """Stop an update's epochs early when the approximate KL exceeds this (None: never)."""
     reward_scale: float | None = None
     """Factor on rewards for the value function; None = 1 / (10 sum_d theta_d)."""
+    random_starts: float = 0.0
+    """Share of training copies that start each episode at a random cell with random ages
+    (exploring starts); the plan is always rolled out from the instance's start."""
     eval_every: int = 2
     """Iterations (rollout + update) between greedy evaluations."""
     keep_best: bool = True
@@ -113,7 +129,7 @@ class PpoConfig:
 
     def check(self) -> None:
         """InputError (field: the option's name) for a value out of its range."""
-        for name, allowed in (("schedule", SCHEDULES), ("features", FEATURES)):
+        for name, allowed in (("schedule", SCHEDULES), ("features", FEATURES), ("head", HEADS)):
             if getattr(self, name) not in allowed:
                 raise InputError(f"unknown {name} {getattr(self, name)!r}; expected one of "
                                  f"{', '.join(allowed)}", field=name)
@@ -122,11 +138,15 @@ class PpoConfig:
             v = getattr(self, name)
             if v is not None and v < 1:
                 raise InputError(f"{name} must be >= 1, got {v}", field=name)
+        if not 0.0 <= self.random_starts <= 1.0:
+            raise InputError("random_starts must be in [0, 1]", field="random_starts")
         for name in ("lr", "clip_coef", "max_grad_norm"):
             if not getattr(self, name) > 0:
                 raise InputError(f"{name} must be > 0", field=name)
         if not (0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1):
             raise InputError("gamma must be in (0, 1] and gae_lambda in [0, 1]", field="gamma")
+        if self.head == "field" and self.features != "geometry":
+            raise InputError('head="field" needs features="geometry"', field="head")
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise InputError("hidden must be a non-empty list of positive widths", field="hidden")
 
@@ -165,11 +185,13 @@ class PpoConfig:
 
 #: The type of each option (for `Solver.check_options`): one entry per `PpoConfig` field.
 OPTION_TYPES: dict[str, type | tuple[type, ...]] = {
-    "schedule": str, "features": str, "mask_uncovered": bool, "total_steps": (int, type(None)),
+    "schedule": str, "features": str, "head": str, "mask_uncovered": bool,
+    "total_steps": (int, type(None)),
     "num_envs": int, "num_steps": (int, type(None)), "hidden": (list, tuple), "lr": float,
     "gamma": float, "gae_lambda": float, "update_epochs": int, "num_minibatches": int,
     "clip_coef": float, "ent_coef": float, "vf_coef": float, "max_grad_norm": float,
     "target_kl": (float, type(None)), "reward_scale": (float, type(None)), "eval_every": int,
+    "random_starts": float,
     "keep_best": bool, "device": str, "threads": int,
 }
 
@@ -180,7 +202,12 @@ OPTION_TYPES: dict[str, type | tuple[type, ...]] = {
 
 def obs_dim(inst: Instance, cfg: PpoConfig) -> int:
     base = 5 * inst.n_uav + inst.n_devices + 1
-    return base + ((3 * inst.n_devices + 1) * inst.n_uav if cfg.features == "geometry" else 0)
+    if cfg.features != "geometry":
+        return base
+    per_uav = 3 * inst.n_devices + 1
+    if cfg.head == "field":
+        per_uav += inst.directions * inst.n_devices
+    return base + per_uav * inst.n_uav
 
 
 def nearest_cover_offsets(inst: Instance) -> np.ndarray:
@@ -206,6 +233,24 @@ def nearest_cover_offsets(inst: Instance) -> np.ndarray:
     return out / max(n - 1, 1)
 
 
+def cover_distance(inst: Instance) -> np.ndarray:
+    """[C, D] moves from each cell to the nearest cell covering each device (Chebyshev with 9
+    directions, Manhattan with 5; n where no cell covers it)."""
+    n = inst.n
+    cells = np.arange(n * n)
+    dx = np.abs(cells[None, :] % n - cells[:, None] % n)
+    dy = np.abs(cells[None, :] // n - cells[:, None] // n)
+    moves = np.maximum(dx, dy) if inst.directions == 9 else dx + dy
+    cover = inst.tables.cover
+    out = np.where(cover[None, :, :], moves[:, :, None], n).min(axis=1)
+    return out.astype(np.float64)
+
+
+def move_distance(inst: Instance) -> np.ndarray:
+    """[C, directions, D] `cover_distance` after each move, in moves."""
+    return cover_distance(inst)[inst.tables.move_next[:, : inst.directions]]
+
+
 def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.ndarray]:
     """state -> [B, obs_dim] float32 observations of the config's `features`."""
     if cfg.features == "env":
@@ -213,6 +258,7 @@ def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.nda
     tb = inst.tables
     offsets = nearest_cover_offsets(inst)
     cheapest = float(max(tb.cost[:, :, 0].min(), 1))  # quanta of the cheapest slot anywhere
+    field = move_distance(inst) / max(inst.n - 1, 1) if cfg.head == "field" else None
 
     def observe(state: SimState) -> np.ndarray:
         b = state.batch
@@ -221,6 +267,8 @@ def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.nda
         # cost more than flying): below 1 the UAV will be sent home before the horizon ends.
         fuel = np.clip((state.energy - tb.reserve[state.pos]) / (cheapest * left), 0.0, 2.0) / 2
         geo = [tb.cover[state.pos].reshape(b, -1), offsets[state.pos].reshape(b, -1), fuel]
+        if field is not None:  # distances in moves / (n-1), per UAV x move x device
+            geo.append(field[state.pos].reshape(b, -1))
         return np.concatenate([encode(inst, state), *geo], axis=1).astype(np.float32)
 
     return observe
@@ -275,14 +323,43 @@ def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
             width = h
         return nn.Sequential(*mods, layer(width, out, std))
 
+    u, d, m = inst.n_uav, inst.n_devices, inst.directions
+    # Where the field head's inputs sit in the observation (layout of `make_observer`).
+    ages, cov = slice(5 * u, 5 * u + d), 5 * u + d + 1
+    fuel = cov + 3 * u * d
+    weights = torch.as_tensor(np.asarray(inst.weights) / max(max(inst.weights), 1e-9),
+                              dtype=torch.float32)
+
     class Agent(nn.Module):
         def __init__(self) -> None:
             super().__init__()
             self.actor = mlp(sum(component_sizes(inst, cfg)), 0.01)
             self.critic = mlp(1, 1.0)
+            self.urgency = (nn.Sequential(layer(6, 32), nn.Tanh(), layer(32, 1, 0.01))
+                            if cfg.head == "field" else None)
 
         def value(self, x: torch.Tensor) -> torch.Tensor:
             return self.critic(x)[:, 0]
+
+        def logits(self, x: torch.Tensor) -> torch.Tensor:
+            """[B, sum(component_sizes)]. Field head: the move logit of UAV u adds
+            -sum_d urgency(u, d) * (moves to device d's coverage after the move), with
+            urgency(u, d) = g(age_d, theta_d, covered, moves now, t, fuel_u), one g for
+            every device, so what it learns about ageing transfers between devices."""
+            out = self.actor(x)
+            if self.urgency is None:
+                return out
+            b = x.shape[0]
+            field = x[:, fuel + u:].reshape(b, u, m, d) * max(inst.n - 1, 1)
+            feats = torch.stack([
+                x[:, ages][:, None, :].expand(b, u, d), weights.expand(b, u, d),
+                x[:, cov:cov + u * d].reshape(b, u, d), field[:, :, 0, :],
+                x[:, cov - 1:cov, None].expand(b, u, d),
+                x[:, fuel:fuel + u, None].expand(b, u, d)], dim=3)
+            pull = -(self.urgency(feats)[..., 0][:, :, None, :] * field).sum(dim=3)  # [B,U,M]
+            per = out.reshape(b, u, -1)
+            per = torch.cat([per[:, :, :m] + pull, per[:, :, m:]], dim=2)
+            return per.reshape(b, -1)
 
     with torch.random.fork_rng(devices=[]):
         return Agent()
@@ -340,7 +417,7 @@ def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
         with torch.no_grad():
             obs = torch.as_tensor(observe(state), device=dev)
             mask = torch.as_tensor(policy_mask(inst, cfg, state), device=dev)
-            comp = sample(masked_log_probs(agent.actor(obs), mask, sizes), None)
+            comp = sample(masked_log_probs(agent.logits(obs), mask, sizes), None)
         return to_env_actions(inst, cfg, state, comp)
 
     return policy
@@ -377,6 +454,19 @@ CURVE_FIELDS = ("iteration", "env_steps", "updates", "wall_s", "episode_return",
                 "approx_kl", "greedy_weighted_aoi", "best_weighted_aoi")
 
 
+def start_states(inst: Instance, b: int, share: float, rng: np.random.Generator) -> SimState:
+    """B initial states; a `share` of them (drawn per copy) at a uniformly random cell with ages
+    uniform in 1..aoi_max (full battery, flying, slot 1 as in every episode)."""
+    state = initial_state(inst, b)
+    if share <= 0:
+        return state
+    pick = rng.random(b) < share
+    cells = rng.integers(0, inst.n * inst.n, size=state.pos.shape)
+    ages = rng.integers(1, inst.aoi_max + 1, size=state.age.shape)
+    return SimState(pos=np.where(pick[:, None], cells, state.pos), energy=state.energy,
+                    mode=state.mode, age=np.where(pick[:, None], ages, state.age), t=1)
+
+
 @dataclass
 class Rollout:
     """One rollout of `num_steps` x `num_envs` transitions (numpy, [S, B, ...])."""
@@ -410,7 +500,7 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
         with torch.no_grad():
             o = torch.as_tensor(ro.obs[t])
             m = torch.as_tensor(ro.mask[t])
-            logp = masked_log_probs(agent.actor(o), m, sizes)
+            logp = masked_log_probs(agent.logits(o), m, sizes)
             ro.act[t] = sample(logp, rng)
             a = torch.as_tensor(ro.act[t])
             ro.logp[t] = sum(p.gather(1, a[:, j:j + 1])[:, 0] for j, p in enumerate(logp))
@@ -423,7 +513,7 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
             ro.done[t] = 1.0
             returns.append(float(ep_return.mean()))
             ep_return[:] = 0.0
-            env.reset()
+            env.state = start_states(inst, b, cfg.random_starts, rng)
     if not ro.done[-1].all():
         with torch.no_grad():
             ro.last_val = agent.value(torch.as_tensor(observe(env.state))).numpy()
@@ -460,7 +550,7 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
         order = rng.permutation(n)
         for start in range(0, n - mb + 1, mb):
             i = torch.as_tensor(order[start:start + mb])
-            logp = masked_log_probs(agent.actor(flat["obs"][i]), flat["mask"][i], sizes)
+            logp = masked_log_probs(agent.logits(flat["obs"][i]), flat["mask"][i], sizes)
             new_lp, ent = logp_entropy(logp, flat["mask"][i], sizes, flat["act"][i])
             log_ratio = new_lp - flat["logp"][i]
             ratio = log_ratio.exp()
@@ -533,6 +623,7 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     observe = make_observer(inst, cfg)
     env = VecUAVEnv(inst, cfg.num_envs)
     env.reset(seed=seed)
+    env.state = start_states(inst, cfg.num_envs, cfg.random_starts, rng)
     ep_return, returns = np.zeros(cfg.num_envs), [math.nan]
     env_steps = updates = it = 0
     best: tuple[float, dict[str, Any] | None] = (math.inf, None)
