@@ -29,6 +29,16 @@ fuel ratio: battery margin over what the remaining slots cost at the cheapest ra
 often costs more than flying, and a UAV that hovers early is sent home by the safety rule long
 before the horizon: the ratio makes that visible at once rather than 30 slots later).
 
+Move head (`head`): "mlp" is CleanRL's actor MLP. "field" (default) adds to each move's logit
+-sum_d urgency(u, d) * (moves from the cell after the move to device d's coverage), where
+urgency is one small network of (age_d, theta_d, covered, moves now, t, fuel) shared by every
+device: a learned potential field over geometry the observation already carries, so that what
+the network learns about one device's ageing applies to all of them. Every parameter is
+learned; there is no planner in it.
+
+`random_starts`: a share of the training copies start each episode at a random cell with random
+ages (exploring starts); the plan is always the rollout from the instance's own start.
+
 Design choices, fixed here: rewards scaled by `reward_scale` (default 1 / (10 sum theta)) for the
 value loss; advantages normalised per minibatch; separate actor and critic MLPs (tanh,
 orthogonal init, CleanRL's); the greedy plan (argmax of every component, re-simulated by
