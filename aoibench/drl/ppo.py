@@ -36,8 +36,10 @@ device: a learned potential field over geometry the observation already carries,
 the network learns about one device's ageing applies to all of them. Every parameter is
 learned; there is no planner in it.
 
-`random_starts`: a share of the training copies start each episode at a random cell with random
-ages (exploring starts); the plan is always the rollout from the instance's own start.
+`random_starts` (default 0.5): half the training copies start each episode at a random cell with
+random ages (exploring starts); the plan is always the rollout from the instance's own start.
+Without it the PPO settles on the 5-device Fig. 6 copy in a cycle that never serves one far
+device (1.39x the best planner after 300 s); with it, 0.98x (reports/ppo).
 
 Design choices, fixed here: rewards scaled by `reward_scale` (default 1 / (10 sum theta)) for the
 value loss; advantages normalised per minibatch; separate actor and critic MLPs (tanh,
@@ -125,7 +127,7 @@ class PpoConfig:
     """Stop an update's epochs early when the approximate KL exceeds this (None: never)."""
     reward_scale: float | None = None
     """Factor on rewards for the value function; None = 1 / (10 sum_d theta_d)."""
-    random_starts: float = 0.0
+    random_starts: float = 0.5
     """Share of training copies that start each episode at a random cell with random ages
     (exploring starts); the plan is always rolled out from the instance's start."""
     eval_every: int = 2
