@@ -7,8 +7,9 @@ devices, and a 5-device copy of it) it
    and scores its plan with `aoibench.problem.evaluate`,
 3. reports the ratio to the best classical planner, when the anytime trace first came within
    10% of it, env steps/s and gradient steps (minibatch updates)/s,
-and writes reports/ppo/results.csv, summary.md, one anytime-trace CSV per run and the YAML of the
-derived 5-device instance (so `aoibench solve` can be pointed at it).
+and appends to reports/ppo/results.csv, rewrites summary.md (the table of every row of
+results.csv), writes one anytime-trace CSV per run and the YAML of the derived 5-device instance
+(so `aoibench solve` can be pointed at it).
 
     .venv/bin/python benchmarks/ppo.py                       # full run (3 x 300 s)
     .venv/bin/python benchmarks/ppo.py --budget 60 --only fig6-5dir-u1-d5-r0350
@@ -108,14 +109,18 @@ def parse_option(text: str) -> tuple[str, Any]:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
+    """The rows (as written to results.csv, numbers or their text) as a markdown table."""
     head = ("| instance | options | seed | budget s | ppo | best classical | ratio | within 10% "
             "after s | random walk | env steps/s | updates/s |")
     lines = [head, "|" + "---|" * 11]
     for r in rows:
-        lines.append(f"| {r['instance']} | `{r['options']}` | {r['seed']} | {r['budget_s']:.0f} | "
-                     f"{r['ppo']:.2f} | {r['best_classical']:.2f} ({r['best_planner']}) | "
-                     f"{r['ratio']:.3f} | {r['first_within_10pct_s'] or '-'} | "
-                     f"{r['random_walk']:.2f} | {r['env_steps_per_s']} | {r['updates_per_s']} |")
+        first = r["first_within_10pct_s"]
+        first = f"{float(first):.1f}" if first not in (None, "") else "-"
+        lines.append(f"| {r['instance']} | `{r['options']}` | {r['seed']} | "
+                     f"{float(r['budget_s']):.0f} | {float(r['ppo']):.2f} | "
+                     f"{float(r['best_classical']):.2f} ({r['best_planner']}) | "
+                     f"{float(r['ratio']):.3f} | {first} | {float(r['random_walk']):.2f} | "
+                     f"{float(r['env_steps_per_s']):.0f} | {float(r['updates_per_s']):.1f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -145,6 +150,8 @@ def main() -> None:
                     w.writeheader()
                 w.writerow(row)
     print(markdown(rows))
+    with results.open(newline="") as f:  # the table of every run so far
+        (args.out / "summary.md").write_text(markdown(list(csv.DictReader(f))))
 
 
 if __name__ == "__main__":
