@@ -32,6 +32,11 @@ from aoibench.solvers.ppo import FORMAT, Ppo
 from aoibench.solvers.registry import make_solver
 from aoibench.solvers.testing import check_solver
 
+# The first Adam of a process imports torch._dynamo (seconds, tens of seconds on a loaded
+# machine); the solver counts that against its budget, but a 3 s budget cannot absorb it, so
+# the test process pays it here, as any process that has trained before has.
+torch.optim.Adam([torch.zeros(1, requires_grad=True)])
+
 TINY = {"num_envs": 8, "hidden": [16, 16], "total_steps": 8 * 12 * 3, "eval_every": 1}
 
 

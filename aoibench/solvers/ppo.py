@@ -66,7 +66,11 @@ class Ppo(Solver):
         from aoibench.problem.anytime import AnytimeTrace
 
         trace = AnytimeTrace(inst, self.name)
-        import torch  # noqa: F401 - imported first so that its import time counts below
+        import torch
+
+        # Imported first so that their import time counts below: torch, and what the first
+        # Adam constructor pulls in (torch._dynamo, seconds on a loaded machine).
+        torch.optim.Adam([torch.zeros(1, requires_grad=True)])
 
         from aoibench.drl.checkpoint import (
             cache_dir,
