@@ -675,16 +675,23 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     weights = {k: v.detach().clone() for k, v in agent.state_dict().items()}
     if cfg.keep_best and best[1] is not None and best[0] < curve[-1]["greedy_weighted_aoi"]:
         weights = best[1]
-    stats = {
-        "env_steps": env_steps, "updates": updates, "iterations": it, "wall_s": round(wall, 3),
-        "stopped_by": stopped_by,
-        "complete": cfg.total_steps is not None and stopped_by == "steps",
-        "env_steps_per_s": round(env_steps / max(wall, 1e-9), 1),
-        "updates_per_s": round(updates / max(wall, 1e-9), 2),
-        "best_weighted_aoi": best[0], "final_weighted_aoi": curve[-1]["greedy_weighted_aoi"],
-        "seed": seed,
-    }
+    stats = _stats(cfg, curve[-1], wall, stopped_by, seed)
     return TrainResult(weights, cfg, stats, curve)
+
+
+def _stats(cfg: PpoConfig, last: dict[str, Any], wall: float, stopped_by: str, seed: int
+           ) -> dict[str, Any]:
+    """What a training run did (stored in the checkpoint), from its last curve row."""
+    steps, updates = last["env_steps"], last["updates"]
+    return {
+        "env_steps": steps, "updates": updates, "iterations": last["iteration"],
+        "wall_s": round(wall, 3), "stopped_by": stopped_by,
+        "complete": cfg.total_steps is not None and stopped_by == "steps",
+        "env_steps_per_s": round(steps / max(wall, 1e-9), 1),
+        "updates_per_s": round(updates / max(wall, 1e-9), 2),
+        "best_weighted_aoi": last["best_weighted_aoi"],
+        "final_weighted_aoi": last["greedy_weighted_aoi"], "seed": seed,
+    }
 
 
 def load_agent(inst: Instance, cfg: PpoConfig, state_dict: dict[str, Any]) -> torch.nn.Module:
