@@ -17,7 +17,7 @@ class Ppo(Solver):
     categoricals; options: any `PpoConfig` field. By default the network learns the moves and
     each UAV serves its covered device of largest theta*A (`schedule="learned"`: the network
     schedules too), with the geometry features, the field head and exploring starts of
-    `aoibench.drl.ppo` (reports/ppo: within 2% of or better than the best classical planner on
+    `aoibench.drl.ppo` (reports/ppo: as good as or better than the best classical planner on
     three 1-UAV instances in 300 s).
 
     Budget-true: it trains until the time limit (default 60 s) less the torch import, 15% and
