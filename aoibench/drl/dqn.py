@@ -1,36 +1,46 @@
-"""The paper's DQN (Eldeeb et al., Sec. III-B and Table II) in one file, CleanRL style.
+"""The DQN of aoibench in one file, CleanRL style: the paper's (Eldeeb et al., Sec. III-B and
+Table II) as `preset=paper`, and a default built to learn sparse coverage and 2-4 UAVs.
 
-What is the paper's: an online and a target network (hard copies every `target_update_every`
-gradient steps), uniform experience replay, epsilon-greedy with epsilon from 1 decaying by 0.995,
-gamma 0.99, Adam at lr 4e-4, ReLU, and Table II's hidden layers / batch sizes / replay sizes as
-the defaults for 1 UAV and for 2+ UAVs, with the joint action head (one Q value per joint action
-(move, schedule) of every UAV).
+What is the paper's (`preset=paper`): the state of `aoibench.drl.env.encode`, an online and a
+target network (hard copies every `target_update_every` gradient steps), uniform experience
+replay, epsilon-greedy with epsilon from 1 decaying by 0.995 per episode, gamma 0.99, Adam at lr
+4e-4, ReLU, Table II's hidden layers / batch sizes / replay sizes for 1 UAV and for 2+ UAVs, and
+the joint action head (one Q value per joint action (move, schedule) of every UAV), which learns
+both the moves and the schedule.
 
-What is beyond the paper, each a switch of `DqnConfig`: double DQN, dueling heads, n-step
-returns, action masking in the target, and a factored head (action branching: one branch per
-action component, i.e. per UAV x {move, schedule}) whose Q is the sum of the branch utilities,
-``Q(s, a) = [V(s)] + sum_b Q_b(s, a_b)``, so that the max over joint actions decomposes per
-branch and the head stays linear in U and D where a joint head of (9 (D+1))^U outputs cannot
-exist (4 UAVs, 30 devices: 7.8e9 actions).
+The default `dqn` (no options) changes four things, each a switch of `DqnConfig` (ablated in
+benchmarks/dqn.py, reports/dqn/README.md):
+- `schedule="rule"`: an action-space choice. The network chooses the moves only; each UAV
+  serves the covered device of largest theta_d * A_d (no two UAVs on one device), as the random
+  walk and the greedy planners do (`aoibench.solvers.common.schedule_by_index`). What is
+  learned is the trajectory. `schedule="learned"` keeps the paper's learned schedule.
+- `obs="geo"`: per-UAV observations that carry the geometry (`aoibench.drl.features`): for
+  every device its age, whether this UAV covers it now, and the moves and offset to its nearest
+  covering cell; the battery margin, the distance home, the slot, the other UAVs' offsets, an id.
+- `head="shared"`: parameter sharing (VDN with shared weights). One network maps one UAV's
+  observation to that UAV's utilities; the team's Q is the sum over UAVs, so the max over joint
+  actions decomposes per UAV and one network serves 1-4 UAVs (4 UAVs x 30 devices fit easily).
+- double DQN, dueling heads and 3-step returns, with the target's max over valid actions only.
 
-Design choices the paper leaves open, fixed here:
-- The state encoding of `aoibench.drl.env.encode`; in particular ages enter as
-  1 - exp(-(A - 1) / (D / U)) rather than A / A_max, which is what made scheduling learnable
-  in seconds (the greedy schedule must rank ages that differ by 1 out of 30).
-- Epsilon decays per episode, as in the paper (`eps = max(eps_min, 0.995^episodes)`), with
-  episodes counted over all vectorised copies and fractionally (transitions / T), so epsilon
-  falls smoothly: 16 copies reach eps = 0.05 after ~600 episodes (~36k transitions).
-- Training is driven by a `VecUAVEnv` of `num_envs` copies; every `train_every` vector steps
-  (i.e. every num_envs * train_every transitions) it does `updates_per_train` gradient steps.
-- Rewards are scaled by `reward_scale` (default 1 / (10 sum theta)) before the TD loss, so Q
-  values stay O(1-10) with gamma 0.99 over T = 60 slots; the environment's reward is unscaled.
-- The greedy plan is evaluated every `eval_every` vector steps by re-simulating it with
-  `aoibench.problem.evaluate`; with `keep_best` the weights of the best evaluation are kept
-  (the MDP is deterministic, so the evaluation is the plan's true score).
+Other heads (`head=joint|factored`): the factored head (action branching: one branch per UAV x
+{move, schedule} from one torso over the whole state) is ``Q(s, a) = [V(s)] + sum_b Q_b(s, a_b)``;
+the shared head outputs the same layout of branch utilities, one UAV's block per network pass.
+
+Design choices fixed here:
+- Ages enter as 1 - exp(-(A - 1) / (D / U)) rather than A / A_max (`env.age_features`).
+- Epsilon decays per episode (`eps = max(eps_min, eps_decay^episodes)`), episodes counted over
+  all copies and fractionally (transitions / T), so epsilon falls smoothly.
+- Training is driven by a `VecUAVEnv` of `num_envs` copies; every `train_every` vector steps it
+  does `updates_per_train` gradient steps.
+- Rewards are scaled by `reward_scale` (default 1 / (10 sum theta)) in the TD loss only.
+- Budget-true: with a time limit it trains until the limit; `total_steps` (None = no cap) caps
+  the transitions only when set. The greedy plan is evaluated every `eval_every` vector steps by
+  re-simulating it with `aoibench.problem.evaluate`; each evaluation is a point of the learning
+  curve and, with `keep_best`, the weights of the best evaluation are kept (the MDP is
+  deterministic, so the evaluation is the plan's true score).
 - Seeding: network initialisation uses `torch.manual_seed(seed)` inside `torch.random.fork_rng`
-  (the global torch RNG is left untouched), and every other draw (exploration, minibatches)
-  comes from `numpy.random.default_rng(seed)`: the same seed gives the same weights on the same
-  machine (same thread count, same device).
+  (the global torch RNG is left untouched), every other draw comes from
+  `numpy.random.default_rng(seed)`: the same seed gives the same weights on the same machine.
 """
 
 from __future__ import annotations
@@ -46,39 +56,58 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from aoibench.drl.env import Layout, VecUAVEnv, encode, move_masks
+from aoibench.drl.env import Layout, encode, join_actions, move_masks
+from aoibench.drl.features import uav_feature_dim, uav_features
 from aoibench.problem import InputError, Instance, SimState, evaluate, make_plan, rollout
+from aoibench.solvers.common import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
     import torch
 
-HEADS = ("auto", "joint", "factored")
+HEADS = ("auto", "joint", "factored", "shared")
+OBS = ("flat", "geo")
+SCHEDULES = ("rule", "learned")
 
-#: Named option sets. "paper": Table II as printed (joint head for U <= 2). "fast": the
-#: factored head, which benchmarks/dqn.py found to learn 2 UAVs much faster than the joint
-#: head of 2916 actions (1 UAV: both reach 5% of the classical planners in under 30 s).
+#: Named option sets, applied under the user's own options. "paper": Table II as printed
+#: (the paper's state, learned schedule, joint head for U <= 2, one-step targets). "fast": the
+#: paper's state and learned schedule with the factored head, which learned the paper's 2-UAV
+#: instance much faster than the joint head of 2916 actions.
+PAPER: dict[str, Any] = {"obs": "flat", "schedule": "learned", "head": "auto", "double": False,
+                         "dueling": False, "n_step": 1, "mask_target": False}
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {},
-    "fast": {"head": "factored"},
+    "default": {},
+    "paper": PAPER,
+    "fast": {**PAPER, "head": "factored"},
 }
 JOINT_MAX_ACTIONS = 4096  # "auto" uses a joint head up to this many joint actions
+REPLAY_MAX_BYTES = 1 << 30  # a default replay never holds more than 1 GiB of observations
 
 
 @dataclass(frozen=True)
 class DqnConfig:
-    """Every knob of the DQN. `None` fields resolve to Table II's values per UAV count."""
+    """Every knob of the DQN. `None` fields resolve per instance (see `resolve`)."""
 
-    total_steps: int = 200_000
-    """Environment transitions to train for, summed over the vectorised copies."""
+    total_steps: int | None = None
+    """Cap on environment transitions (summed over copies); None = train until the time limit."""
     num_envs: int = 16
     """Copies of the environment stepped together by one batched simulator call."""
+    obs: str = "geo"
+    """Observation: geo (per-UAV geometry, `aoibench.drl.features`) or flat (the paper's)."""
+    schedule: str = "rule"
+    """rule: serve the covered device of largest theta * A (only moves are learned); learned:
+    the network also picks the schedule (the paper's action space)."""
+    head: str = "shared"
+    """Q head: shared (one network per UAV, team Q = sum, needs obs=geo), joint (the paper's),
+    factored (one branch per action component) or auto (joint while it has at most 4096 joint
+    actions and U <= 2, else factored)."""
     hidden: tuple[int, ...] | None = None
-    """Hidden layer widths; None = Table II: (64, 64) for 1 UAV, (64, 128, 256, 128, 128) else."""
+    """Hidden widths; None = (256, 256) for the shared head, Table II else: (64, 64) for 1 UAV,
+    (64, 128, 256, 128, 128) for more."""
     batch_size: int | None = None
     """Minibatch size; None = Table II: 64 for 1 UAV, 128 else."""
     buffer_size: int | None = None
-    """Replay capacity in transitions; None = Table II: 1e5 for 1 UAV, 1e6 else (capped at
-    total_steps)."""
+    """Replay capacity in transitions; None = Table II (1e5 for 1 UAV, 1e6 else), capped at
+    total_steps and at 1 GiB of observations."""
     lr: float = 4e-4
     """Adam learning rate (Table II)."""
     gamma: float = 0.99
@@ -97,19 +126,19 @@ class DqnConfig:
     """Gradient steps per training phase."""
     target_update_every: int = 250
     """Gradient steps between hard copies of the online network into the target network."""
-    head: str = "auto"
-    """Q head: joint (the paper's), factored (one branch per UAV x {move, schedule}) or auto
-    (joint while it has at most 4096 joint actions and U <= 2, else factored)."""
-    double: bool = False
+    double: bool = True
     """Double DQN: the online network picks the next action, the target network rates it."""
-    dueling: bool = False
-    """Dueling head: Q = V(s) + A(s, a) - mean_a A(s, a) (per branch for the factored head)."""
-    n_step: int = 1
+    dueling: bool = True
+    """Dueling head: Q = V(s) + A(s, a) - mean_a A(s, a) (per branch for factored / shared)."""
+    n_step: int = 3
     """n-step returns (1 = the paper's one-step target)."""
-    mask_target: bool = False
+    mask_target: bool = True
     """Take the target's max only over the valid actions of the next state."""
     mask_uncovered: bool = False
-    """Also treat schedules of devices the UAV does not cover as invalid (acting and target)."""
+    """Learned schedule only: also treat schedules of devices not covered as invalid."""
+    mask_battery: bool = False
+    """Also mask moves after which the battery could not bring the UAV home (the simulator would
+    turn it back); hover stays valid."""
     reward_scale: float | None = None
     """Factor on rewards in the TD loss; None = 1 / (10 sum_d theta_d)."""
     grad_clip: float | None = 10.0
@@ -123,18 +152,22 @@ class DqnConfig:
     threads: int = 1
     """torch.set_num_threads for training (1 is fastest for these small nets on 2 cores)."""
 
-    def resolve(self, inst: Instance) -> DqnConfig:
-        """Fill the None fields with Table II's values for this instance's UAV count."""
-        one = inst.n_uav == 1
-        hidden = self.hidden or ((64, 64) if one else (64, 128, 256, 128, 128))
-        batch = self.batch_size or (64 if one else 128)
-        buf = self.buffer_size or (100_000 if one else 1_000_000)
-        scale = self.reward_scale or 1.0 / (10.0 * float(sum(inst.weights) or 1.0))
+    def _check_choices(self) -> None:
+        for name, allowed in (("head", HEADS), ("obs", OBS), ("schedule", SCHEDULES)):
+            value = getattr(self, name)
+            if value not in allowed:
+                raise InputError(f"unknown {name} {value!r}; expected one of "
+                                 f"{', '.join(allowed)}", field=name)
+        if self.n_step < 1:
+            raise InputError("n_step must be >= 1", field="n_step")
+        if self.total_steps is not None and self.total_steps < 1:
+            raise InputError("total_steps must be >= 1 (or unset)", field="total_steps")
+        if self.head == "shared" and self.obs != "geo":
+            raise InputError("head=shared needs obs=geo (per-UAV observations)", field="head")
+
+    def _resolve_head(self, inst: Instance) -> str:
+        joint_size = int(np.prod(action_nvec(inst, self), dtype=np.float64))
         head = self.head
-        if head not in HEADS:
-            raise InputError(f"unknown head {head!r}; expected one of {', '.join(HEADS)}",
-                             field="head")
-        joint_size = int(np.prod(Layout.of(inst).nvec, dtype=np.float64))
         if head == "auto":
             head = "joint" if inst.n_uav <= 2 and joint_size <= JOINT_MAX_ACTIONS else "factored"
         if head == "joint" and joint_size > JOINT_MAX_ACTIONS * 4:
@@ -142,11 +175,23 @@ class DqnConfig:
                 f"a joint head would need {joint_size} outputs on {inst.name}; use head=factored",
                 field="head",
             )
-        if self.n_step < 1:
-            raise InputError("n_step must be >= 1", field="n_step")
+        return head
+
+    def resolve(self, inst: Instance) -> DqnConfig:
+        """Fill the None fields for this instance (Table II per UAV count for the paper's heads)."""
+        self._check_choices()
+        one = inst.n_uav == 1
+        head = self._resolve_head(inst)
+        table2 = (64, 64) if one else (64, 128, 256, 128, 128)
+        hidden = self.hidden or ((256, 256) if head == "shared" else table2)
+        batch = self.batch_size or (64 if one else 128)
+        buf = self.buffer_size or min(100_000 if one else 1_000_000,
+                                      REPLAY_MAX_BYTES // (8 * obs_dim(inst, self)))
+        if self.total_steps is not None:
+            buf = min(buf, self.total_steps)
+        scale = self.reward_scale or 1.0 / (10.0 * float(sum(inst.weights) or 1.0))
         return replace(self, hidden=tuple(int(h) for h in hidden), batch_size=int(batch),
-                       buffer_size=int(min(buf, max(self.total_steps, 1))),
-                       reward_scale=float(scale), head=head)
+                       buffer_size=int(max(buf, 1)), reward_scale=float(scale), head=head)
 
     def identity(self) -> dict[str, Any]:
         """What a checkpoint must match: every field but where and how fast it runs."""
@@ -167,7 +212,7 @@ class DqnConfig:
         bad = sorted(set(opts) - known)
         if bad:
             raise InputError(f"unknown DQN option(s) {', '.join(bad)}; known: preset, "
-                             f"{', '.join(sorted(known))}")
+                             f"{', '.join(sorted(known))}", field=bad[0])
         if preset is not None:
             if preset not in PRESETS:
                 raise InputError(f"unknown DQN preset {preset!r}; known: {', '.join(PRESETS)}",
@@ -175,47 +220,139 @@ class DqnConfig:
             opts = {**PRESETS[preset], **opts}
         if opts.get("hidden") is not None:
             opts["hidden"] = tuple(int(h) for h in opts["hidden"])
-        return DqnConfig(**opts)
+        cfg = DqnConfig(**opts)
+        cfg._check_choices()
+        return cfg
+
+
+def option_types() -> dict[str, type | tuple[type, ...]]:
+    """The type of every option of `DqnConfig.from_options` (for `Solver.check_options`),
+    read off the field annotations."""
+    base = {"int": int, "float": float, "bool": bool, "str": str}
+    out: dict[str, type | tuple[type, ...]] = {"preset": str}
+    for f in fields(DqnConfig):
+        ann = str(f.type)
+        kinds: list[type] = [tuple, list] if ann.startswith("tuple") else \
+            [base[ann.split(" |")[0]]]
+        if "None" in ann:
+            kinds.append(type(None))
+        out[f.name] = tuple(kinds)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# What the network sees and chooses
+
+
+def action_nvec(inst: Instance, cfg: DqnConfig) -> list[int]:
+    """Sizes of the learned action components: (move_1, sched_1, move_2, ...) with a learned
+    schedule, (move_1, move_2, ...) with the rule schedule."""
+    per = [inst.directions] if cfg.schedule == "rule" else [inst.directions, inst.n_devices + 1]
+    return per * inst.n_uav
+
+
+def obs_dim(inst: Instance, cfg: DqnConfig) -> int:
+    """Length of the observation vector of one copy."""
+    if cfg.obs == "geo":
+        return inst.n_uav * uav_feature_dim(inst)
+    return Layout.of(inst).obs_dim
+
+
+def observe(inst: Instance, cfg: DqnConfig, state: SimState) -> np.ndarray:
+    """[B, obs_dim] float32: the per-UAV features flattened UAV-major, or the paper's state."""
+    if cfg.obs == "geo":
+        return uav_features(inst, state).reshape(state.batch, -1)
+    return encode(inst, state)
+
+
+def rule_schedule(inst: Instance, state: SimState) -> np.ndarray:
+    """[B, U] the rule schedule: each UAV serves the covered device of largest theta_d * A_d
+    that no lower-numbered UAV serves in this slot (0 when it covers none)."""
+    return schedule_by_index(inst, state, weighted_age(inst, state))
+
+
+def env_actions(inst: Instance, cfg: DqnConfig, state: SimState, act: np.ndarray) -> np.ndarray:
+    """Learned components [B, K] -> the env's (move, sched) x U layout [B, 2U]."""
+    if cfg.schedule == "learned":
+        return act
+    return join_actions(act, rule_schedule(inst, state))
+
+
+def battery_safe_moves(inst: Instance, state: SimState) -> np.ndarray:
+    """[B, U, directions] True for moves after which the UAV can still get home (hover always;
+    a returning or landed UAV's action is ignored by the simulator, so all stay valid)."""
+    tb = inst.tables
+    nxt = tb.move_next[state.pos][:, :, : inst.directions]  # [B, U, V]
+    moved = (nxt != state.pos[:, :, None]).astype(np.int64)
+    cost = tb.cost[state.pos[:, :, None], moved, 1]  # worst case: it also relays
+    ok = state.energy[:, :, None] - cost >= tb.reserve[nxt]
+    ok[:, :, 0] = True
+    ok |= (state.mode != 0)[:, :, None]
+    return ok
+
+
+def state_mask(inst: Instance, state: SimState, cfg: DqnConfig) -> np.ndarray:
+    """[B, sum(nvec)] valid-action mask of the learned components: moves that stay in the grid
+    (and, with mask_battery, keep a way home); schedules all valid unless mask_uncovered."""
+    mm = move_masks(inst, state)
+    if cfg.mask_battery:
+        mm = mm & battery_safe_moves(inst, state)
+    if cfg.schedule == "rule":
+        return mm.reshape(state.batch, -1)
+    sm = np.ones((state.batch, inst.n_uav, inst.n_devices + 1), dtype=bool)
+    if cfg.mask_uncovered:
+        sm[:, :, 1:] = inst.tables.cover[state.pos]
+    return np.concatenate([mm, sm], axis=2).reshape(state.batch, -1)
 
 
 # ---------------------------------------------------------------------------------------------
 # Networks
 
 
-def build_qnet(cfg: DqnConfig, layout: Layout) -> torch.nn.Module:
-    """The Q network of a resolved config: an MLP torso and a joint or factored head."""
+def build_qnet(cfg: DqnConfig, inst: Instance) -> torch.nn.Module:
+    """The Q network of a resolved config: an MLP torso and a joint, factored or shared head.
+    All heads but the joint one output branch utilities [B, sum(nvec)] in the action layout."""
     import torch
     from torch import nn
 
-    nvec = [int(x) for x in layout.nvec]
+    nvec = action_nvec(inst, cfg)
+    shared = cfg.head == "shared"
+    n_uav = inst.n_uav
+    per_in = uav_feature_dim(inst) if shared else obs_dim(inst, cfg)
+    branches = nvec[: len(nvec) // n_uav] if shared else nvec  # one UAV's branches if shared
 
     class QNet(nn.Module):
         def __init__(self) -> None:
             super().__init__()
             layers: list[nn.Module] = []
-            width = layout.obs_dim
+            width = per_in
             for h in cfg.hidden or ():
                 layers += [nn.Linear(width, h), nn.ReLU()]
                 width = h
             self.torso = nn.Sequential(*layers)
-            out = int(np.prod(nvec)) if cfg.head == "joint" else sum(nvec)
+            out = int(np.prod(nvec)) if cfg.head == "joint" else sum(branches)
             self.adv = nn.Linear(width, out)
             self.value = nn.Linear(width, 1) if cfg.dueling else None
 
+        def _branches(self, a: torch.Tensor, v: torch.Tensor | None) -> torch.Tensor:
+            if v is None:
+                return a
+            parts = torch.split(a, branches, dim=-1)
+            share = v / len(branches)  # V shared out evenly: Q = sum of gathered utilities
+            return torch.cat([share + p - p.mean(dim=-1, keepdim=True) for p in parts], dim=-1)
+
         def forward(self, x: torch.Tensor) -> torch.Tensor:
-            """Joint head: [B, prod(nvec)] Q values. Factored: [B, sum(nvec)] branch utilities
-            (the value V(s) of a dueling head is shared out evenly over the branches so that
-            Q(s, a) = sum over branches of the gathered utilities)."""
+            """Joint head: [B, prod(nvec)] Q values. Factored / shared: [B, sum(nvec)] branch
+            utilities (shared: the same network applied to each UAV's block of x)."""
+            if shared:
+                x = x.reshape(x.shape[0] * n_uav, per_in)
             h = self.torso(x)
             a = self.adv(h)
-            if self.value is None:
-                return a
-            v = self.value(h)
+            v = self.value(h) if self.value is not None else None
             if cfg.head == "joint":
-                return v + a - a.mean(dim=1, keepdim=True)
-            parts = torch.split(a, nvec, dim=1)
-            share = v / len(nvec)
-            return torch.cat([share + p - p.mean(dim=1, keepdim=True) for p in parts], dim=1)
+                return a if v is None else v + a - a.mean(dim=1, keepdim=True)
+            out = self._branches(a, v)
+            return out.reshape(-1, n_uav * sum(branches)) if shared else out
 
     return QNet()
 
@@ -232,11 +369,11 @@ def joint_mask(flat_mask: np.ndarray | torch.Tensor, nvec: list[int]):
 
 
 class QFunction:
-    """Greedy actions, Q of taken actions and masked maxima for either head (torch tensors)."""
+    """Greedy actions, Q of taken actions and masked maxima for every head (torch tensors)."""
 
-    def __init__(self, cfg: DqnConfig, layout: Layout) -> None:
+    def __init__(self, cfg: DqnConfig, inst: Instance) -> None:
         self.joint = cfg.head == "joint"
-        self.nvec = [int(x) for x in layout.nvec]
+        self.nvec = action_nvec(inst, cfg)
 
     def _masked(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
         if mask is None:
@@ -332,16 +469,7 @@ class NStep:
 
 
 # ---------------------------------------------------------------------------------------------
-# Masks, acting, evaluating
-
-
-def state_mask(inst: Instance, state: SimState, mask_uncovered: bool) -> np.ndarray:
-    """[B, sum(nvec)] valid-action mask of the DQN (the env's mask, plus coverage if asked)."""
-    mm = move_masks(inst, state)
-    sm = np.ones((state.batch, inst.n_uav, inst.n_devices + 1), dtype=bool)
-    if mask_uncovered:
-        sm[:, :, 1:] = inst.tables.cover[state.pos]
-    return np.concatenate([mm, sm], axis=2).reshape(state.batch, -1)
+# Acting, evaluating
 
 
 def random_actions(rng: np.random.Generator, mask: np.ndarray, nvec: list[int]) -> np.ndarray:
@@ -359,14 +487,15 @@ def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
     """The closed-loop greedy policy of a Q network, for `aoibench.problem.rollout`."""
     import torch
 
-    qf = QFunction(cfg, Layout.of(inst))
+    qf = QFunction(cfg, inst)
     dev = next(net.parameters()).device
 
     def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
         with torch.no_grad():
-            obs = torch.as_tensor(encode(inst, state), device=dev)
-            mask = torch.as_tensor(state_mask(inst, state, cfg.mask_uncovered), device=dev)
-            a = qf.greedy(net(obs), mask).cpu().numpy().reshape(state.batch, inst.n_uav, 2)
+            obs = torch.as_tensor(observe(inst, cfg, state), device=dev)
+            mask = torch.as_tensor(state_mask(inst, state, cfg), device=dev)
+            act = qf.greedy(net(obs), mask).cpu().numpy()
+        a = env_actions(inst, cfg, state, act).reshape(state.batch, inst.n_uav, 2)
         return a[:, :, 0], a[:, :, 1]
 
     return policy
@@ -410,8 +539,8 @@ def check_device(device: str) -> None:
         raise InputError(f"unknown device {device!r}; expected cpu or cuda", field="device")
 
 
-CURVE_FIELDS = ("vector_step", "env_steps", "updates", "episodes", "wall_s", "eps", "loss",
-                "episode_return", "greedy_weighted_aoi")
+CURVE_FIELDS = ("vector_step", "env_steps", "updates", "episodes", "wall_s", "solve_wall_s",
+                "eps", "loss", "episode_return", "greedy_weighted_aoi")
 
 
 def train(
@@ -421,160 +550,201 @@ def train(
     seed: int = 0,
     time_limit_s: float | None = None,
     on_log: Callable[[dict[str, Any]], None] | None = None,
+    t0: float | None = None,
 ) -> TrainResult:
-    """Train a DQN on `inst` for `cfg.total_steps` transitions or until `time_limit_s`.
+    """Train a DQN on `inst` until `time_limit_s` (seconds from `t0`, a `time.perf_counter()`
+    reading, default now) or `cfg.total_steps` transitions, whichever comes first; without
+    either it refuses (an unbounded run is never what was meant).
 
-    `on_log` receives a dict of progress figures after every evaluation (and at the end);
-    the same rows form `TrainResult.curve` (the learning curve).
+    `on_log` receives a dict of progress figures after every evaluation (and at the end); the
+    same rows form `TrainResult.curve` (the learning curve, `solve_wall_s` counted from `t0`).
     """
     import torch
 
     cfg = (cfg or DqnConfig()).resolve(inst)
+    if cfg.total_steps is None and time_limit_s is None:
+        raise InputError("give total_steps or a time limit: training would never stop",
+                         field="total_steps")
     check_device(cfg.device)
     before = torch.get_num_threads()
     torch.set_num_threads(max(1, cfg.threads))
     try:
-        return _train(inst, cfg, seed, time_limit_s, on_log)
+        trainer = _Trainer(inst, cfg, seed, time.perf_counter() if t0 is None else t0)
+        return trainer.run(time_limit_s, on_log)
     finally:
         torch.set_num_threads(before)  # leave the caller's process as it was
 
 
-def _train(inst: Instance, cfg: DqnConfig, seed: int, time_limit_s: float | None,
-           on_log: Callable[[dict[str, Any]], None] | None) -> TrainResult:
-    import torch
+class _Trainer:
+    """One training run, in named steps: act, step the env, store, update, evaluate."""
 
-    dev = torch.device(cfg.device)
-    lay = Layout.of(inst)
-    nvec = [int(x) for x in lay.nvec]
-    rng = np.random.default_rng(seed)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        online = build_qnet(cfg, lay).to(dev)
-        target = build_qnet(cfg, lay).to(dev)  # inside: the global torch RNG is not consumed
-    target.load_state_dict(online.state_dict())
-    # foreach: one fused update over all tensors (the per-tensor loop dominates tiny nets).
-    opt = torch.optim.Adam(online.parameters(), lr=cfg.lr, foreach=True)
-    qf = QFunction(cfg, lay)
+    def __init__(self, inst: Instance, cfg: DqnConfig, seed: int, t0: float) -> None:
+        import torch
 
-    env = VecUAVEnv(inst, cfg.num_envs)
-    env.reset(seed=seed)
-    b, horizon = cfg.num_envs, inst.horizon
-    replay = Replay(cfg.buffer_size or 1, lay.obs_dim, len(nvec), int(sum(nvec)))
-    gamma_n = cfg.gamma ** cfg.n_step
-    nstep = NStep(cfg.n_step, cfg.gamma)
+        from aoibench.drl.env import VecUAVEnv
 
-    state = env.state
-    obs = encode(inst, state)
-    mask = state_mask(inst, state, cfg.mask_uncovered)
-    t0 = time.perf_counter()
-    env_steps = updates = vsteps = episodes = 0
-    loss_val = math.nan
-    ep_return = np.zeros(b)
-    last_return = math.nan
-    best = (math.inf, None)  # (weighted_aoi, state dict)
-    curve: list[dict[str, Any]] = []
-    stopped_by = "steps"
+        self.inst, self.cfg, self.seed, self.t0 = inst, cfg, seed, t0
+        self.dev = torch.device(cfg.device)
+        self.nvec = action_nvec(inst, cfg)
+        self.rng = np.random.default_rng(seed)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            self.online = build_qnet(cfg, inst).to(self.dev)
+            self.target = build_qnet(cfg, inst).to(self.dev)  # the global torch RNG is spared
+        self.target.load_state_dict(self.online.state_dict())
+        # foreach: one fused update over all tensors (the per-tensor loop dominates tiny nets).
+        self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, foreach=True)
+        self.qf = QFunction(cfg, inst)
+        self.env = VecUAVEnv(inst, cfg.num_envs)
+        self.env.reset(seed=seed)
+        self.replay = Replay(cfg.buffer_size or 1, obs_dim(inst, cfg), len(self.nvec),
+                             int(sum(self.nvec)))
+        self.nstep = NStep(cfg.n_step, cfg.gamma)
+        self.gamma_n = cfg.gamma ** cfg.n_step
+        self._observe(self.env.state)
+        self.env_steps = self.updates = self.vsteps = self.episodes = 0
+        self.loss, self.eps, self.last_return = math.nan, cfg.eps_start, math.nan
+        self.ep_return = np.zeros(cfg.num_envs)
+        self.best: tuple[float, dict[str, Any] | None] = (math.inf, None)
+        self.curve: list[dict[str, Any]] = []
+        self.started = time.perf_counter()
 
-    def update() -> float:
-        o, a, r, o2, d, m2 = replay.sample(rng, cfg.batch_size or 64)
-        o, o2 = torch.as_tensor(o, device=dev), torch.as_tensor(o2, device=dev)
-        a = torch.as_tensor(a, device=dev)
-        r, d = torch.as_tensor(r, device=dev), torch.as_tensor(d, device=dev)
-        m2 = torch.as_tensor(m2, device=dev) if cfg.mask_target else None
+    def _observe(self, state: SimState) -> None:
+        self.state = state
+        self.obs = observe(self.inst, self.cfg, state)
+        self.mask = state_mask(self.inst, state, self.cfg)
+
+    def act(self) -> np.ndarray:
+        """Epsilon-greedy learned components [B, K] for the current state."""
+        import torch
+
+        cfg = self.cfg
+        self.eps = max(cfg.eps_min, cfg.eps_start * cfg.eps_decay
+                       ** (self.env_steps / self.inst.horizon))
+        explore = self.rng.random(cfg.num_envs) < self.eps
+        act = random_actions(self.rng, self.mask, self.nvec)
+        if not explore.all():
+            with torch.no_grad():
+                q = self.online(torch.as_tensor(self.obs, device=self.dev))
+                g = self.qf.greedy(q, torch.as_tensor(self.mask, device=self.dev)).cpu().numpy()
+            act = np.where(explore[:, None], act, g)
+        return act
+
+    def env_step(self, act: np.ndarray) -> None:
+        """Step every copy, store the completed n-step transitions, reset at the horizon."""
+        inst, cfg = self.inst, self.cfg
+        obs = self.obs
+        state, _, r = self.env.step_state(env_actions(inst, cfg, self.state, act))
+        next_obs = observe(inst, cfg, state)
+        next_mask = state_mask(inst, state, cfg)
+        done = state.t > inst.horizon
+        self.ep_return += r
+        for tr in self.nstep.push(obs, act, r, next_obs, done, next_mask):
+            self.replay.add(*tr)
+        if done:  # every copy ends together: reset all copies
+            self.episodes += cfg.num_envs
+            self.last_return = float(self.ep_return.mean())
+            self.ep_return[:] = 0.0
+            self.env.reset()
+            state = self.env.state
+        self._observe(state)
+        self.env_steps += cfg.num_envs
+        self.vsteps += 1
+
+    def update(self) -> None:
+        """One gradient step on a uniform minibatch; hard target copies on schedule."""
+        import torch
+
+        cfg, dev, qf = self.cfg, self.dev, self.qf
+        o, a, r, o2, d, m2 = (torch.as_tensor(x, device=dev)
+                              for x in self.replay.sample(self.rng, cfg.batch_size or 64))
+        m2 = m2 if cfg.mask_target else None
         with torch.no_grad():
-            q_next = target(o2)
+            q_next = self.target(o2)
             if cfg.double:
-                a2 = qf.greedy(online(o2), m2).to(dev)
-                nxt = qf.value_at(q_next, a2)
+                nxt = qf.value_at(q_next, qf.greedy(self.online(o2), m2).to(dev))
             else:
                 nxt = qf.best(q_next, m2)
-            y = r * cfg.reward_scale + gamma_n * (1.0 - d) * nxt
-        q = qf.value_at(online(o), a)
-        loss = torch.nn.functional.mse_loss(q, y)
-        opt.zero_grad(set_to_none=True)
+            y = r * cfg.reward_scale + self.gamma_n * (1.0 - d) * nxt
+        loss = torch.nn.functional.mse_loss(qf.value_at(self.online(o), a), y)
+        self.opt.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip:
-            torch.nn.utils.clip_grad_norm_(online.parameters(), cfg.grad_clip)
-        opt.step()
-        return float(loss.detach())
+            torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip)
+        self.opt.step()
+        self.loss = float(loss.detach())
+        self.updates += 1
+        if self.updates % cfg.target_update_every == 0:
+            self.target.load_state_dict(self.online.state_dict())
 
-    def evaluate_now() -> dict[str, Any]:
-        nonlocal best
-        score = greedy_score(inst, online, cfg)
-        if score < best[0]:
-            best = (score, {k: v.detach().cpu().clone() for k, v in online.state_dict().items()})
+    def evaluate(self, on_log: Callable[[dict[str, Any]], None] | None,
+                 time_limit_s: float | None) -> dict[str, Any]:
+        """Score the greedy plan by re-simulation; keep the best weights; log a curve row."""
+        score = greedy_score(self.inst, self.online, self.cfg)
+        if score < self.best[0]:
+            self.best = (score, {k: v.detach().cpu().clone()
+                                 for k, v in self.online.state_dict().items()})
+        now = time.perf_counter()
         row = {
-            "vector_step": vsteps, "env_steps": env_steps, "updates": updates,
-            "episodes": episodes, "wall_s": round(time.perf_counter() - t0, 3),
-            "eps": round(eps, 5), "loss": loss_val, "episode_return": last_return,
-            "greedy_weighted_aoi": score,
+            "vector_step": self.vsteps, "env_steps": self.env_steps, "updates": self.updates,
+            "episodes": self.episodes, "wall_s": round(now - self.started, 3),
+            "solve_wall_s": round(now - self.t0, 4), "eps": round(self.eps, 5),
+            "loss": self.loss, "episode_return": self.last_return, "greedy_weighted_aoi": score,
         }
-        curve.append(row)
+        self.curve.append(row)
         if on_log is not None:
-            on_log(dict(row, best_weighted_aoi=best[0], total_steps=cfg.total_steps,
+            on_log(dict(row, best_weighted_aoi=self.best[0], total_steps=self.cfg.total_steps,
                         time_limit_s=time_limit_s))
         return row
 
-    eps = cfg.eps_start
-    while env_steps < cfg.total_steps:
-        if time_limit_s is not None and time.perf_counter() - t0 > time_limit_s:
-            stopped_by = "time_limit"
-            break
-        eps = max(cfg.eps_min, cfg.eps_start * cfg.eps_decay ** (env_steps / horizon))
-        explore = rng.random(b) < eps
-        act = random_actions(rng, mask, nvec)
-        if not explore.all():
-            with torch.no_grad():
-                g = qf.greedy(online(torch.as_tensor(obs, device=dev)),
-                              torch.as_tensor(mask, device=dev)).cpu().numpy()
-            act = np.where(explore[:, None], act, g)
-        state, _, r = env.step_state(act)  # act is already in the (move, sched) x U layout
-        next_obs = encode(inst, state)
-        next_mask = state_mask(inst, state, cfg.mask_uncovered)
-        done = state.t > horizon
-        ep_return += r
-        for tr in nstep.push(obs, act, r, next_obs, done, next_mask):
-            replay.add(*tr)
-        if done:  # every copy ends together: reset all copies
-            episodes += b
-            last_return = float(ep_return.mean())
-            ep_return[:] = 0.0
-            env.reset()
-            state = env.state
-            next_obs = encode(inst, state)
-            next_mask = state_mask(inst, state, cfg.mask_uncovered)
-        obs, mask = next_obs, next_mask
-        env_steps += b
-        vsteps += 1
-        if env_steps >= cfg.learning_starts and vsteps % cfg.train_every == 0:
-            for _ in range(cfg.updates_per_train):
-                loss_val = update()
-                updates += 1
-                if updates % cfg.target_update_every == 0:
-                    target.load_state_dict(online.state_dict())
-        if vsteps % cfg.eval_every == 0:
-            evaluate_now()
-    final = evaluate_now()
-    wall = time.perf_counter() - t0
-    weights = {k: v.detach().cpu().clone() for k, v in online.state_dict().items()}
-    if cfg.keep_best and best[1] is not None and best[0] < final["greedy_weighted_aoi"]:
-        weights = best[1]
-    stats = {
-        "env_steps": env_steps, "updates": updates, "episodes": episodes,
-        "wall_s": round(wall, 3), "stopped_by": stopped_by,
-        "complete": env_steps >= cfg.total_steps,
-        "env_steps_per_s": round(env_steps / max(wall, 1e-9), 1),
-        "updates_per_s": round(updates / max(wall, 1e-9), 1),
-        "best_weighted_aoi": best[0], "final_weighted_aoi": final["greedy_weighted_aoi"],
-        "seed": seed,
-    }
-    return TrainResult(weights, cfg, stats, curve)
+    def _stop_reason(self, time_limit_s: float | None) -> str | None:
+        if self.cfg.total_steps is not None and self.env_steps >= self.cfg.total_steps:
+            return "steps"
+        if time_limit_s is not None and time.perf_counter() - self.t0 >= time_limit_s:
+            return "time_limit"
+        return None
+
+    def run(self, time_limit_s: float | None,
+            on_log: Callable[[dict[str, Any]], None] | None) -> TrainResult:
+        cfg = self.cfg
+        while (stopped_by := self._stop_reason(time_limit_s)) is None:
+            self.env_step(self.act())
+            if self.env_steps >= cfg.learning_starts and self.vsteps % cfg.train_every == 0:
+                for _ in range(cfg.updates_per_train):
+                    self.update()
+            if self.vsteps % cfg.eval_every == 0:
+                self.evaluate(on_log, time_limit_s)
+        final = self.evaluate(on_log, time_limit_s)
+        return self._result(stopped_by, final)
+
+    def _result(self, stopped_by: str, final: dict[str, Any]) -> TrainResult:
+        wall = time.perf_counter() - self.started
+        weights = {k: v.detach().cpu().clone() for k, v in self.online.state_dict().items()}
+        if self.cfg.keep_best and self.best[1] is not None \
+                and self.best[0] < final["greedy_weighted_aoi"]:
+            weights = self.best[1]
+        best_so_far = np.minimum.accumulate([r["greedy_weighted_aoi"] for r in self.curve])
+        stats = {
+            "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
+            "wall_s": round(wall, 3), "stopped_by": stopped_by,
+            "complete": stopped_by == "steps",
+            "env_steps_per_s": round(self.env_steps / max(wall, 1e-9), 1),
+            "updates_per_s": round(self.updates / max(wall, 1e-9), 1),
+            "best_weighted_aoi": self.best[0],
+            "final_weighted_aoi": final["greedy_weighted_aoi"], "seed": self.seed,
+            # The kept plan's score against time since the solve started (keep_best: running
+            # minimum), i.e. the anytime trace of the solver.
+            "anytime": [[r["solve_wall_s"], float(b if self.cfg.keep_best else
+                                                  r["greedy_weighted_aoi"])]
+                        for r, b in zip(self.curve, best_so_far, strict=True)],
+        }
+        return TrainResult(weights, self.cfg, stats, self.curve)
 
 
 def load_net(inst: Instance, cfg: DqnConfig, state_dict: dict[str, Any],
              device: str = "cpu") -> torch.nn.Module:
     """A Q network of a resolved config with the given weights, in eval mode."""
-    net = build_qnet(cfg, Layout.of(inst))
+    net = build_qnet(cfg, inst)
     net.load_state_dict(state_dict)
     return net.to(device).eval()
 

@@ -1,0 +1,111 @@
+"""Per-UAV observations that carry the geometry of coverage, numpy-batched over copies.
+
+The paper's state (`aoibench.drl.env.encode`) gives the UAV coordinates and the ages, and leaves
+the network to learn which cells cover which device. With sparse coverage (radius 150-400 m on a
+grid of 100 m cells) that is the hard part, so these features hand it over: for UAV u of copy b,
+
+  per device d (6 D values, device-major):
+    age feature 1 - exp(-(A_d - 1) / tau)        (`aoibench.drl.env.age_features`)
+    weight theta_d / max theta
+    covered: 1 when u's cell covers d now        (`inst.tables.cover`)
+    distance: moves from u's cell to the nearest cell covering d, / (n - 1)
+    offset: (column, row) from u's cell to that cell, / (n - 1)      (2 values)
+  per UAV (7 values): x, y of its cell / (n - 1), battery margin (e - reserve) / e_max, distance
+    home / (n - 1), returning and landed flags, slot fraction (t - 1) / T
+  the other UAVs (2 (U - 1) values): their offsets from u, in the order u+1, u+2, ... (mod U)
+  UAV id (U values): one-hot of u
+
+Moves are counted as the instance flies them: Chebyshev with 9 directions, Manhattan with 5,
+the same metric as `Tables.home`. Everything is a table lookup indexed by the UAV cells, so a
+batch of copies costs a few array gathers (a loop over the handful of UAVs, never over copies).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from aoibench.drl.env import age_features
+from aoibench.problem import LANDED, RETURNING, Instance, SimState
+
+PER_DEVICE = 6
+PER_UAV = 7
+
+
+@dataclass(frozen=True, eq=False)
+class Geometry:
+    """Move distances and offsets from every cell to every device's nearest covering cell."""
+
+    dist: np.ndarray  # [C, D] moves from cell c to the nearest cell covering d (0: c covers d)
+    offset: np.ndarray  # [C, D, 2] (d column, d row) from c to that cell
+    cell_ij: np.ndarray  # [C, 2] (column, row) of every cell
+
+
+def move_distance(inst: Instance, a_ij: np.ndarray, b_ij: np.ndarray) -> np.ndarray:
+    """Moves between cells (..., 2) and (..., 2): Chebyshev with 9 directions, else Manhattan."""
+    d = np.abs(a_ij - b_ij)
+    return d.max(axis=-1) if inst.directions == 9 else d.sum(axis=-1)
+
+
+@lru_cache(maxsize=32)
+def _geometry(inst: Instance) -> Geometry:
+    nc, nd = inst.n_cells, inst.n_devices
+    k = np.arange(nc)
+    ij = np.stack([k % inst.n, k // inst.n], axis=1)
+    all_d = move_distance(inst, ij[:, None, :], ij[None, :, :])  # [C, C]
+    cover = inst.tables.cover  # [C, D]
+    dist = np.zeros((nc, nd), dtype=np.int64)
+    offset = np.zeros((nc, nd, 2), dtype=np.int64)
+    for d in range(nd):  # a loop over devices, once per instance
+        cand = np.where(cover[None, :, d], all_d, np.iinfo(np.int64).max)  # [C, C]
+        best = cand.argmin(axis=1)
+        dist[:, d] = cand[k, best]
+        offset[:, d] = ij[best] - ij
+    for a in (dist, offset, ij):
+        a.setflags(write=False)
+    return Geometry(dist=dist, offset=offset, cell_ij=ij)
+
+
+def geometry(inst: Instance) -> Geometry:
+    """The (cached) geometry tables of an instance."""
+    return _geometry(inst)
+
+
+def uav_feature_dim(inst: Instance) -> int:
+    """Length of one UAV's feature vector."""
+    u = inst.n_uav
+    return PER_DEVICE * inst.n_devices + PER_UAV + 2 * (u - 1) + u
+
+
+def uav_features(inst: Instance, state: SimState) -> np.ndarray:
+    """[B, U, uav_feature_dim] float32 observation of every UAV of every copy (module docstring)."""
+    geo, tb = geometry(inst), inst.tables
+    b, u, d = state.batch, inst.n_uav, inst.n_devices
+    scale = float(max(inst.n - 1, 1))
+    pos = state.pos  # [B, U]
+    age = np.broadcast_to(age_features(inst, state.age)[:, None, :], (b, u, d))
+    w = tb.weights / max(float(tb.weights.max(initial=0.0)), 1e-9)
+    dev = np.stack([
+        age,
+        np.broadcast_to(w, (b, u, d)),
+        tb.cover[pos],
+        geo.dist[pos] / scale,
+        geo.offset[pos][..., 0] / scale,
+        geo.offset[pos][..., 1] / scale,
+    ], axis=3).reshape(b, u, PER_DEVICE * d)
+    ij = geo.cell_ij[pos]  # [B, U, 2]
+    own = np.stack([
+        ij[..., 0] / scale,
+        ij[..., 1] / scale,
+        np.clip((state.energy - tb.reserve[pos]) / inst.quanta, -1.0, 1.0),
+        tb.home[pos] / scale,
+        (state.mode == RETURNING).astype(np.float64),
+        (state.mode == LANDED).astype(np.float64),
+        np.full((b, u), min((state.t - 1) / inst.horizon, 1.0)),
+    ], axis=2)
+    others = [np.roll(ij, -s, axis=1) - ij for s in range(1, u)]  # [B, U, 2] each
+    rel = (np.concatenate(others, axis=2) / scale) if others else np.zeros((b, u, 0))
+    ids = np.broadcast_to(np.eye(u), (b, u, u))
+    return np.concatenate([dev, own, rel, ids], axis=2).astype(np.float32)
