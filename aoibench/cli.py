@@ -259,14 +259,17 @@ def train(
     time_limit: Annotated[
         float | None, typer.Option("--time-limit", help="stop training after this many seconds")
     ] = None,
-    head: Annotated[str, typer.Option(help="Q head: auto, joint or factored")] = "auto",
+    head: Annotated[
+        str | None, typer.Option(help="Q head: shared, auto, joint or factored (default: shared)")
+    ] = None,
 ) -> None:
     """Train the DQN on one instance; write a checkpoint and a learning-curve CSV."""
     from aoibench.drl.command import train_command
 
     try:
         train_command(instance, steps=steps, seed=seed, out=out_path, device=device,
-                      time_limit_s=time_limit, options={"head": head}, console=err)
+                      time_limit_s=time_limit, options={"head": head} if head else {},
+                      console=err)
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
 

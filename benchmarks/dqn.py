@@ -1,93 +1,128 @@
-"""Speed and quality of the DQN on the paper's Fig. 3 instances (9 directions, 5 devices).
+"""Ablation, targets and speed of the DQN (aoibench.drl.dqn); writes reports/dqn/.
 
-For 1 UAV (and 2 with `--uavs 1 2`) it
-1. measures environment stepping (single env and the batched `VecUAVEnv`, random actions),
-2. trains the DQN for a wall-time budget (5 min for 1 UAV, 15 min for 2 by default) and reports
-   env steps/s, gradient steps/s, the greedy plan's weighted_aoi (re-simulated with
-   `aoibench.problem.evaluate`) and when it first came within 5% of the best classical planner,
-3. scores the classical planners (greedy-max-age, max-weight, whittle, tour) and the random walks
-   (mean over 10 seeds),
-4. trains Stable-Baselines3's DQN (optional; same env through `JointDiscreteAction`, the paper's
-   hyper-parameters) for the same wall time and scores its greedy plan the same way,
-and writes reports/dqn/summary.json, summary.md, a learning-curve CSV and PNG per UAV count.
+Modes (each appends rows to a CSV under reports/dqn/, `readme` rewrites README.md from them):
 
-    .venv/bin/python benchmarks/dqn.py             # full 1-UAV run (~10 min: DQN + SB3)
-    .venv/bin/python benchmarks/dqn.py --uavs 2    # full 2-UAV run (~30 min)
-    .venv/bin/python benchmarks/dqn.py --quick     # smoke run (~1 min)
+    python benchmarks/dqn.py ablation --family hard --budget 60   # each switch on / off
+    python benchmarks/dqn.py targets --budget 300 FILE...           # the default dqn vs targets
+    python benchmarks/dqn.py sb3 --budget 120                        # SB3's DQN, same env
+    python benchmarks/dqn.py readme                                  # README.md from the CSVs
+
+Every row states its budget (seconds of training wall time, budget-true), the DQN's greedy
+weighted AoI (re-simulated by `aoibench.problem.evaluate`), the best classical planner
+(greedy-max-age, max-weight, whittle, tour) and the random walk on the same instance, env
+steps/s and gradient steps/s during training, and the 1-minute load average of the machine
+(the figures scale with the CPU share the run got).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
-import statistics
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from aoibench.drl.dqn import DqnConfig, train, write_curve
-from aoibench.drl.env import UAVAoIEnv, VecUAVEnv
+from aoibench.drl.dqn import DqnConfig, train
+from aoibench.drl.env import UAVAoIEnv
 from aoibench.problem import Instance, evaluate, load_instance, make_plan
 from aoibench.solvers.registry import make_solver, solver_names
 
 ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "reports" / "dqn"
 CLASSICAL = ("greedy-max-age", "max-weight", "whittle", "tour")
-RANDOM = ("random-walk", "random-walk-uniform")
-BUDGET_S = {1: 300.0, 2: 900.0}
-
-
-def paper_instance(uavs: int, tmp: Path) -> Instance:
-    """instances/paper/fig3-9dir-u{U}-d5.yaml, or the same settings in a temporary file."""
-    f = ROOT / "instances" / "paper" / f"fig3-9dir-u{uavs}-d5.yaml"
-    if not f.exists():
-        f = tmp / f"paper-fig3-9dir-u{uavs}-d5.yaml"
-        f.write_text(f"name: paper-fig3-9dir-u{uavs}-d5\nhorizon: 60\ndirections: 9\n"
-                     f"uav: {{count: {uavs}}}\ndevices: {{count: 5, seed: 0}}\n")
-    return load_instance(f)
-
-
-def env_speed(inst: Instance, seconds: float) -> dict[str, float]:
-    """Transitions per second of the single env and of the vector env (random actions)."""
-    out: dict[str, float] = {}
-    rng = np.random.default_rng(0)
-    env = UAVAoIEnv(inst)
-    env.reset(seed=0)
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        _, _, done, _, _ = env.step(rng.integers(0, env.action_space.nvec))
-        n += 1
-        if done:
-            env.reset()
-    out["single_env_steps_per_s"] = n / (time.perf_counter() - t0)
-    for b in (16, 256):
-        venv = VecUAVEnv(inst, b)
-        venv.reset(seed=0)
-        acts = rng.integers(0, venv.layout.nvec, size=(64, b, len(venv.layout.nvec)))
-        n, t0 = 0, time.perf_counter()
-        while time.perf_counter() - t0 < seconds:
-            venv.step(acts[n % 64])
-            n += 1
-        out[f"vec{b}_env_steps_per_s"] = n * b / (time.perf_counter() - t0)
-    return out
+FAMILIES = {
+    "paper": ROOT / "instances" / "paper" / "fig3-9dir-u2-d5.yaml",
+    "sparse1": ROOT / "instances" / "paper" / "fig6-5dir-u1-d8-r0350.yaml",
+    "hard": ROOT / "instances" / "hard" / "hard-11x11-u2-d10-r150-5dir.yaml",
+}
+#: Each switch of the default turned off (or on, for the ones off by default), and the paper.
+VARIANTS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "schedule=learned": {"schedule": "learned"},
+    "obs=flat (head=factored)": {"obs": "flat", "head": "factored"},
+    "head=factored": {"head": "factored"},
+    "double off": {"double": False},
+    "dueling off": {"dueling": False},
+    "n_step=1": {"n_step": 1},
+    "eps per episode": {"eps_fraction": None},
+    "mask_battery on": {"mask_battery": True},
+    "preset=paper": {"preset": "paper"},
+}
+FIELDS = ("mode", "family", "instance", "variant", "options", "budget_s", "seed", "dqn",
+          "best_classical", "best_classical_name", "dqn_over_best", "random_walk",
+          "below_random_walk", "env_steps", "updates", "env_steps_per_s", "updates_per_s",
+          "first_within_10pct_s", "load_1m")
 
 
 def planners(inst: Instance) -> dict[str, float]:
-    """weighted_aoi of every available classical planner and the random walks (10 seeds)."""
+    """weighted_aoi of every available classical planner and of the random walk (seed 0)."""
     avail = set(solver_names())
     out: dict[str, float] = {}
-    for name in CLASSICAL:
+    for name in (*CLASSICAL, "random-walk"):
         if name in avail:
             res = make_solver(name).solve(inst, seed=0, time_limit_s=60)
-            out[name] = evaluate(inst, res.plan).weighted_aoi
-    for name in RANDOM:
-        vals = [evaluate(inst, make_solver(name).solve(inst, seed=s).plan).weighted_aoi
-                for s in range(10)]
-        out[name] = statistics.mean(vals)
+            out[name] = float(evaluate(inst, res.plan).weighted_aoi)
     return out
+
+
+def run_one(mode: str, family: str, path: Path, variant: str, options: dict[str, Any],
+            budget: float, seed: int, ref: dict[str, float]) -> dict[str, Any]:
+    """Train `dqn` with `options` for `budget` s; one CSV row."""
+    inst = load_instance(path)
+    best_name = min((k for k in ref if k in CLASSICAL), key=ref.get)
+    best = ref[best_name]
+    res = train(inst, DqnConfig.from_options(options), seed=seed, time_limit_s=budget)
+    st = res.stats
+    within = next((w for w, s in st["anytime"] if s <= 1.10 * best), None)
+    row = {
+        "mode": mode, "family": family, "instance": inst.name, "variant": variant,
+        "options": json.dumps(options), "budget_s": budget, "seed": seed,
+        "dqn": round(st["best_weighted_aoi"], 3), "best_classical": round(best, 3),
+        "best_classical_name": best_name,
+        "dqn_over_best": round(st["best_weighted_aoi"] / best, 4),
+        "random_walk": round(ref["random-walk"], 3),
+        "below_random_walk": round(1.0 - st["best_weighted_aoi"] / ref["random-walk"], 4),
+        "env_steps": st["env_steps"], "updates": st["updates"],
+        "env_steps_per_s": st["env_steps_per_s"], "updates_per_s": st["updates_per_s"],
+        "first_within_10pct_s": within, "load_1m": round(os.getloadavg()[0], 2),
+    }
+    print(f"{family:8s} {variant:26s} {budget:5.0f}s dqn={row['dqn']:9.2f} "
+          f"/best={row['dqn_over_best']:.3f} below RW={100 * row['below_random_walk']:5.1f}% "
+          f"{row['env_steps_per_s']:7.0f} steps/s {row['updates_per_s']:5.0f} upd/s", flush=True)
+    return row
+
+
+def append_rows(path: Path, rows: list[dict[str, Any]]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(FIELDS))
+        if new:
+            w.writeheader()
+        w.writerows(rows)
+
+
+def ablation(args: argparse.Namespace) -> None:
+    for family in args.family:
+        path = FAMILIES[family]
+        ref = planners(load_instance(path))
+        for variant in args.variants or list(VARIANTS):
+            row = run_one("ablation", family, path, variant, VARIANTS[variant], args.budget,
+                          args.seed, ref)
+            append_rows(args.out / "ablation.csv", [row])
+
+
+def targets(args: argparse.Namespace) -> None:
+    opts = json.loads(args.options)
+    for f in args.files:
+        ref = planners(load_instance(f))
+        row = run_one("targets", "targets", Path(f), "default" if not opts else args.options,
+                      opts, args.budget, args.seed, ref)
+        append_rows(args.out / "targets.csv", [row])
 
 
 def sb3_dqn(inst: Instance, seconds: float, seed: int = 0) -> dict[str, Any]:
@@ -148,146 +183,98 @@ def sb3_dqn(inst: Instance, seconds: float, seed: int = 0) -> dict[str, Any]:
             "wall_s": wall, "env_steps_per_s": model.num_timesteps / max(wall, 1e-9)}
 
 
-def plot_curve(curve: list[dict[str, Any]], ref: dict[str, float], path: Path, title: str
-               ) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot([r["wall_s"] for r in curve], [r["greedy_weighted_aoi"] for r in curve],
-            label="DQN greedy plan", lw=1)
-    best = np.minimum.accumulate([r["greedy_weighted_aoi"] for r in curve])
-    ax.plot([r["wall_s"] for r in curve], best, label="DQN best so far", lw=2)
-    right = curve[-1]["wall_s"] if curve else 1.0
-    for name, v in ref.items():
-        ax.axhline(v, ls="--", lw=0.8, color="grey")
-        ax.text(right, v, f"{name} ", fontsize=7, va="bottom", ha="right")
-    ax.set_xlabel("wall time (s)")
-    ax.set_ylabel("weighted AoI")
-    ax.set_ylim(0, max(40.0, min(ref.values()) * 2))
-    ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def bench(uavs: int, preset: str, budget: float, quick: bool, with_sb3: bool, out: Path,
-          tmp: Path) -> dict[str, Any]:
-    inst = paper_instance(uavs, tmp)
-    print(f"== {inst.summary()} | preset {preset}", flush=True)
-    speed = env_speed(inst, 0.5 if quick else 2.0)
-    print("env: " + ", ".join(f"{k}={v:,.0f}" for k, v in speed.items()), flush=True)
+def sb3(args: argparse.Namespace) -> None:
+    """SB3's DQN (paper hyper-parameters, joint actions) beside ours on the 1-UAV paper
+    instance, the same wall-time budget each."""
+    path = ROOT / "instances" / "paper" / "fig3-9dir-u1-d5.yaml"
+    inst = load_instance(path)
     ref = planners(inst)
-    classical = {k: v for k, v in ref.items() if k in CLASSICAL}
-    best_name = min(classical, key=classical.get) if classical else "random-walk"
-    best_classical = ref[best_name]
-    print("planners: " + ", ".join(f"{k}={v:.3f}" for k, v in ref.items()), flush=True)
-
-    opts = {"preset": preset, "total_steps": 10**9}
-    cfg = DqnConfig.from_options(opts)
+    rows = [run_one("sb3", "paper-u1", path, "aoibench dqn (default)", {}, args.budget,
+                    args.seed, ref)]
     t0 = time.perf_counter()
-    reached: list[float] = []
-
-    def on_log(row: dict[str, Any]) -> None:
-        if not reached and row["greedy_weighted_aoi"] <= 1.05 * best_classical:
-            reached.append(row["wall_s"])
-        if row["vector_step"] % (20 * cfg.eval_every) == 0:
-            print(f"  t={row['wall_s']:6.1f}s steps={row['env_steps']:>9,} "
-                  f"updates={row['updates']:>7,} eps={row['eps']:.3f} "
-                  f"greedy={row['greedy_weighted_aoi']:.3f} best={row['best_weighted_aoi']:.3f}",
-                  flush=True)
-
-    res = train(inst, cfg, seed=0, time_limit_s=budget, on_log=on_log)
-    wall = time.perf_counter() - t0
-    st = res.stats
-    dqn_aoi = st["best_weighted_aoi"]
-    rwu = ref["random-walk-uniform"]
-    row: dict[str, Any] = {
-        "instance": inst.name, "uavs": uavs, "preset": preset, "budget_s": budget,
-        "wall_s": round(wall, 1),
-        "load_avg_1m_at_end": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
-        "dqn_options": {k: (list(v) if isinstance(v, tuple) else v)
-                        for k, v in res.config.identity().items()},
-        "head": res.config.head, "hidden": list(res.config.hidden or ()),
-        "env": speed, "train_env_steps_per_s": st["env_steps_per_s"],
-        "train_updates_per_s": st["updates_per_s"], "env_steps": st["env_steps"],
-        "updates": st["updates"], "episodes": st["episodes"],
-        "dqn_weighted_aoi": dqn_aoi, "dqn_last_weighted_aoi": st["final_weighted_aoi"],
-        "planners": ref, "best_classical": best_name, "best_classical_weighted_aoi": best_classical,
-        "dqn_over_best_classical": dqn_aoi / best_classical,
-        "dqn_below_random_walk_uniform": 1.0 - dqn_aoi / rwu,
-        "within_5pct_of_best_classical": dqn_aoi <= 1.05 * best_classical,
-        "at_least_20pct_below_random_walk_uniform": dqn_aoi <= 0.8 * rwu,
-        "first_within_5pct_at_s": reached[0] if reached else None,
-    }
-    print(f"DQN: weighted_aoi={dqn_aoi:.3f} ({row['dqn_over_best_classical']:.3f} x "
-          f"{best_name}, {100 * row['dqn_below_random_walk_uniform']:.1f}% below "
-          f"random-walk-uniform) env {st['env_steps_per_s']:,.0f} steps/s, "
-          f"{st['updates_per_s']:,.0f} updates/s; within 5% at {row['first_within_5pct_at_s']} s",
-          flush=True)
-    tag = f"u{uavs}-{preset}" + ("-quick" if quick else "")
-    write_curve(out / f"curve-{tag}.csv", res.curve)
-    plot_curve(res.curve, {k: ref[k] for k in (best_name, "random-walk-uniform")},
-               out / f"curve-{tag}.png",
-               f"DQN ({preset}) on {inst.name} ({budget:.0f} s budget)")
-    if with_sb3:
-        try:
-            sb3 = sb3_dqn(inst, budget)
-        except Exception as exc:  # noqa: BLE001 - an optional comparison must not lose the row
-            sb3 = {"available": False, "error": f"{type(exc).__name__}: {exc}"}
-        row["sb3"] = sb3
-        if sb3.get("available"):
-            print(f"SB3 DQN: weighted_aoi={sb3['weighted_aoi']:.3f} after {sb3['env_steps']:,} "
-                  f"steps ({sb3['env_steps_per_s']:,.0f} steps/s)", flush=True)
-    return row
+    try:
+        res = sb3_dqn(inst, args.budget, args.seed)
+    except Exception as exc:  # noqa: BLE001 - an optional comparison must not lose the row
+        res = {"available": False, "error": f"{type(exc).__name__}: {exc}"}
+    if res.get("available"):
+        best_name = min((k for k in ref if k in CLASSICAL), key=ref.get)
+        rows.append({
+            "mode": "sb3", "family": "paper-u1", "instance": inst.name,
+            "variant": "stable-baselines3 DQN", "options": "{}", "budget_s": args.budget,
+            "seed": args.seed, "dqn": round(res["weighted_aoi"], 3),
+            "best_classical": round(ref[best_name], 3), "best_classical_name": best_name,
+            "dqn_over_best": round(res["weighted_aoi"] / ref[best_name], 4),
+            "random_walk": round(ref["random-walk"], 3),
+            "below_random_walk": round(1 - res["weighted_aoi"] / ref["random-walk"], 4),
+            "env_steps": res["env_steps"], "updates": None,
+            "env_steps_per_s": round(res["env_steps_per_s"], 1), "updates_per_s": None,
+            "first_within_10pct_s": None, "load_1m": round(os.getloadavg()[0], 2),
+        })
+        print(f"SB3 DQN: {res['weighted_aoi']:.3f} after {res['env_steps']} steps "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    else:
+        print(f"SB3 DQN not run: {res}", flush=True)
+    append_rows(args.out / "sb3.csv", rows)
 
 
-def markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["# DQN benchmark (benchmarks/dqn.py)", "",
-             "| instance | preset | budget s | DQN | SB3 DQN | best classical | "
-             "random-walk-uniform | DQN / best | below RW-uniform | within 5% at s | "
-             "env steps/s | updates/s | load |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        sb3 = r.get("sb3", {})
-        sb3_s = f"{sb3['weighted_aoi']:.3f}" if sb3.get("available") else "-"
-        lines.append(
-            f"| {r['instance']} | {r['preset']} | {r['budget_s']:.0f} | "
-            f"{r['dqn_weighted_aoi']:.3f} | {sb3_s} | "
-            f"{r['best_classical']} {r['best_classical_weighted_aoi']:.3f} | "
-            f"{r['planners']['random-walk-uniform']:.3f} | {r['dqn_over_best_classical']:.3f} | "
-            f"{100 * r['dqn_below_random_walk_uniform']:.1f}% | {r['first_within_5pct_at_s']} | "
-            f"{r['train_env_steps_per_s']:,.0f} | {r['train_updates_per_s']:,.0f} | "
-            f"{r['load_avg_1m_at_end']} |")
-    return "\n".join(lines) + "\n"
+def read_rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def fmt_row(r: dict[str, str]) -> str:
+    within = r["first_within_10pct_s"] or "-"
+    ups = r["updates_per_s"] or "-"
+    return (f"| {r['instance']} | {r['variant']} | {float(r['budget_s']):.0f} | "
+            f"{float(r['dqn']):.2f} | {r['best_classical_name']} {float(r['best_classical']):.2f}"
+            f" | {float(r['dqn_over_best']):.3f} | {float(r['random_walk']):.2f} | "
+            f"{100 * float(r['below_random_walk']):.1f}% | {within} | "
+            f"{float(r['env_steps_per_s']):,.0f} | {ups} | {r['load_1m']} |")
+
+
+INTRO = """# DQN benchmark (benchmarks/dqn.py)
+
+Written by `python benchmarks/dqn.py readme` from the CSVs beside it.
+"""
+
+HEADER = ("| instance | variant | budget s | DQN | best classical | DQN / best | random walk | "
+          "below RW | within 10% at s | env steps/s | updates/s | load |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|")
+
+
+def readme(args: argparse.Namespace) -> None:
+    """reports/dqn/README.md from ablation.csv, targets.csv and sb3.csv."""
+    parts = [INTRO.rstrip(), ""]
+    for title, name in (("Ablation", "ablation.csv"), ("Targets (default dqn)", "targets.csv"),
+                        ("Stable-Baselines3 comparison", "sb3.csv")):
+        rows = read_rows(args.out / name)
+        parts += [f"## {title} (`{name}`)", ""]
+        if not rows:
+            parts += ["(not run)", ""]
+            continue
+        parts += [HEADER, *(fmt_row(r) for r in rows), ""]
+    (args.out / "README.md").write_text("\n".join(parts) + "\n")
+    print(f"-> {args.out / 'README.md'}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--uavs", type=int, nargs="+", default=[1])
-    ap.add_argument("--budget", type=float, default=None, help="seconds of DQN training")
-    ap.add_argument("--quick", action="store_true", help="30 s smoke run")
-    ap.add_argument("--presets", nargs="+", default=["fast", "paper"],
-                    help="DQN presets to train (aoibench.drl.dqn.PRESETS)")
-    ap.add_argument("--no-sb3", action="store_true", help="skip Stable-Baselines3")
-    ap.add_argument("--out", type=Path, default=ROOT / "reports" / "dqn")
+    sub = ap.add_subparsers(dest="mode", required=True)
+    for name in ("ablation", "targets", "sb3", "readme"):
+        p = sub.add_parser(name)
+        p.add_argument("--out", type=Path, default=OUT)
+        p.add_argument("--budget", type=float, default=60.0, help="seconds of training a run")
+        p.add_argument("--seed", type=int, default=0)
+        if name == "ablation":
+            p.add_argument("--family", nargs="+", default=list(FAMILIES), choices=FAMILIES)
+            p.add_argument("--variants", nargs="+", choices=VARIANTS)
+        if name == "targets":
+            p.add_argument("files", nargs="+")
+            p.add_argument("--options", default="{}", help="DQN options as JSON")
     args = ap.parse_args()
-    args.out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for u in args.uavs:
-            budget = args.budget or (20.0 if args.quick else BUDGET_S.get(u, 900.0))
-            for k, preset in enumerate(args.presets):  # SB3 once per UAV count
-                rows.append(bench(u, preset, budget, args.quick, not args.no_sb3 and k == 0,
-                                  args.out, Path(tmp)))
-    name = "summary-u" + "-".join(map(str, args.uavs)) + "-" + "-".join(args.presets)
-    name += "-quick" if args.quick else ""
-    (args.out / f"{name}.json").write_text(json.dumps(rows, indent=1, default=str))
-    (args.out / f"{name}.md").write_text(markdown(rows))
-    print(f"-> {args.out / (name + '.json')}, {args.out / (name + '.md')}")
+    {"ablation": ablation, "targets": targets, "sb3": sb3, "readme": readme}[args.mode](args)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 """The DQN: every option trains, heads agree with their definitions, seeding, checkpoints,
-the factored head at hard-instance sizes, the solver and the `train` command."""
+the factored / shared heads at hard-instance sizes, budget-true training with its anytime trace,
+option validation, the rule schedule, the solver and the `train` command."""
 
 from __future__ import annotations
 
@@ -15,16 +16,27 @@ from typer.testing import CliRunner
 from aoibench.cli import app
 from aoibench.drl.checkpoint import load_checkpoint, save_checkpoint
 from aoibench.drl.dqn import (
+    PRESETS,
     DqnConfig,
     QFunction,
+    action_nvec,
     build_qnet,
     greedy_plan,
     joint_mask,
     load_net,
+    obs_dim,
+    rule_schedule,
     train,
 )
-from aoibench.drl.env import Layout
-from aoibench.problem import InputError, evaluate, load_instance, make_plan, parse_instance
+from aoibench.problem import (
+    InputError,
+    evaluate,
+    initial_state,
+    load_instance,
+    make_plan,
+    parse_instance,
+    step,
+)
 from aoibench.solvers.dqn import Dqn
 from aoibench.solvers.testing import check_solver
 
@@ -49,31 +61,37 @@ def weights_changed(before: dict, after: dict) -> bool:
     return any(not torch.equal(before[k], after[k]) for k in before)
 
 
+PAPER = replace(TINY, **PRESETS["paper"])
+# Each switch on the paper's config, then each switch off the default one.
 OPTIONS = [
-    {},
-    {"head": "factored"},
-    {"double": True},
-    {"dueling": True},
-    {"head": "factored", "dueling": True},
-    {"n_step": 3},
-    {"mask_target": True},
-    {"mask_uncovered": True},
-    {"head": "factored", "double": True, "dueling": True, "n_step": 3, "mask_target": True},
+    ({}, "joint"),
+    ({"head": "factored"}, "factored"),
+    ({"double": True}, "joint"),
+    ({"dueling": True}, "joint"),
+    ({"head": "factored", "dueling": True}, "factored"),
+    ({"n_step": 3}, "joint"),
+    ({"mask_target": True}, "joint"),
+    ({"mask_uncovered": True}, "joint"),
+    ({"schedule": "rule"}, "joint"),
+    ({"obs": "geo", "head": "factored"}, "factored"),
+    ({"obs": "geo", "schedule": "rule", "head": "shared"}, "shared"),
+    ({"obs": "geo", "head": "shared", "dueling": True, "mask_battery": True}, "shared"),
 ]
 
 
-@pytest.mark.parametrize("options", OPTIONS, ids=lambda o: ",".join(o) or "paper")
+@pytest.mark.parametrize(("options", "head"), OPTIONS, ids=lambda o: ",".join(o) or "paper")
 @pytest.mark.parametrize("uavs", [1, 2])
-def test_each_option_trains(options: dict, uavs: int) -> None:
+def test_each_option_trains(options: dict, head: str, uavs: int) -> None:
     inst = inst_of(uavs)
-    cfg = replace(TINY, **options)
+    cfg = replace(PAPER, **options)
     res = train(inst, cfg, seed=0)
     assert res.stats["updates"] > 0 and res.stats["complete"]
-    assert res.config.head == options.get("head", "joint")
+    assert res.stats["stopped_by"] == "steps"
+    assert res.config.head == head
     assert np.isfinite([r["loss"] for r in res.curve[1:]]).all()
     with torch.random.fork_rng():
         torch.manual_seed(0)
-        init = build_qnet(res.config, Layout.of(inst)).state_dict()
+        init = build_qnet(res.config, inst).state_dict()
     assert weights_changed(init, res.state_dict)
     net = load_net(inst, res.config, res.state_dict)
     moves, sched = greedy_plan(inst, net, res.config)
@@ -82,8 +100,9 @@ def test_each_option_trains(options: dict, uavs: int) -> None:
 
 
 def test_table_ii_defaults_per_uav_count() -> None:
-    one = DqnConfig().resolve(inst_of(1))
-    two = DqnConfig().resolve(inst_of(2))
+    paper = DqnConfig.from_options({"preset": "paper"})
+    one = paper.resolve(inst_of(1))
+    two = paper.resolve(inst_of(2))
     assert one.hidden == (64, 64) and one.batch_size == 64 and one.head == "joint"
     assert two.hidden == (64, 128, 256, 128, 128) and two.batch_size == 128
     assert two.head == "joint"
@@ -101,22 +120,20 @@ def test_joint_mask_follows_ravel_order() -> None:
         np.testing.assert_array_equal(jm[:, k], want)
 
 
-@pytest.mark.parametrize("head", ["joint", "factored"])
-def test_greedy_action_attains_the_masked_max(head: str) -> None:
+@pytest.mark.parametrize(("head", "schedule"), [("joint", "learned"), ("factored", "learned"),
+                                               ("shared", "learned"), ("shared", "rule")])
+def test_greedy_action_attains_the_masked_max(head: str, schedule: str) -> None:
     inst = inst_of(2)
-    cfg = replace(TINY, head=head, dueling=True).resolve(inst)
-    lay = Layout.of(inst)
-    qf = QFunction(cfg, lay)
+    cfg = replace(TINY, head=head, schedule=schedule, obs="geo", dueling=True).resolve(inst)
+    nvec = np.array(action_nvec(inst, cfg))
+    qf = QFunction(cfg, inst)
     torch.manual_seed(0)
-    q = build_qnet(cfg, lay)(torch.randn(7, lay.obs_dim))
-    mask = torch.as_tensor(np.random.default_rng(1).random((7, int(lay.nvec.sum()))) < 0.7)
-    mask[:, 0] = True  # hover is always allowed
-    mask[:, lay.nvec[0]] = True
-    mask[:, lay.nvec[:2].sum()] = True
-    mask[:, lay.nvec[:3].sum()] = True
+    q = build_qnet(cfg, inst)(torch.randn(7, obs_dim(inst, cfg)))
+    mask = torch.as_tensor(np.random.default_rng(1).random((7, int(nvec.sum()))) < 0.7)
+    offsets = np.concatenate([[0], np.cumsum(nvec)])
+    mask[:, offsets[:-1]] = True  # hover / no schedule is always allowed
     a = qf.greedy(q, mask)
-    offsets = np.concatenate([[0], np.cumsum(lay.nvec)])
-    for k in range(len(lay.nvec)):  # greedy never picks a masked component
+    for k in range(len(nvec)):  # greedy never picks a masked component
         assert mask[torch.arange(7), offsets[k] + a[:, k]].all()
     torch.testing.assert_close(qf.value_at(q, a), qf.best(q, mask))
     assert (qf.best(q, None) >= qf.best(q, mask) - 1e-6).all()
@@ -145,7 +162,7 @@ def test_checkpoint_round_trip_and_refusals(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="trained on instance"):
         load_checkpoint(path, other, TINY)
     with pytest.raises(InputError, match=r"another DQN config \(.*double"):
-        load_checkpoint(path, inst, replace(TINY, double=True))
+        load_checkpoint(path, inst, replace(TINY, double=False))
     # Where and how fast it runs is not part of the identity.
     load_checkpoint(path, inst, replace(TINY, threads=2, device="cpu"))
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
@@ -157,14 +174,31 @@ def test_factored_head_runs_where_a_joint_head_cannot() -> None:
     inst = load_instance(HARD_U4)
     assert inst.n_uav == 4 and inst.n_devices == 30
     with pytest.raises(InputError, match="joint head"):
-        DqnConfig(head="joint").resolve(inst)
-    assert "joint head" in Dqn(head="joint").applicable(inst)
-    assert Dqn().applicable(inst) is None
-    cfg = replace(TINY, hidden=(32,), total_steps=160, learning_starts=32, eval_every=10**6)
+        DqnConfig(head="joint", schedule="learned").resolve(inst)
+    assert "joint head" in Dqn(preset="paper", head="joint").applicable(inst)
+    assert Dqn().applicable(inst) is None and Dqn(preset="paper").applicable(inst) is None
+    cfg = replace(PAPER, hidden=(32,), total_steps=160, learning_starts=32, eval_every=10**6)
     res = train(inst, cfg, seed=0)
     assert res.config.head == "factored" and res.stats["updates"] > 0
     n_out = res.state_dict["adv.weight"].shape[0]
     assert n_out == 4 * (inst.directions + inst.n_devices + 1)
+
+
+def test_shared_head_is_one_network_applied_per_uav() -> None:
+    """The default head at 4 UAVs x 30 devices: one UAV's outputs (its moves), the same weights
+    for every UAV, so permuting two UAVs' observation blocks permutes their utilities."""
+    inst = load_instance(HARD_U4)
+    cfg = DqnConfig(total_steps=160, num_envs=8, learning_starts=32, batch_size=16,
+                    hidden=(32,), eval_every=10**6).resolve(inst)
+    assert cfg.head == "shared" and cfg.schedule == "rule"
+    res = train(inst, cfg, seed=0)
+    assert res.state_dict["adv.weight"].shape[0] == inst.directions
+    net = load_net(inst, res.config, res.state_dict)
+    x = torch.randn(3, obs_dim(inst, cfg))
+    blocks = x.reshape(3, 4, -1)
+    swapped = blocks[:, [1, 0, 2, 3]].reshape(3, -1)
+    q, qs = net(x).reshape(3, 4, -1), net(swapped).reshape(3, 4, -1)
+    torch.testing.assert_close(qs[:, [1, 0, 2, 3]], q)
 
 
 SOLVER_OPTS = {"total_steps": 320, "num_envs": 8, "learning_starts": 64, "batch_size": 16,
@@ -180,8 +214,9 @@ def test_dqn_solver_conforms_and_caches(tmp_path: Path, monkeypatch: pytest.Monk
     assert again.meta["cached"] is True
     np.testing.assert_array_equal(again.plan.moves, res.plan.moves)
     assert len(list((tmp_path / "cache").glob("*.pt"))) == 1
-    with pytest.raises(InputError, match="unknown DQN option"):
-        Dqn(bogus=1).solve(inst, seed=0, time_limit_s=5)
+    assert again.anytime == res.anytime and len(again.anytime) >= 2  # the stored curve
+    with pytest.raises(InputError, match="unknown option"):
+        Dqn(bogus=1)
     with pytest.raises(InputError, match="trained on instance"):
         Dqn(checkpoint=res.meta["checkpoint"], **SOLVER_OPTS).solve(inst_of(1), time_limit_s=5)
 
@@ -230,8 +265,12 @@ def test_n_step_returns_and_terminal_flush() -> None:
 
 def test_presets_and_unknown_options() -> None:
     fast = DqnConfig.from_options({"preset": "fast", "double": True})
-    assert fast.head == "factored" and fast.double
-    assert DqnConfig.from_options({"preset": "paper"}) == DqnConfig()
+    assert fast.head == "factored" and fast.double and fast.schedule == "learned"
+    assert DqnConfig.from_options({"preset": "default"}) == DqnConfig()
+    paper = DqnConfig.from_options({"preset": "paper"})
+    assert (paper.obs, paper.schedule, paper.head, paper.double, paper.n_step) == \
+        ("flat", "learned", "auto", False, 1)
+    assert DqnConfig().total_steps is None  # budget-true: no cap unless asked
     with pytest.raises(InputError, match="unknown DQN preset"):
         DqnConfig.from_options({"preset": "turbo"})
     with pytest.raises(InputError, match="unknown DQN option"):
@@ -263,3 +302,76 @@ def test_fast_preset_learns_the_paper_instance() -> None:
     if "greedy-max-age" in solver_names():
         ref = evaluate(inst, make_solver("greedy-max-age").solve(inst).plan).weighted_aoi
         assert res.stats["best_weighted_aoi"] <= 1.10 * ref
+
+
+def test_budget_true_training_stops_at_the_time_limit_with_a_trace(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """total_steps unset: the time limit stops training; the anytime trace is the evaluations'
+    [s since solve() started, score of the kept plan], ordered, inside the limit."""
+    monkeypatch.setenv("AOIBENCH_CACHE", str(tmp_path / "cache"))
+    inst = inst_of(1)
+    opts = {"num_envs": 8, "learning_starts": 64, "batch_size": 16, "hidden": [16],
+            "eval_every": 20}
+    res = Dqn(**opts).solve(inst, seed=0, time_limit_s=3.0)
+    assert res.meta["train_stopped_by"] == "time_limit" and not res.meta["train_complete"]
+    assert res.meta["learned"] == "moves"
+    trace = res.anytime
+    assert len(trace) >= 2
+    walls = [w for w, _ in trace]
+    assert walls == sorted(walls) and 0.0 < walls[0] and walls[-1] <= 3.0
+    scores = [s for _, s in trace]
+    assert scores == sorted(scores, reverse=True)  # keep_best: the held plan never worsens
+    final = evaluate(inst, res.plan).weighted_aoi
+    assert final == pytest.approx(scores[-1])
+    with pytest.raises(InputError, match="never stop"):
+        train(inst, replace(TINY, total_steps=None), seed=0)
+
+
+@pytest.mark.parametrize(("options", "key"), [
+    ({"n_step": "x"}, "n_step"), ({"double": 3}, "double"), ({"preset": "turbo"}, "preset"),
+    ({"bogus": 1}, "bogus"), ({"head": "nope"}, "head"), ({"obs": "flat"}, "head"),
+    ({"total_steps": 0}, "total_steps"), ({"hidden": "wide"}, "hidden"),
+])
+def test_bad_options_are_refused_when_the_solver_is_built(options: dict, key: str) -> None:
+    with pytest.raises(InputError) as err:
+        Dqn(**options)
+    assert err.value.field == f"--option dqn.{key}"
+
+
+def test_bad_option_exits_2_before_training(tmp_path: Path) -> None:
+    src = tmp_path / "i.yaml"
+    src.write_text(json.dumps({"name": "cli-bad", "grid": {"size": 5}, "horizon": 10,
+                               "devices": {"count": 2, "seed": 0}, "energy": {"quanta": 40}}))
+    out = tmp_path / "out"
+    r = CliRunner().invoke(app, ["run", str(src), "--solvers", "dqn", "--option",
+                                 "dqn.n_step=x", "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "dqn.n_step" in r.output
+    assert not (out / "cells").exists() or not any((out / "cells").iterdir())
+
+
+def test_rule_schedule_serves_the_largest_weighted_age_covered_device() -> None:
+    inst = parse_instance({
+        "name": "rule", "grid": {"size": 6}, "horizon": 20, "directions": 9,
+        "uav": {"count": 3}, "devices": {"count": 6, "seed": 4, "coverage_radius_m": 250,
+                                          "weights": [1, 3, 2, 5, 1, 4]},
+        "energy": {"quanta": 60},
+    })
+    rng = np.random.default_rng(0)
+    state = initial_state(inst, 5)
+    for _ in range(6):  # wander to states with unequal ages
+        state, _ = step(inst, state, rng.integers(0, 9, (5, 3)), rng.integers(0, 7, (5, 3)))
+    sched = rule_schedule(inst, state)
+    wa = state.age * np.asarray(inst.weights)
+    cover = inst.tables.cover
+    for b in range(5):
+        taken: set[int] = set()
+        for u in range(3):
+            free = [d for d in range(inst.n_devices)
+                    if cover[state.pos[b, u], d] and d not in taken]
+            if not free:
+                assert sched[b, u] == 0
+                continue
+            best = max(free, key=lambda d: (wa[b, d], -d))
+            assert sched[b, u] == best + 1
+            taken.add(best)

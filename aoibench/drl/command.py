@@ -12,6 +12,8 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
 from aoibench.problem import load_instance
 
+DEFAULT_TRAIN_S = 60.0  # training time when neither --steps nor --time-limit is given
+
 
 def train_command(
     instance: Path,
@@ -34,13 +36,17 @@ def train_command(
     if steps is not None:
         opts["total_steps"] = int(steps)
     opts["device"] = device
+    if steps is None and time_limit_s is None and opts.get("total_steps") is None:
+        time_limit_s = DEFAULT_TRAIN_S  # budget-true training needs some bound
     cfg = DqnConfig.from_options(opts).resolve(inst)
     check_device(cfg.device)
     path = out or Path(f"{inst.name}-dqn-s{seed}.pt")
     curve_path = path.with_suffix(".curve.csv")
     con.print(f"training DQN on {inst.summary()}", highlight=False, soft_wrap=True)
-    con.print(f"head={cfg.head} hidden={cfg.hidden} batch={cfg.batch_size} "
-              f"copies={cfg.num_envs} steps={cfg.total_steps} device={cfg.device}",
+    con.print(f"obs={cfg.obs} schedule={cfg.schedule} head={cfg.head} hidden={cfg.hidden} "
+              f"batch={cfg.batch_size} "
+              f"copies={cfg.num_envs} steps={cfg.total_steps} time_limit={time_limit_s} "
+              f"device={cfg.device}",
               highlight=False)
 
     def fmt(x: float, spec: str) -> str:
@@ -51,14 +57,17 @@ def train_command(
         TimeElapsedColumn(), TextColumn("{task.fields[stats]}"), console=con,
         transient=False,
     ) as bar:
-        task = bar.add_task("train", total=cfg.total_steps, stats="")
+        # Progress in transitions when capped, else in seconds of the time limit.
+        total = cfg.total_steps or time_limit_s
+        task = bar.add_task("train", total=total, stats="")
 
         def on_log(row: dict[str, Any]) -> None:
             rate = row["env_steps"] / max(row["wall_s"], 1e-9)
             stats = (f"ep {row['episodes']} | {rate:,.0f} steps/s | eps {row['eps']:.3f} | "
                      f"loss {fmt(row['loss'], '.4f')} | greedy aoi "
                      f"{row['greedy_weighted_aoi']:.3f} (best {row['best_weighted_aoi']:.3f})")
-            bar.update(task, completed=row["env_steps"], stats=stats)
+            done = row["env_steps"] if cfg.total_steps else row["wall_s"]
+            bar.update(task, completed=done, stats=stats)
 
         result = train(inst, cfg, seed=seed, time_limit_s=time_limit_s, on_log=on_log)
     result.stats["budget_s"] = time_limit_s or 0.0

@@ -73,7 +73,8 @@ SCHEDULES = ("rule", "learned")
 #: paper's state and learned schedule with the factored head, which learned the paper's 2-UAV
 #: instance much faster than the joint head of 2916 actions.
 PAPER: dict[str, Any] = {"obs": "flat", "schedule": "learned", "head": "auto", "double": False,
-                         "dueling": False, "n_step": 1, "mask_target": False}
+                         "dueling": False, "n_step": 1, "mask_target": False,
+                         "eps_fraction": None, "lr": 4e-4, "target_update_every": 250}
 PRESETS: dict[str, dict[str, Any]] = {
     "default": {},
     "paper": PAPER,
@@ -108,8 +109,8 @@ class DqnConfig:
     buffer_size: int | None = None
     """Replay capacity in transitions; None = Table II (1e5 for 1 UAV, 1e6 else), capped at
     total_steps and at 1 GiB of observations."""
-    lr: float = 4e-4
-    """Adam learning rate (Table II)."""
+    lr: float = 1e-3
+    """Adam learning rate (Table II: 4e-4, `preset=paper`)."""
     gamma: float = 0.99
     """Discount factor (Table II)."""
     eps_start: float = 1.0
@@ -118,13 +119,17 @@ class DqnConfig:
     """Multiplicative epsilon decay per episode (Table II), episodes counted over all copies."""
     eps_min: float = 0.01
     """Floor of epsilon (the paper does not give one)."""
+    eps_fraction: float | None = 0.3
+    """Epsilon falls linearly from eps_start to eps_min over this fraction of the run (of the
+    time limit, or of total_steps when set), so exploration fits the budget; None = the
+    paper's per-episode decay by eps_decay."""
     learning_starts: int = 2_000
     """Transitions collected before the first gradient step."""
     train_every: int = 1
     """Vector steps (of num_envs transitions each) between training phases."""
     updates_per_train: int = 1
     """Gradient steps per training phase."""
-    target_update_every: int = 250
+    target_update_every: int = 100
     """Gradient steps between hard copies of the online network into the target network."""
     double: bool = True
     """Double DQN: the online network picks the next action, the target network rates it."""
@@ -608,19 +613,37 @@ class _Trainer:
         self.best: tuple[float, dict[str, Any] | None] = (math.inf, None)
         self.curve: list[dict[str, Any]] = []
         self.started = time.perf_counter()
+        self.time_limit_s: float | None = None
 
     def _observe(self, state: SimState) -> None:
         self.state = state
         self.obs = observe(self.inst, self.cfg, state)
         self.mask = state_mask(self.inst, state, self.cfg)
 
+    def progress(self) -> float:
+        """Fraction of the run done: of total_steps, or of the time limit, whichever is further
+        (by steps alone without a time limit, so a capped run is reproducible)."""
+        done = 0.0
+        if self.cfg.total_steps is not None:
+            done = self.env_steps / self.cfg.total_steps
+        if self.time_limit_s is not None:
+            done = max(done, (time.perf_counter() - self.t0) / max(self.time_limit_s, 1e-9))
+        return min(done, 1.0)
+
+    def _epsilon(self) -> float:
+        cfg = self.cfg
+        if cfg.eps_fraction is None:  # the paper's: decay per episode over all copies
+            return max(cfg.eps_min, cfg.eps_start * cfg.eps_decay
+                       ** (self.env_steps / self.inst.horizon))
+        frac = min(self.progress() / max(cfg.eps_fraction, 1e-9), 1.0)
+        return cfg.eps_start + frac * (cfg.eps_min - cfg.eps_start)
+
     def act(self) -> np.ndarray:
         """Epsilon-greedy learned components [B, K] for the current state."""
         import torch
 
         cfg = self.cfg
-        self.eps = max(cfg.eps_min, cfg.eps_start * cfg.eps_decay
-                       ** (self.env_steps / self.inst.horizon))
+        self.eps = self._epsilon()
         explore = self.rng.random(cfg.num_envs) < self.eps
         act = random_actions(self.rng, self.mask, self.nvec)
         if not explore.all():
@@ -707,6 +730,7 @@ class _Trainer:
     def run(self, time_limit_s: float | None,
             on_log: Callable[[dict[str, Any]], None] | None) -> TrainResult:
         cfg = self.cfg
+        self.time_limit_s = time_limit_s
         while (stopped_by := self._stop_reason(time_limit_s)) is None:
             self.env_step(self.act())
             if self.env_steps >= cfg.learning_starts and self.vsteps % cfg.train_every == 0:
