@@ -50,6 +50,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "n_step=1": {"n_step": 1},
     "eps per episode": {"eps_fraction": None},
     "mask_battery on": {"mask_battery": True},
+    "gamma=0.95": {"gamma": 0.95},
     "preset=paper": {"preset": "paper"},
 }
 FIELDS = ("mode", "family", "instance", "variant", "options", "budget_s", "seed", "dqn",

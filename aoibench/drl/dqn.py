@@ -28,8 +28,13 @@ the shared head outputs the same layout of branch utilities, one UAV's block per
 
 Design choices fixed here:
 - Ages enter as 1 - exp(-(A - 1) / (D / U)) rather than A / A_max (`env.age_features`).
-- Epsilon decays per episode (`eps = max(eps_min, eps_decay^episodes)`), episodes counted over
-  all copies and fractionally (transitions / T), so epsilon falls smoothly.
+- Epsilon falls linearly from 1 to eps_min over the first `eps_fraction` (30%) of the run, of
+  the time limit or of total_steps, so that exploration fits the budget whatever it is; the
+  paper's per-episode decay (`eps = max(eps_min, 0.995^episodes)`, episodes counted over all
+  copies and fractionally, transitions / T) is `eps_fraction=None` (`preset=paper`).
+- Adam at lr 1e-3 with target copies every 100 updates by default (Table II's 4e-4 and 250 in
+  `preset=paper`): on 2 shared cores a run gets a few thousand updates per minute or two, and
+  the larger steps learned the sparse 1-UAV instance much faster (benchmarks/dqn.py).
 - Training is driven by a `VecUAVEnv` of `num_envs` copies; every `train_every` vector steps it
   does `updates_per_train` gradient steps.
 - Rewards are scaled by `reward_scale` (default 1 / (10 sum theta)) in the TD loss only.
