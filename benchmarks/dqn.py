@@ -237,7 +237,39 @@ def fmt_row(r: dict[str, str]) -> str:
 
 INTRO = """# DQN benchmark (benchmarks/dqn.py)
 
-Written by `python benchmarks/dqn.py readme` from the CSVs beside it.
+Written by `python benchmarks/dqn.py readme` from the CSVs beside it (`ablation.csv`,
+`targets.csv`, `sb3.csv`; one row per training run, seed 0). Every budget is seconds of
+training wall time of one budget-true run (`total_steps` unset: it trains until the budget).
+DQN = weighted AoI of its best greedy plan, re-simulated by `aoibench.problem.evaluate`; best
+classical = the best of greedy-max-age, max-weight, whittle and tour on the same instance;
+random walk = `random-walk`, seed 0. "within 10% at s" = first anytime point within 10% of the
+best classical planner (seconds since training started).
+
+**Machine.** The 2-core development CPU, no GPU, shared with six other agents during these
+runs: the 1-minute load average (last column) was 5-10, so a run got roughly 15-30% of one
+core (updates/s column; the same code does ~150-250 updates/s on an idle core). The budgets
+here are therefore worth about a quarter to a sixth of the same budgets on a quiet machine;
+nothing is extrapolated from them.
+
+**What the default `dqn` learns.** The UAV moves (one shared network applied per UAV, team Q =
+sum of per-UAV Q, double + dueling + 3-step targets, epsilon linear over 30% of the budget,
+lr 1e-3, target copy every 100 updates). The schedule is a rule, not learned: each UAV serves
+the covered device of largest theta * A (`schedule=rule`; `schedule=learned` is the paper's
+learned schedule). `preset=paper` is Table II as printed (flat state, joint/factored head,
+learned schedule, one-step targets, lr 4e-4, per-episode epsilon decay).
+
+Reproduce (each appends to its CSV; delete the CSVs first for a clean table):
+
+    python benchmarks/dqn.py ablation --budget 60 --family hard sparse1 paper
+    python benchmarks/dqn.py targets --budget 300 instances/paper/fig6-5dir-u1-d8-r0350.yaml
+    python benchmarks/dqn.py targets --budget 900 instances/hard/hard-11x11-u2-d10-r150-5dir.yaml
+    python benchmarks/dqn.py sb3 --budget 120
+    python benchmarks/dqn.py readme
+
+Families of the ablation: paper = `instances/paper/fig3-9dir-u2-d5.yaml` (the paper's radius,
+2 UAVs), sparse1 = `instances/paper/fig6-5dir-u1-d8-r0350.yaml` (1 UAV, R = 350 m), hard =
+`instances/hard/hard-11x11-u2-d10-r150-5dir.yaml` (2 UAVs, R = 150 m). Instances named `-s101`
+are copies of a hard instance with `devices.seed: 101` (generated under /tmp for the study).
 """
 
 HEADER = ("| instance | variant | budget s | DQN | best classical | DQN / best | random walk | "

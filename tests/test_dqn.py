@@ -79,11 +79,14 @@ OPTIONS = [
 ]
 
 
-@pytest.mark.parametrize(("options", "head"), OPTIONS, ids=lambda o: ",".join(o) or "paper")
+@pytest.mark.parametrize(("options", "head"), OPTIONS,
+                         ids=[",".join(o) or "paper" for o, _ in OPTIONS])
 @pytest.mark.parametrize("uavs", [1, 2])
 def test_each_option_trains(options: dict, head: str, uavs: int) -> None:
     inst = inst_of(uavs)
-    cfg = replace(PAPER, **options)
+    # keep_best off: the returned weights are the trained ones (with it, the untrained net's
+    # plan may be the best of such a short run and be kept).
+    cfg = replace(PAPER, keep_best=False, **options)
     res = train(inst, cfg, seed=0)
     assert res.stats["updates"] > 0 and res.stats["complete"]
     assert res.stats["stopped_by"] == "steps"
@@ -96,7 +99,7 @@ def test_each_option_trains(options: dict, head: str, uavs: int) -> None:
     net = load_net(inst, res.config, res.state_dict)
     moves, sched = greedy_plan(inst, net, res.config)
     score = evaluate(inst, make_plan(inst, "dqn", moves, sched))
-    assert score.weighted_aoi == pytest.approx(min(r["greedy_weighted_aoi"] for r in res.curve))
+    assert score.weighted_aoi == pytest.approx(res.curve[-1]["greedy_weighted_aoi"])
 
 
 def test_table_ii_defaults_per_uav_count() -> None:

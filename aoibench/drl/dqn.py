@@ -736,6 +736,7 @@ class _Trainer:
             on_log: Callable[[dict[str, Any]], None] | None) -> TrainResult:
         cfg = self.cfg
         self.time_limit_s = time_limit_s
+        self.evaluate(on_log, time_limit_s)  # the untrained plan: the trace starts at once
         while (stopped_by := self._stop_reason(time_limit_s)) is None:
             self.env_step(self.act())
             if self.env_steps >= cfg.learning_starts and self.vsteps % cfg.train_every == 0:
