@@ -378,3 +378,19 @@ def test_rule_schedule_serves_the_largest_weighted_age_covered_device() -> None:
             best = max(free, key=lambda d: (wa[b, d], -d))
             assert sched[b, u] == best + 1
             taken.add(best)
+
+
+def test_dqn_demo_is_a_separate_hybrid_seeded_with_greedy_episodes(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from aoibench.solvers.dqn_demo import DqnDemo
+
+    monkeypatch.setenv("AOIBENCH_CACHE", str(tmp_path / "cache"))
+    inst = inst_of(2)
+    res = check_solver(DqnDemo(**SOLVER_OPTS), inst, time_limit_s=20)
+    assert res is not None and "demo-" in Path(res.meta["checkpoint"]).name
+    # The demonstration episodes fill the replay before the agent's own transitions count.
+    cfg = replace(TINY, total_steps=16, learning_starts=10**6, eval_every=10**6)
+    demo = DqnDemo().demonstration(inst, cfg.resolve(inst))
+    assert demo.shape == (inst.horizon, inst.n_uav)
+    seeded = train(inst, cfg, seed=0, demo=demo)
+    assert seeded.stats["env_steps"] == 16 and seeded.stats["episodes"] >= 4 * cfg.num_envs

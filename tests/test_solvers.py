@@ -14,7 +14,7 @@ SMALL = {
     "energy": {"battery_j": 1000, "quanta": 20},
 }
 # Budgets that keep the whole check fast for the solvers that learn.
-OPTIONS: dict[str, dict] = {"dqn": {"total_steps": 2000}}
+OPTIONS: dict[str, dict] = {"dqn": {"total_steps": 2000}, "dqn-demo": {"total_steps": 2000}}
 
 
 @pytest.mark.parametrize("name", solver_names())

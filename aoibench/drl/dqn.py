@@ -561,6 +561,7 @@ def train(
     time_limit_s: float | None = None,
     on_log: Callable[[dict[str, Any]], None] | None = None,
     t0: float | None = None,
+    demo: np.ndarray | None = None,
 ) -> TrainResult:
     """Train a DQN on `inst` until `time_limit_s` (seconds from `t0`, a `time.perf_counter()`
     reading, default now) or `cfg.total_steps` transitions, whichever comes first; without
@@ -568,6 +569,8 @@ def train(
 
     `on_log` receives a dict of progress figures after every evaluation (and at the end); the
     same rows form `TrainResult.curve` (the learning curve, `solve_wall_s` counted from `t0`).
+    `demo` (learned components per slot, [T, K]; only the hybrid `dqn-demo` solver passes one)
+    seeds the replay with episodes that follow it, perturbed (`_Trainer.add_demonstrations`).
     """
     import torch
 
@@ -580,6 +583,8 @@ def train(
     torch.set_num_threads(max(1, cfg.threads))
     try:
         trainer = _Trainer(inst, cfg, seed, time.perf_counter() if t0 is None else t0)
+        if demo is not None:
+            trainer.add_demonstrations(np.asarray(demo, dtype=np.int64))
         return trainer.run(time_limit_s, on_log)
     finally:
         torch.set_num_threads(before)  # leave the caller's process as it was
@@ -678,6 +683,22 @@ class _Trainer:
         self._observe(state)
         self.env_steps += cfg.num_envs
         self.vsteps += 1
+
+    def add_demonstrations(self, demo: np.ndarray, episodes: int = 4,
+                           noise: float = 0.1) -> None:
+        """Fill the replay with `episodes` vector episodes that follow the demonstration plan
+        `demo` [T, K], each component replaced by a random valid one with probability `noise`
+        (so the copies visit the states around the demonstrated path). A planner in the loop:
+        only the hybrid `dqn-demo` solver calls this, never the default `dqn`."""
+        for _ in range(episodes):
+            for t in range(self.inst.horizon):
+                rand = random_actions(self.rng, self.mask, self.nvec)
+                want = np.broadcast_to(demo[t], rand.shape)
+                offsets = np.concatenate([[0], np.cumsum(self.nvec)])[:-1]
+                valid = self.mask[np.arange(rand.shape[0])[:, None], offsets + want]
+                keep = valid & (self.rng.random(rand.shape) >= noise)
+                self.env_step(np.where(keep, want, rand))
+        self.env_steps = self.vsteps = 0  # the budget counts the agent's own transitions
 
     def update(self) -> None:
         """One gradient step on a uniform minibatch; hard target copies on schedule."""

@@ -37,6 +37,12 @@ class Dqn(Solver):
     summary: ClassVar[str] = ("DQN: learned moves, rule schedule, shared per-UAV network "
                               "(preset=paper: Table II); budget-true, cached")
     uses_seed: ClassVar[bool] = True
+    #: Prefix of this solver's cache files (a hybrid keeps its checkpoints apart).
+    cache_tag: ClassVar[str] = ""
+
+    def demonstration(self, inst: Instance, cfg: Any) -> Any:
+        """Learned components per slot [T, K] to seed the replay with; None for the pure DQN."""
+        return None
 
     @classmethod
     def check_options(cls, options: dict[str, Any]) -> None:
@@ -113,7 +119,7 @@ class Dqn(Solver):
         from aoibench.drl.dqn import train
 
         stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", inst.name)
-        path = cache_dir() / f"{stem}-{inst.hash}-{config_hash(cfg)}-s{seed}.pt"
+        path = cache_dir() / f"{self.cache_tag}{stem}-{inst.hash}-{config_hash(cfg)}-s{seed}.pt"
         ck = load_checkpoint(path, inst, cfg) if path.exists() else None
         if ck is not None and (ck.stats.get("complete", False)
                                or budget <= float(ck.stats.get("budget_s", 0.0)) + 1e-9):
@@ -121,7 +127,7 @@ class Dqn(Solver):
         # Train until the budget less the reserve, counted from solve()'s start (torch import
         # included), so the anytime points are seconds since the solve started.
         res = train(inst, cfg, seed=seed, time_limit_s=max(budget - reserve_s(budget), 0.1),
-                    t0=t0)
+                    t0=t0, demo=self.demonstration(inst, cfg))
         res.stats["budget_s"] = budget
         save_checkpoint(path, inst, res)
         return path, load_checkpoint(path, inst, cfg), False

@@ -19,6 +19,7 @@ BUILTIN: dict[str, str] = {
     "random-walk": "aoibench.solvers.random_walk:RandomWalk",
     "random-walk-uniform": "aoibench.solvers.random_walk:RandomWalkUniform",
     "dqn": "aoibench.solvers.dqn:Dqn",
+    "dqn-demo": "aoibench.solvers.dqn_demo:DqnDemo",
     "greedy-max-age": "aoibench.solvers.greedy:GreedyMaxAge",
     "max-weight": "aoibench.solvers.greedy:MaxWeight",
     "whittle": "aoibench.solvers.greedy:Whittle",
