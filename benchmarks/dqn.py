@@ -71,12 +71,20 @@ def planners(inst: Instance) -> dict[str, float]:
 
 
 def run_one(mode: str, family: str, path: Path, variant: str, options: dict[str, Any],
-            budget: float, seed: int, ref: dict[str, float]) -> dict[str, Any]:
-    """Train `dqn` with `options` for `budget` s; one CSV row."""
+            budget: float, seed: int, ref: dict[str, float], hybrid: bool = False
+            ) -> dict[str, Any]:
+    """Train `dqn` with `options` for `budget` s (`hybrid`: as `dqn-demo`, its replay seeded
+    with greedy-max-age episodes); one CSV row."""
     inst = load_instance(path)
     best_name = min((k for k in ref if k in CLASSICAL), key=ref.get)
     best = ref[best_name]
-    res = train(inst, DqnConfig.from_options(options), seed=seed, time_limit_s=budget)
+    cfg = DqnConfig.from_options(options)
+    demo = None
+    if hybrid:
+        from aoibench.solvers.dqn_demo import DqnDemo
+
+        demo = DqnDemo().demonstration(inst, cfg.resolve(inst))
+    res = train(inst, cfg, seed=seed, time_limit_s=budget, demo=demo)
     st = res.stats
     within = next((w for w, s in st["anytime"] if s <= 1.10 * best), None)
     row = {
@@ -121,8 +129,10 @@ def targets(args: argparse.Namespace) -> None:
     opts = json.loads(args.options)
     for f in args.files:
         ref = planners(load_instance(f))
-        row = run_one("targets", "targets", Path(f), "default" if not opts else args.options,
-                      opts, args.budget, args.seed, ref)
+        name = ("dqn-demo (HYBRID) " if args.hybrid else "") + (args.options if opts
+                                                                else "default")
+        row = run_one("targets", "targets", Path(f), name, opts, args.budget, args.seed, ref,
+                      hybrid=args.hybrid)
         append_rows(args.out / "targets.csv", [row])
 
 
@@ -246,10 +256,11 @@ random walk = `random-walk`, seed 0. "within 10% at s" = first anytime point wit
 best classical planner (seconds since training started).
 
 **Machine.** The 2-core development CPU, no GPU, shared with six other agents during these
-runs: the 1-minute load average (last column) was 5-10, so a run got roughly 15-30% of one
-core (updates/s column; the same code does ~150-250 updates/s on an idle core). The budgets
-here are therefore worth about a quarter to a sixth of the same budgets on a quiet machine;
-nothing is extrapolated from them.
+runs: the 1-minute load average (last column) was 2-10, so a run got roughly 15-60% of one
+core (updates/s column; the same code does ~150-250 updates/s on an idle core). A budget here
+is worth less than the same budget on a quiet machine, and runs under different loads are not
+strictly comparable; nothing is extrapolated from them. One seed per row: in the 60 s
+ablation, differences below ~15% are within run-to-run noise.
 
 **What the default `dqn` learns.** The UAV moves (one shared network applied per UAV, team Q =
 sum of per-UAV Q, double + dueling + 3-step targets, epsilon linear over 30% of the budget,
@@ -277,6 +288,18 @@ HEADER = ("| instance | variant | budget s | DQN | best classical | DQN / best |
           "|---|---|---|---|---|---|---|---|---|---|---|---|")
 
 
+def pivot(rows: list[dict[str, str]]) -> str:
+    """DQN / best classical per variant (rows) and family (columns), the last run of each."""
+    fams = list(dict.fromkeys(r["family"] for r in rows))
+    cells = {(r["variant"], r["family"]): float(r["dqn_over_best"]) for r in rows}
+    lines = ["DQN / best classical (lower is better; < 1 beats every classical planner):", "",
+             "| variant | " + " | ".join(fams) + " |", "|---|" + "---|" * len(fams)]
+    for v in dict.fromkeys(r["variant"] for r in rows):
+        vals = [f"{cells[(v, f)]:.3f}" if (v, f) in cells else "-" for f in fams]
+        lines.append(f"| {v} | " + " | ".join(vals) + " |")
+    return "\n".join(lines)
+
+
 def readme(args: argparse.Namespace) -> None:
     """reports/dqn/README.md from ablation.csv, targets.csv and sb3.csv."""
     parts = [INTRO.rstrip(), ""]
@@ -287,6 +310,8 @@ def readme(args: argparse.Namespace) -> None:
         if not rows:
             parts += ["(not run)", ""]
             continue
+        if name == "ablation.csv":
+            parts += [pivot(rows), ""]
         parts += [HEADER, *(fmt_row(r) for r in rows), ""]
     (args.out / "README.md").write_text("\n".join(parts) + "\n")
     print(f"-> {args.out / 'README.md'}")
@@ -306,6 +331,8 @@ def main() -> None:
         if name == "targets":
             p.add_argument("files", nargs="+")
             p.add_argument("--options", default="{}", help="DQN options as JSON")
+            p.add_argument("--hybrid", action="store_true",
+                           help="train as the hybrid dqn-demo (greedy demonstrations)")
     args = ap.parse_args()
     {"ablation": ablation, "targets": targets, "sb3": sb3, "readme": readme}[args.mode](args)
 
