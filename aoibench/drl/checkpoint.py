@@ -67,6 +67,14 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "aoibench" / "dqn"
 
 
+def cache_path(tag: str, inst: Instance, config_id: str, seed: int) -> Path:
+    """The cache file of a DRL solver's checkpoint: `<tag><instance>-<hash>-<config>-s<seed>.pt`
+    in `cache_dir()`, built by `aoibench.safepath.safe_join` (instance names are user data)."""
+    from aoibench.safepath import safe_join
+
+    return safe_join(cache_dir(), f"{tag}{inst.name}-{inst.hash}-{config_id}-s{int(seed)}.pt")
+
+
 def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult) -> Path:
     """Write a checkpoint atomically (temp file + rename) and return its path."""
     import torch

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 from typing import Any, ClassVar
 
 from aoibench.problem import Instance, make_plan
@@ -75,7 +74,7 @@ class Ppo(Solver):
         torch.optim.Adam([torch.zeros(1, requires_grad=True)])
 
         from aoibench.drl.checkpoint import (
-            cache_dir,
+            cache_path,
             identity_hash,
             load_model_checkpoint,
             save_model_checkpoint,
@@ -84,8 +83,7 @@ class Ppo(Solver):
 
         cfg = PpoConfig.from_options(self.options).resolve(inst)
         budget = float(time_limit_s) if time_limit_s else DEFAULT_BUDGET_S
-        stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", inst.name)
-        path = cache_dir() / f"ppo-{stem}-{inst.hash}-{identity_hash(cfg.identity())}-s{seed}.pt"
+        path = cache_path("ppo-", inst, identity_hash(cfg.identity()), seed)
         ck = (load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=cfg.identity())
               if path.exists() else None)
         if ck is not None and not ck["stats"].get("complete", False) \

@@ -27,6 +27,7 @@ BUILTIN: dict[str, str] = {
     "random-walk-uniform": "aoibench.solvers.random_walk:RandomWalkUniform",
     "dqn": "aoibench.solvers.dqn:Dqn",
     "ppo": "aoibench.solvers.ppo:Ppo",
+    "dqn-demo": "aoibench.solvers.dqn_demo:DqnDemo",
     "greedy-max-age": "aoibench.solvers.greedy:GreedyMaxAge",
     "max-weight": "aoibench.solvers.greedy:MaxWeight",
     "whittle": "aoibench.solvers.greedy:Whittle",
