@@ -26,7 +26,7 @@ demo: venv
 ## The full paper reproduction: every planner on the 31 paper instances, 2 seeds, 45 s per cell
 ## (the DQN's training budget: 45 s per instance and seed, the fast preset), ~19 min on 2 cores.
 PAPER_SOLVERS := random-walk,random-walk-uniform,greedy-max-age,max-weight,whittle,tour,dp,dqn
-PAPER_ARGS    := --solvers $(PAPER_SOLVERS) --seeds 2 --time-limit 45 --jobs 2 --option dqn.preset=fast
+PAPER_ARGS    := --solvers $(PAPER_SOLVERS) --seeds 2 --time-limit 45 --jobs 2
 paper: venv
 	$(BIN)/aoibench run instances/paper/*.yaml $(PAPER_ARGS) --out results/paper
 	@echo "report: results/paper/report/report.md"

@@ -26,6 +26,7 @@ from aoibench.solvers.random_walk import RandomWalk
 class FakeDrl(RandomWalk):
     name: ClassVar[str] = "dqn-fake"
     summary: ClassVar[str] = "a random walk posing as a DRL solver"
+    family: ClassVar[str] = "drl"
 '''
 
 

@@ -104,3 +104,9 @@ def test_readme_pettingzoo_lines_run() -> None:
     proc = _python(README_PETTINGZOO + "print(len(env.possible_agents))\n", timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "2"
+
+
+def test_the_snippets_tested_here_are_the_readme_ones() -> None:
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert README_PPO in readme
+    assert README_PETTINGZOO in readme

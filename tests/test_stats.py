@@ -103,14 +103,19 @@ def test_fewer_than_three_seeds_gives_no_figures_and_says_why() -> None:
 
 
 def test_drl_solvers_are_recognised() -> None:
-    assert S.is_drl("dqn") and S.is_drl("ppo") and S.is_drl("dqn-fast")
+    from aoibench.report.data import solver_family
+
+    assert S.is_drl("dqn") and S.is_drl("ppo") and S.is_drl("dqn @ 5 s")
     assert not S.is_drl("tour") and not S.is_drl("random-walk") and not S.is_drl("milp")
+    assert not S.is_drl("dqn-demo") and solver_family("dqn-demo") == "hybrid"
+    assert solver_family("random-walk") == "baseline" and solver_family("no-such") == "classical"
 
 
 class SeededUnderDrlId(RandomWalk):
     """The random walk under a DRL id, so a quick report has a DRL-against-classical pair."""
 
     name = "dqn-rw"
+    family = "drl"
 
 
 @pytest.mark.slow

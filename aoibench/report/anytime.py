@@ -11,16 +11,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from aoibench.report.data import RANDOM_WALKS, Results
+from aoibench.report.data import Results, is_drl, solver_family
+
 
 #: Solver ids of the deep-RL family (a plugin joins it with a `dqn-`/`ppo-` prefix).
-DRL_SOLVERS = ("dqn", "ppo")
-
-
-def is_drl(solver: str) -> bool:
-    return solver in DRL_SOLVERS or solver.startswith(tuple(f"{s}-" for s in DRL_SOLVERS))
-
-
 def best_known(res: Results) -> dict[str, float]:
     """Per instance, the lowest weighted AoI of any plan in the results (every budget)."""
     ok = res.ok()
@@ -80,7 +74,8 @@ def drl_vs_classical(res: Results) -> list[str]:
     compares with the best classical planner's (random walks excluded) on each instance."""
     per = _per_budget(res)
     drl = sorted({s for s in per["solver"] if is_drl(s)})
-    classical = sorted({s for s in per["solver"] if not is_drl(s) and s not in RANDOM_WALKS})
+    classical = sorted({s for s in per["solver"] if solver_family(s) == "classical"})
+    hybrids = sorted({s for s in per["solver"] if solver_family(s) == "hybrid"})
     if not drl or not classical:
         missing = "DRL solver" if not drl else "classical planner"
         return [f"**DRL against classical:** not answered — these results hold no {missing} "
@@ -106,6 +101,9 @@ def drl_vs_classical(res: Results) -> list[str]:
         lines.append(f"- At {_budget_text(budget)} per cell, DRL beats the best classical planner "
                      f"on {wins} of {len(ratios)} instances (median ratio "
                      f"{np.nanmedian(ratios):.2f}). {'; '.join(detail)}. Budgets — {trained}.")
+    if hybrids:
+        lines.append("- Not counted as DRL, since a planner is in their loop: "
+                     f"{', '.join(hybrids)} (their rows are in the tables below).")
     return lines
 
 

@@ -24,6 +24,23 @@ NOT_APPLICABLE = NO_PLAN_STATUSES[-1]
 
 #: Solvers drawn as reference lines: the paper's baseline in both readings.
 RANDOM_WALKS = ("random-walk", "random-walk-uniform")
+
+
+def solver_family(solver: str) -> str:
+    """The report group of a solver id (`Solver.family`: drl, hybrid, baseline, classical); a
+    budget suffix (`dqn @ 5 s`) is ignored, and an id the registry cannot load counts as
+    classical (a broken plugin never breaks a report)."""
+    from aoibench.solvers.registry import get_solver
+
+    try:
+        return str(get_solver(solver.split(" @ ")[0]).family)
+    except Exception:  # noqa: BLE001
+        return "baseline" if solver in RANDOM_WALKS else "classical"
+
+
+def is_drl(solver: str) -> bool:
+    """Pure DRL (`family == "drl"`); hybrids with a planner in the loop are not."""
+    return solver_family(solver) == "drl"
 DQN = "dqn"
 
 

@@ -28,16 +28,16 @@ where every one of its cells there has a plan; the `instances` column says how m
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
 from scipy.stats import trim_mean
 
+from aoibench.report.data import is_drl
+
 MIN_SEEDS = 3
 CONFIDENCE = 0.95
-DRL_ID = re.compile(r"^(dqn|ppo)")
 #: Cap on reps x runs of one bootstrap, so a large campaign's report stays quick.
 MAX_DRAWS = 20_000_000
 
@@ -67,20 +67,6 @@ class Section:
 
     title: str
     parts: list[str | pd.DataFrame | StatsFigure] = field(default_factory=list)
-
-
-def is_drl(solver: str) -> bool:
-    """DRL: an id starting with dqn or ppo, or a registered solver whose class lives under
-    `aoibench.drl`."""
-    if DRL_ID.match(solver):
-        return True
-    try:
-        from aoibench.solvers.registry import solver_targets
-
-        target = solver_targets().get(solver, "")
-    except Exception:  # noqa: BLE001 - a broken plugin registry never breaks a report
-        return False
-    return target.startswith("aoibench.drl.")
 
 
 def seeds_of(table: pd.DataFrame) -> int:

@@ -84,6 +84,9 @@ class Solver:
     deterministic: ClassVar[bool] = True
     #: True for solvers whose result depends on the seed (the harness runs several seeds).
     uses_seed: ClassVar[bool] = False
+    #: How reports group it: "drl" (pure reinforcement learning), "hybrid" (learning with a
+    #: planner in the loop, reported apart), "baseline" (the random walks) or "classical".
+    family: ClassVar[str] = "classical"
 
     #: The options this solver takes and their types (`{"max_vars": int}`), checked by
     #: `check_options`; None accepts any keyword (a plugin that declares nothing).

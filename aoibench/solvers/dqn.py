@@ -36,6 +36,7 @@ class Dqn(Solver):
     summary: ClassVar[str] = ("DQN: learned moves, rule schedule, shared per-UAV network "
                               "(preset=paper: Table II); budget-true, cached")
     uses_seed: ClassVar[bool] = True
+    family: ClassVar[str] = "drl"
     #: Prefix of this solver's cache files (a hybrid keeps its checkpoints apart).
     cache_tag: ClassVar[str] = ""
 

@@ -20,6 +20,7 @@ class DqnDemo(Dqn):
     """`dqn` whose replay starts with perturbed greedy-max-age episodes (a hybrid)."""
 
     name: ClassVar[str] = "dqn-demo"
+    family: ClassVar[str] = "hybrid"
     summary: ClassVar[str] = "HYBRID: dqn with greedy-max-age demonstrations in the replay"
     cache_tag: ClassVar[str] = "demo-"
 

@@ -31,6 +31,7 @@ class Ppo(Solver):
     name: ClassVar[str] = "ppo"
     summary: ClassVar[str] = "PPO (masked factored policy) on the batched env; greedy rollout"
     uses_seed: ClassVar[bool] = True
+    family: ClassVar[str] = "drl"
 
     @classmethod
     def check_options(cls, options: dict[str, Any]) -> None:

@@ -22,6 +22,7 @@ class RandomWalk(Solver):
     name: ClassVar[str] = "random-walk"
     summary: ClassVar[str] = "uniform random moves; schedules the covered device of max theta*A"
     uses_seed: ClassVar[bool] = True
+    family: ClassVar[str] = "baseline"
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {}  # takes no options
 
     def _schedule(self, inst: Instance, state: SimState, rng: np.random.Generator) -> np.ndarray:
