@@ -18,13 +18,13 @@ $(STAMP): pyproject.toml constraints.txt
 ## The main job: `aoibench run instances/*.yaml` with no flag — the curated set in instances/,
 ## every applicable solver family (DRL included) at the run defaults (30 s per cell, 1 seed,
 ## 2 cells at once), results and report in results/. Within 10 minutes on 2 cores from an
-## empty DQN cache (3.6 min measured with the ten built-in solvers; see docs/harness.md).
+## empty DQN cache (6.1 min measured with all 13 solvers; see docs/harness.md).
 demo: venv
 	$(BIN)/aoibench run instances/*.yaml
 	@echo "report: results/report/report.md"
 
 ## The full paper reproduction: every planner on the 31 paper instances, 2 seeds, 45 s per cell
-## (the DQN's training budget: 45 s per instance and seed, the fast preset), ~19 min on 2 cores.
+## (the DQN's training budget: 45 s per instance and seed, the default dqn), ~25 min on 2 cores.
 PAPER_SOLVERS := random-walk,random-walk-uniform,greedy-max-age,max-weight,whittle,tour,dp,dqn
 PAPER_ARGS    := --solvers $(PAPER_SOLVERS) --seeds 2 --time-limit 45 --jobs 2
 paper: venv
