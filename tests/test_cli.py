@@ -119,18 +119,9 @@ def test_usage_error_exits_2():
     assert r.returncode == 2
 
 
-def _dqn_declares_its_options() -> bool:
-    from aoibench.solvers.base import Solver
-    from aoibench.solvers.dqn import Dqn
-
-    return Dqn.option_types is not None or Dqn.check_options.__func__ is not \
-        Solver.check_options.__func__
-
-
-@pytest.mark.parametrize("solver", ["random-walk", "greedy-max-age", "tour", "dp", "dqn"])
+@pytest.mark.parametrize("solver", ["random-walk", "greedy-max-age", "tour", "dp", "milp",
+                                    "cpsat", "lns", "dqn", "ppo", "dqn-demo"])
 def test_unknown_solver_option_exits_2_before_any_cell(tmp_path, solver):
-    if solver == "dqn" and not _dqn_declares_its_options():
-        pytest.skip("dqn's option_types land with the DRL work (issue 11 item 4)")
     inst = write_instance(tmp_path, {"horizon": 10, "devices": {"count": 2}})
     out = tmp_path / "out"
     proc = run("run", inst, "--solvers", f"random-walk,{solver}" if solver != "random-walk"
