@@ -12,12 +12,12 @@ import hashlib
 import json
 import os
 import platform
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from aoibench.drl.dqn import DqnConfig, TrainResult
+from aoibench.fileio import atomic_write_with
 from aoibench.problem import InputError, Instance
 
 FORMAT = "aoibench-dqn/1"
@@ -76,30 +76,10 @@ def cache_path(tag: str, inst: Instance, config_id: str, seed: int) -> Path:
 
 
 def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult) -> Path:
-    """Write a checkpoint atomically (temp file + rename) and return its path."""
-    import torch
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    blob = {
-        "format": FORMAT,
-        "state_dict": result.state_dict,
-        "config": result.config.identity(),
-        "instance_hash": inst.hash,
-        "instance_name": inst.name,
-        "seed": int(result.stats.get("seed", 0)),
-        "stats": json.loads(json.dumps(result.stats, default=str)),
-        "versions": library_versions(),
-    }
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(blob, tmp)
-        os.replace(tmp, p)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return p
+    """Write a DQN checkpoint atomically and return its path."""
+    return save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=result.state_dict,
+                                 identity=result.config.identity(),
+                                 seed=int(result.stats.get("seed", 0)), stats=result.stats)
 
 
 def _config_from_identity(d: dict[str, Any]) -> DqnConfig:
@@ -165,21 +145,13 @@ def save_model_checkpoint(path: str | Path, inst: Instance, *, fmt: str,
     import torch
 
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     blob = {
         "format": fmt, "state_dict": state_dict,
         "config": json.loads(json.dumps(identity)),
         "instance_hash": inst.hash, "instance_name": inst.name, "seed": int(seed),
         "stats": json.loads(json.dumps(stats, default=str)), "versions": library_versions(),
     }
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(blob, tmp)
-        os.replace(tmp, p)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    atomic_write_with(p, lambda tmp: torch.save(blob, tmp))
     return p
 
 
