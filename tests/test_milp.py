@@ -8,9 +8,10 @@ import pytest
 from aoibench.problem import evaluate, extra_metrics, load_instance
 from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.base import NotApplicable
-from aoibench.solvers.milp import Milp, build_network, solution_from_plan
+from aoibench.solvers.milp import Milp
 from aoibench.solvers.registry import make_solver
 from aoibench.solvers.testing import check_solver
+from aoibench.solvers.timeexpanded import build_network, solution_from_plan
 from tests.conftest import ROOT
 
 TINY = ROOT / "instances" / "tiny"

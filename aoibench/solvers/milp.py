@@ -48,16 +48,13 @@ from typing import Any, ClassVar
 
 from aoibench.problem import Instance
 from aoibench.solvers.base import SolveResult
-from aoibench.solvers.timeexpanded import (  # noqa: F401 - re-exported for older imports
+from aoibench.solvers.timeexpanded import (
     DEFAULT_TIME_LIMIT_S,
-    IndexSets,
-    Network,
     TimeExpandedSolver,
     build_network,
     check_size,
     index_sets,
     merge_bounds,
-    plan_from_solution,
     problem_bound,
     solution_from_plan,
     status_from,
