@@ -189,7 +189,8 @@ def run(
     arguments once they check out against their plans (only missing or stale cells run); the
     table is OUT/results.parquet and .csv.
     """
-    from aoibench.harness.campaign import load_sources, parse_options
+    from aoibench.harness.cells import load_sources
+    from aoibench.harness.options import parse_options
     from aoibench.harness.runner import RunOptions, prepare, run_campaign
     from aoibench.solvers.registry import solver_names
 

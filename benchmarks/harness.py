@@ -12,8 +12,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from aoibench.harness.campaign import load_sources, plan_cells
 from aoibench.harness.cell import solve_cell
+from aoibench.harness.cells import load_sources, plan_cells
 from aoibench.harness.executors import run_local, run_ray
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,7 +18,7 @@ import yaml
 from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from aoibench.harness.campaign import cell_path, read_cell
+from aoibench.harness.store import cell_path, read_cell
 from aoibench.problem import InputError, parse_instance
 from aoibench.problem.instance import load_instance
 from aoibench.safepath import NAME_MAX, check_name, is_safe_name, plan_file, safe_join

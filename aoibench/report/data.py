@@ -13,8 +13,7 @@ import numpy as np
 import pandas as pd
 
 from aoibench.fileio import atomic_write_text
-from aoibench.harness.campaign import load_stored_instances
-from aoibench.harness.store import checked_table
+from aoibench.harness.store import checked_table, load_stored_instances
 from aoibench.problem import InputError, Instance
 from aoibench.solvers.base import NO_PLAN_STATUSES
 
