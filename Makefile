@@ -55,8 +55,10 @@ paper-report: paper
 	rm -rf reports/paper && cp -r results/paper/report reports/paper
 	cp results/paper/results.csv reports/paper/results.csv
 
+## The exact solvers and the planners they certify (DRL on these is in `make paper`).
+TINY_SOLVERS := random-walk,random-walk-uniform,greedy-max-age,max-weight,whittle,tour,dp,milp,cpsat,lns
 tiny-report: venv
-	$(BIN)/aoibench run instances/tiny/*.yaml --solvers all --seeds 2 --time-limit 30 --out results/tiny
+	$(BIN)/aoibench run instances/tiny/*.yaml --solvers $(TINY_SOLVERS) --seeds 2 --time-limit 30 --out results/tiny
 	rm -rf reports/tiny && cp -r results/tiny/report reports/tiny
 	cp results/tiny/results.csv reports/tiny/results.csv
 

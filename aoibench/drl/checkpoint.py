@@ -93,35 +93,11 @@ def load_checkpoint(path: str | Path, inst: Instance | None = None,
                     config: DqnConfig | None = None) -> Checkpoint:
     """Read a checkpoint; with `inst` / `config` given, refuse one made for another instance
     or another (resolved) config with an `InputError` naming the difference."""
-    import torch
-
-    src = str(path)
-    try:
-        blob = torch.load(src, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise InputError("checkpoint not found", source=src) from None
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is bad input
-        raise InputError(f"not a readable DQN checkpoint ({type(exc).__name__})",
-                         source=src) from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise InputError(f"not an {FORMAT} checkpoint", source=src)
-    if inst is not None and blob["instance_hash"] != inst.hash:
-        raise InputError(
-            f"checkpoint was trained on instance {blob['instance_name']!r} "
-            f"(hash {blob['instance_hash']}), not on {inst.name!r} (hash {inst.hash}); "
-            "train one for this instance with `aoibench train`",
-            source=src,
-        )
-    cfg = _config_from_identity(blob["config"])
+    want = None
     if config is not None:
         want = config.resolve(inst).identity() if inst is not None else config.identity()
-        have = cfg.identity()
-        diff = sorted(k for k in set(want) | set(have) if want.get(k) != have.get(k))
-        if diff:
-            shown = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs asked {want.get(k)!r}"
-                              for k in diff)
-            raise InputError(f"checkpoint was trained with another DQN config ({shown})",
-                             source=src)
+    blob = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=want, kind="DQN ")
+    cfg = _config_from_identity(blob["config"])
     return Checkpoint(
         state_dict=blob["state_dict"],
         config=cfg,
@@ -156,7 +132,8 @@ def save_model_checkpoint(path: str | Path, inst: Instance, *, fmt: str,
 
 
 def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None = None,
-                          identity: dict[str, Any] | None = None) -> dict[str, Any]:
+                          identity: dict[str, Any] | None = None, kind: str = ""
+                          ) -> dict[str, Any]:
     """Read a checkpoint of format `fmt` (`weights_only=True`); with `inst` / `identity` given,
     refuse one made for another instance or another config with an `InputError` naming the
     difference. Returns the stored dict (state_dict, config, instance_hash, seed, stats, ...)."""
@@ -168,14 +145,15 @@ def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None =
     except FileNotFoundError:
         raise InputError("checkpoint not found", source=src) from None
     except Exception as exc:  # noqa: BLE001 - any unreadable file is bad input
-        raise InputError(f"not a readable checkpoint ({type(exc).__name__})", source=src) from None
+        raise InputError(f"not a readable {kind}checkpoint ({type(exc).__name__})",
+                         source=src) from None
     if not isinstance(blob, dict) or blob.get("format") != fmt:
         raise InputError(f"not an {fmt} checkpoint", source=src)
     if inst is not None and blob.get("instance_hash") != inst.hash:
         raise InputError(
             f"checkpoint was trained on instance {blob.get('instance_name')!r} "
-            f"(hash {blob.get('instance_hash')}), not on {inst.name!r} (hash {inst.hash})",
-            source=src,
+            f"(hash {blob.get('instance_hash')}), not on {inst.name!r} (hash {inst.hash}); "
+            "train one for this instance", source=src,
         )
     if identity is not None:
         want = json.loads(json.dumps(identity))
@@ -184,7 +162,8 @@ def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None =
         if diff:
             shown = ", ".join(f"{k}: checkpoint {have.get(k)!r} vs asked {want.get(k)!r}"
                               for k in diff)
-            raise InputError(f"checkpoint was trained with another config ({shown})", source=src)
+            raise InputError(f"checkpoint was trained with another {kind}config ({shown})",
+                             source=src)
     return blob
 
 
