@@ -24,7 +24,7 @@ demo: venv
 	@echo "report: results/report/report.md"
 
 ## The full paper reproduction: every planner on the 31 paper instances, 2 seeds, 45 s per cell
-## (the DQN's training budget: 45 s per instance and seed, the default dqn), ~25 min on 2 cores.
+## (the DQN's training budget: 45 s per instance and seed, the default dqn), 26 min on 2 cores.
 PAPER_SOLVERS := random-walk,random-walk-uniform,greedy-max-age,max-weight,whittle,tour,dp,dqn
 PAPER_ARGS    := --solvers $(PAPER_SOLVERS) --seeds 2 --time-limit 45 --jobs 2
 paper: venv
