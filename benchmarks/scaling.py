@@ -24,9 +24,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from simulator import rate  # benchmarks/simulator.py: the same throughput loop
 
 from aoibench.fileio import atomic_write_text
-from aoibench.problem import load_instance, simulate_batch
+from aoibench.problem import load_instance
 from aoibench.problem.generate import GenSpec, write_instances
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,18 +55,7 @@ def sim_rate(path: Path, seconds: float) -> tuple[float, float]:
     """UAV-slots/s of the simulator on random plans: one copy, and a batch of 256 copies."""
     inst = load_instance(path)
     rng = np.random.default_rng(0)
-    rates = []
-    for batch in (1, 256):
-        t, u = inst.horizon, inst.n_uav
-        moves = rng.integers(0, inst.directions, size=(batch, t, u))
-        sched = rng.integers(0, inst.n_devices + 1, size=(batch, t, u))
-        simulate_batch(inst, moves, sched)  # warm-up
-        done, t0 = 0, time.perf_counter()
-        while (elapsed := time.perf_counter() - t0) < seconds:
-            simulate_batch(inst, moves, sched)
-            done += batch * t * u
-        rates.append(done / elapsed)
-    return rates[0], rates[1]
+    return rate(inst, 1, seconds, rng), rate(inst, 256, seconds, rng)
 
 
 def table(out: Path, specs: list[GenSpec]) -> pd.DataFrame:

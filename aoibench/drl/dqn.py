@@ -61,8 +61,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from aoibench.drl.env import Layout, encode, join_actions, move_masks
-from aoibench.drl.features import uav_feature_dim, uav_features
+from aoibench.drl.env import Layout, encode, join_actions
+from aoibench.drl.features import learned_mask, uav_feature_dim, uav_features
 from aoibench.problem import InputError, Instance, SimState, evaluate, make_plan, rollout
 from aoibench.solvers.common import schedule_by_index, weighted_age
 
@@ -288,31 +288,10 @@ def env_actions(inst: Instance, cfg: DqnConfig, state: SimState, act: np.ndarray
     return join_actions(act, rule_schedule(inst, state))
 
 
-def battery_safe_moves(inst: Instance, state: SimState) -> np.ndarray:
-    """[B, U, directions] True for moves after which the UAV can still get home (hover always;
-    a returning or landed UAV's action is ignored by the simulator, so all stay valid)."""
-    tb = inst.tables
-    nxt = tb.move_next[state.pos][:, :, : inst.directions]  # [B, U, V]
-    moved = (nxt != state.pos[:, :, None]).astype(np.int64)
-    cost = tb.cost[state.pos[:, :, None], moved, 1]  # worst case: it also relays
-    ok = state.energy[:, :, None] - cost >= tb.reserve[nxt]
-    ok[:, :, 0] = True
-    ok |= (state.mode != 0)[:, :, None]
-    return ok
-
-
 def state_mask(inst: Instance, state: SimState, cfg: DqnConfig) -> np.ndarray:
-    """[B, sum(nvec)] valid-action mask of the learned components: moves that stay in the grid
-    (and, with mask_battery, keep a way home); schedules all valid unless mask_uncovered."""
-    mm = move_masks(inst, state)
-    if cfg.mask_battery:
-        mm = mm & battery_safe_moves(inst, state)
-    if cfg.schedule == "rule":
-        return mm.reshape(state.batch, -1)
-    sm = np.ones((state.batch, inst.n_uav, inst.n_devices + 1), dtype=bool)
-    if cfg.mask_uncovered:
-        sm[:, :, 1:] = inst.tables.cover[state.pos]
-    return np.concatenate([mm, sm], axis=2).reshape(state.batch, -1)
+    """[B, sum(nvec)] valid-action mask of the learned components (`features.learned_mask`)."""
+    return learned_mask(inst, state, rule_schedule=cfg.schedule == "rule",
+                        mask_uncovered=cfg.mask_uncovered, mask_battery=cfg.mask_battery)
 
 
 # ---------------------------------------------------------------------------------------------

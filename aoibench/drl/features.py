@@ -27,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from aoibench.drl.env import age_features
+from aoibench.drl.env import age_features, move_masks
 from aoibench.problem import LANDED, RETURNING, Instance, SimState
 
 PER_DEVICE = 6
@@ -109,3 +109,37 @@ def uav_features(inst: Instance, state: SimState) -> np.ndarray:
     rel = (np.concatenate(others, axis=2) / scale) if others else np.zeros((b, u, 0))
     ids = np.broadcast_to(np.eye(u), (b, u, u))
     return np.concatenate([dev, own, rel, ids], axis=2).astype(np.float32)
+
+
+# ---------------------------------------------------------------------------------------------
+# Action masks shared by the DRL algorithms
+
+
+def battery_safe_moves(inst: Instance, state: SimState) -> np.ndarray:
+    """[B, U, directions] True for moves after which the UAV can still get home (hover always;
+    a returning or landed UAV's action is ignored by the simulator, so all stay valid)."""
+    tb = inst.tables
+    nxt = tb.move_next[state.pos][:, :, : inst.directions]  # [B, U, V]
+    moved = (nxt != state.pos[:, :, None]).astype(np.int64)
+    cost = tb.cost[state.pos[:, :, None], moved, 1]  # worst case: it also relays
+    ok = state.energy[:, :, None] - cost >= tb.reserve[nxt]
+    ok[:, :, 0] = True
+    ok |= (state.mode != 0)[:, :, None]
+    return ok
+
+
+def learned_mask(inst: Instance, state: SimState, *, rule_schedule: bool,
+                 mask_uncovered: bool = False, mask_battery: bool = False) -> np.ndarray:
+    """[B, K] True for the actions a DRL policy may take, in its component layout: the moves
+    that stay in the grid (and, with `mask_battery`, keep a way home) and, when the schedule is
+    learned rather than the max-age rule, every schedule, or with `mask_uncovered` only the
+    covered devices and "none"."""
+    mm = move_masks(inst, state)
+    if mask_battery:
+        mm = mm & battery_safe_moves(inst, state)
+    if rule_schedule:
+        return mm.reshape(state.batch, -1)
+    sm = np.ones((state.batch, inst.n_uav, inst.n_devices + 1), dtype=bool)
+    if mask_uncovered:
+        sm[:, :, 1:] = inst.tables.cover[state.pos]
+    return np.concatenate([mm, sm], axis=2).reshape(state.batch, -1)

@@ -63,7 +63,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from aoibench.drl.env import VecUAVEnv, encode, join_actions, move_masks
+from aoibench.drl.env import VecUAVEnv, encode, join_actions
+from aoibench.drl.features import learned_mask
 from aoibench.problem import (
     InputError,
     Instance,
@@ -294,13 +295,8 @@ def component_sizes(inst: Instance, cfg: PpoConfig) -> list[int]:
 
 def policy_mask(inst: Instance, cfg: PpoConfig, state: SimState) -> np.ndarray:
     """[B, sum(component_sizes)] True for the actions the policy may take."""
-    mm = move_masks(inst, state)
-    if cfg.schedule == "rule":
-        return mm.reshape(state.batch, -1)
-    sm = np.ones((state.batch, inst.n_uav, inst.n_devices + 1), dtype=bool)
-    if cfg.mask_uncovered:
-        sm[:, :, 1:] = inst.tables.cover[state.pos]
-    return np.concatenate([mm, sm], axis=2).reshape(state.batch, -1)
+    return learned_mask(inst, state, rule_schedule=cfg.schedule == "rule",
+                        mask_uncovered=cfg.mask_uncovered)
 
 
 def to_env_actions(inst: Instance, cfg: PpoConfig, state: SimState, comp: np.ndarray
