@@ -1,0 +1,109 @@
+"""Grid geometry without all-pairs tables: the move metric and the distance to cover sets.
+
+On this grid every move changes a UAV's column and row by at most one (SPEC section 2) and
+there are no obstacles, so the fewest moves between two cells has a closed form:
+Chebyshev `max(|di|, |dj|)` with 9 directions and Manhattan `|di| + |dj|` with 5. That is
+`move_metric`, the one place the metric is written.
+
+The distance from a cell to a device's cover set S_d (the cells whose UAV covers d) is
+`min_{(i', j') in S_d} metric(i - i', j - j')`. Both metrics are monotone in each coordinate
+gap, so the minimum splits by rows: for each row j' that holds cells of S_d, the covered
+columns form one interval [lo, hi] (coverage is a disc: the horizontal distance grows with
+|i - i_d| on each side), the nearest column gap from i is `max(lo - i, 0, i - hi)`, and
+
+    dist(c, S_d) = min over rows j' of S_d of metric(gap_j'(i), |j - j'|).
+
+That is O(C) work per row of S_d, never a [C, C] array: `cover_distance` costs
+O(C * sum_d rows(S_d)) time and O(C * D) memory. `nearest_cover_cell` returns the cell that
+attains the minimum with the lowest cell index k = j * n + i among ties (the tie rule of an
+argmin over all cells), so a planner can steer to it. The tables are derived from
+`Instance.tables.cover`, so they follow whatever coverage the instance defines.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from aoibench.problem.instance import Instance
+
+
+def move_metric(directions: int, di: np.ndarray, dj: np.ndarray) -> np.ndarray:
+    """Fewest moves for column and row gaps (di, dj): Chebyshev with 9 directions, Manhattan
+    with 5 (SPEC section 2; the same metric as `Tables.home`)."""
+    di, dj = np.abs(di), np.abs(dj)
+    return np.maximum(di, dj) if directions == 9 else di + dj
+
+
+@dataclass(frozen=True, eq=False)
+class CoverGeometry:
+    """Distances from every cell to every device's cover set (cells k = j * n + i)."""
+
+    dist: np.ndarray  # [C, D] int32 fewest moves from c to a cell covering d (0: c covers d)
+    nearest: np.ndarray  # [C, D] int32 that cell (lowest k among ties)
+    cell_ij: np.ndarray  # [C, 2] int64 (column, row) of every cell
+
+
+def row_intervals(inst: Instance) -> tuple[np.ndarray, np.ndarray]:
+    """[n, D] first and last covered column of each row per device (lo > hi: none in that row).
+    Raises AssertionError if a row's covered cells are not one interval (coverage is a disc,
+    so they always are)."""
+    n, d = inst.n, inst.n_devices
+    cov = np.asarray(inst.tables.cover).reshape(n, n, d)  # [row j, column i, D]
+    any_ = cov.any(axis=1)  # [n, D]
+    lo = np.where(any_, cov.argmax(axis=1), n)
+    hi = np.where(any_, n - 1 - cov[:, ::-1, :].argmax(axis=1), -1)
+    count = cov.sum(axis=1)
+    assert np.all(np.where(any_, hi - lo + 1, 0) == count), "cover rows must be intervals"
+    return lo, hi
+
+
+@lru_cache(maxsize=16)
+def _cover_geometry(inst: Instance) -> CoverGeometry:
+    n, d, nc = inst.n, inst.n_devices, inst.n_cells
+    lo, hi = row_intervals(inst)
+    col = np.arange(n)
+    best = np.full((n, n, d), np.iinfo(np.int32).max, dtype=np.int64)  # [row j, column i, D]
+    best_cell = np.zeros((n, n, d), dtype=np.int64)
+    rows_j = np.arange(n)[:, None]
+    for jr in range(n):  # rows in ascending order: a strict improvement keeps the lowest row
+        devs = np.nonzero(lo[jr] <= hi[jr])[0]
+        if not len(devs):
+            continue
+        a, b = lo[jr, devs], hi[jr, devs]  # [d']
+        gap = np.maximum(np.maximum(a[None, :] - col[:, None], 0), col[:, None] - b[None, :])
+        dj = np.abs(rows_j - jr)[:, :, None]  # [n_rows, 1, 1]
+        dist = move_metric(inst.directions, gap[None, :, :], dj)  # [n_rows, n_cols, d']
+        # Lowest column in [a, b] attaining the distance: the clamp of i into [a, b] for
+        # Manhattan (unique) and for Chebyshev when the column gap dominates; when the row gap
+        # dominates every column within it of i ties, and the leftmost is max(a, i - dj).
+        clamp = np.clip(col[:, None], a[None, :], b[None, :])[None, :, :]
+        if inst.directions == 9:
+            left = np.maximum(a[None, None, :], col[None, :, None] - dj)
+            left = np.minimum(left, b[None, None, :])
+            pick = np.where(gap[None, :, :] >= dj, clamp, left)
+        else:
+            pick = np.broadcast_to(clamp, dist.shape)
+        cur = best[:, :, devs]
+        better = dist < cur
+        best[:, :, devs] = np.where(better, dist, cur)
+        best_cell[:, :, devs] = np.where(better, jr * n + pick, best_cell[:, :, devs])
+    k = np.arange(nc)
+    ij = np.stack([k % n, k // n], axis=1)
+    out = CoverGeometry(dist=best.reshape(nc, d).astype(np.int32),
+                        nearest=best_cell.reshape(nc, d).astype(np.int32), cell_ij=ij)
+    for arr in (out.dist, out.nearest, out.cell_ij):
+        arr.setflags(write=False)
+    return out
+
+
+def cover_geometry(inst: Instance) -> CoverGeometry:
+    """The (cached) `CoverGeometry` of an instance (module docstring)."""
+    return _cover_geometry(inst)
+
+
+def cover_distance(inst: Instance) -> np.ndarray:
+    """[C, D] fewest moves from each cell to the nearest cell covering each device."""
+    return cover_geometry(inst).dist
