@@ -5,7 +5,8 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 PYTEST  := $(BIN)/python -m pytest
 
-.PHONY: venv demo paper test test-fast test-slow lint bench paper-report tiny-report clean
+.PHONY: venv demo paper test test-fast test-slow lint bench paper-report tiny-report clean \
+        train-general general-report
 
 venv: $(STAMP)
 
@@ -61,6 +62,18 @@ tiny-report: venv
 	$(BIN)/aoibench run instances/tiny/*.yaml --solvers $(TINY_SOLVERS) --seeds 2 --time-limit 30 --out results/tiny
 	rm -rf reports/tiny && cp -r results/tiny/report reports/tiny
 	cp results/tiny/results.csv reports/tiny/results.csv
+
+## The shipped generalising policy: PPO over the uav-mixed train split, 2 h of training on the
+## 2-core machine (one core). Resumes from the checkpoint when it is there, so a killed run goes
+## on where it stopped and a finished one returns at once.
+GENERAL_CKPT := aoibench/models/ppo-general.pt
+train-general: venv
+	$(BIN)/aoibench train --distribution uav-mixed --time-limit 7200 --seed 0 --out $(GENERAL_CKPT)
+
+## reports/general/: the shipped policy on the uav-mixed test split, instances/hard, instances/paper
+## and the out-of-distribution split, against the classical planners (about an hour).
+general-report: venv
+	$(BIN)/python benchmarks/general.py --out reports/general
 
 clean:
 	rm -rf $(VENV) results .pytest_cache

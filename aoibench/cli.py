@@ -298,7 +298,11 @@ def report_cmd(
 
 @app.command()
 def train(
-    instance: Annotated[Path, typer.Argument(help="instance YAML")],
+    instance: Annotated[Path | None, typer.Argument(
+        help="instance YAML (omit with --distribution)")] = None,
+    distribution: Annotated[Path | None, typer.Option(
+        help="train the generalising policy over this distribution file (or a shipped name: "
+             "uav-mixed)")] = None,
     steps: Annotated[
         int | None, typer.Option(help="environment transitions to train for (> 0)")
     ] = None,
@@ -315,13 +319,24 @@ def train(
         str | None, typer.Option(help="Q head: shared, auto, joint or factored (default: shared)")
     ] = None,
 ) -> None:
-    """Train the DQN on one instance; write a checkpoint and a learning-curve CSV.
+    """Train the DQN on one instance, or with --distribution the generalising PPO over a
+    distribution's train split (resuming from --out when it holds that run's checkpoint);
+    write a checkpoint and a learning-curve CSV.
 
     Bad input (steps or time limit <= 0, an unknown device) exits 2 before anything is written.
     """
-    from aoibench.drl.command import train_command
+    from aoibench.drl.command import train_command, train_general_command
 
     try:
+        if distribution is not None:
+            if instance is not None:
+                raise InputError("give an instance or --distribution, not both",
+                                 field="--distribution")
+            train_general_command(distribution, steps=steps, seed=seed, out=out_path,
+                                  device=device, time_limit_s=time_limit, console=err)
+            return
+        if instance is None:
+            raise InputError("missing INSTANCE (or --distribution FILE)", field="INSTANCE")
         train_command(instance, steps=steps, seed=seed, out=out_path, device=device,
                       time_limit_s=time_limit, options={"head": head} if head else {},
                       console=err)
@@ -377,15 +392,38 @@ def generate(
         str, typer.Option(help="device weights: a number or 'random' (1..5) (comma list)")
     ] = "1",
     seeds: Annotated[int, typer.Option(help="device placements per combination: s0..sN-1")] = 1,
+    distribution: Annotated[Path | None, typer.Option(
+        help="write instances of this distribution file (or shipped name) instead")] = None,
+    split: Annotated[str, typer.Option(help="with --distribution: train, validation or test")
+                     ] = "test",
+    count: Annotated[int | None, typer.Option(
+        help="with --distribution: how many (default: the split's count)")] = None,
+    start: Annotated[int, typer.Option(help="with --distribution: index of the first")] = 0,
 ) -> None:
-    """Write the Cartesian product of the option lists as instance YAML files."""
+    """Write the Cartesian product of the option lists as instance YAML files, or with
+    --distribution instances start..start+count-1 of one split of a distribution."""
     from aoibench.problem.generate import parse_specs, write_instances
 
     try:
-        specs = parse_specs(grid=grid, uavs=uavs, devices=devices, radius=radius,
-                            horizon=horizon, directions=directions, battery=battery,
-                            weights=weights, seeds=seeds)
-        paths = write_instances(specs, out_dir)
+        if distribution is not None:
+            from aoibench.problem.distribution import SPLITS, load_distribution, write_split
+
+            dist = load_distribution(distribution)
+            if split not in SPLITS:
+                raise InputError(f"unknown split {split!r}; expected one of "
+                                 f"{', '.join(SPLITS)}", field="--split")
+            n = count if count is not None else dist.split_count(split)
+            if n is None:
+                raise InputError(f"the {split} split has no count; give --count",
+                                 field="--count")
+            if start < 0:
+                raise InputError(f"must be >= 0, got {start}", field="--start")
+            paths = write_split(dist, split, n, out_dir, start=start)
+        else:
+            specs = parse_specs(grid=grid, uavs=uavs, devices=devices, radius=radius,
+                                horizon=horizon, directions=directions, battery=battery,
+                                weights=weights, seeds=seeds)
+            paths = write_instances(specs, out_dir)
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     out.print(f"{len(paths)} instances -> {out_dir}", highlight=False)

@@ -120,7 +120,7 @@ def test_usage_error_exits_2():
 
 
 @pytest.mark.parametrize("solver", ["random-walk", "greedy-max-age", "tour", "dp", "milp",
-                                    "cpsat", "lns", "dqn", "ppo", "dqn-demo"])
+                                    "cpsat", "lns", "dqn", "ppo", "dqn-demo", "ppo-general"])
 def test_unknown_solver_option_exits_2_before_any_cell(tmp_path, solver):
     inst = write_instance(tmp_path, {"horizon": 10, "devices": {"count": 2}})
     out = tmp_path / "out"

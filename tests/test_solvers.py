@@ -15,7 +15,7 @@ SMALL = {
 }
 # Budgets that keep the whole check fast for the solvers that learn.
 OPTIONS: dict[str, dict] = {"dqn": {"total_steps": 2000}, "dqn-demo": {"total_steps": 2000},
-                           "ppo": {"total_steps": 1920}}
+                           "ppo": {"total_steps": 1920}, "ppo-general": {"search": "symmetry"}}
 
 
 @pytest.mark.parametrize("name", solver_names())

@@ -99,3 +99,96 @@ def train_command(
               f"greedy weighted_aoi best {s['best_weighted_aoi']:.4f}", highlight=False)
     con.print(f"checkpoint -> {path}\nlearning curve -> {curve_path}", highlight=False)
     return dict(s, checkpoint=str(path), curve=str(curve_path))
+
+
+DEFAULT_GENERAL_S = 7200.0  # `make train-general`: two hours on the 2-core machine
+
+
+def greedy_max_age_score(inst: Any) -> float:
+    """The validation curve's yardstick: greedy-max-age's re-simulated weighted AoI."""
+    from aoibench.problem import evaluate
+    from aoibench.solvers.greedy import GreedyMaxAge
+
+    return float(evaluate(inst, GreedyMaxAge().solve(inst).plan).weighted_aoi)
+
+
+def train_general_command(
+    distribution: Path,
+    *,
+    steps: int | None = None,
+    seed: int = 0,
+    out: Path | None = None,
+    device: str = "cpu",
+    time_limit_s: float | None = None,
+    console: Console | None = None,
+) -> dict[str, Any]:
+    """Train the generalising PPO over a distribution's train split with a progress bar;
+    resume from `out` when it holds a checkpoint of this run. Writes `out`, its
+    `.curve.csv` and `.curve.png` (validation score over training time)."""
+    check_train_args(steps, time_limit_s, device)
+    if device != "cpu":
+        raise InputError("the generalising PPO trains on cpu only", field="--device")
+    from aoibench.problem.distribution import load_distribution
+
+    dist = load_distribution(distribution)
+    from aoibench.drl.ppo_general import GeneralConfig, train
+
+    con = console or Console(stderr=True)
+    cfg = GeneralConfig(total_steps=steps)
+    if steps is None and time_limit_s is None:
+        time_limit_s = DEFAULT_GENERAL_S
+    path = out or safe_join(Path("."), f"{dist.name}-ppo-general-s{int(seed)}.pt")
+    con.print(f"training ppo-general over {dist.source} (train split seed "
+              f"{dist.split_seed('train')}); steps={steps} time_limit={time_limit_s} -> {path}",
+              highlight=False, soft_wrap=True)
+    with Progress(
+        TextColumn("[bold]train"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+        TimeElapsedColumn(), TextColumn("{task.fields[stats]}"), console=con,
+        transient=False,
+    ) as bar:
+        total = steps or time_limit_s
+        task = bar.add_task("train", total=total, stats="")
+        last_val: dict[str, float] = {}
+
+        def on_progress(row: dict[str, Any]) -> None:
+            if row["event"] == "eval":
+                last_val.update(aoi=row["val_weighted_aoi"], ratio=row["val_ratio_to_greedy"])
+            rate = row["env_steps"] / max(row["train_s"], 1e-9)
+            stats = (f"it {row['iteration']} | {rate:,.0f} steps/s | validation ÷ greedy "
+                     f"{last_val.get('ratio', math.nan):.3f}")
+            bar.update(task, completed=row["env_steps"] if steps else row["train_s"],
+                       stats=stats)
+
+        res = train(dist, path, cfg, seed=seed, time_limit_s=time_limit_s,
+                    on_progress=on_progress, reference=greedy_max_age_score)
+    png = path.with_suffix(".curve.png")
+    plot_curve(res.curve, png)
+    s = res.stats
+    con.print(f"{s['env_steps']} env steps, {s['updates']} updates in {s['train_s']:.0f} s of "
+              f"training ({s['env_steps_per_s']:,.0f} env steps/s, {s['updates_per_s']:.2f} "
+              f"updates/s); validation ÷ greedy-max-age "
+              f"{res.curve[-1]['val_ratio_to_greedy']:.3f}", highlight=False)
+    con.print(f"checkpoint -> {path}\ncurve -> {path.with_suffix('.curve.csv')}, {png}",
+              highlight=False)
+    return dict(s, checkpoint=str(path))
+
+
+def plot_curve(curve: list[dict[str, Any]], path: Path) -> None:
+    """Validation weighted AoI ÷ greedy-max-age against training time, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from aoibench.fileio import atomic_write_with
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot([r["train_s"] / 60 for r in curve], [r["val_ratio_to_greedy"] for r in curve],
+            marker="o", ms=3)
+    ax.axhline(1.0, color="grey", lw=0.8, ls="--")
+    ax.set_xlabel("training time (min)")
+    ax.set_ylabel("validation weighted AoI ÷ greedy-max-age")
+    ax.set_title("ppo-general: validation split over training", fontsize=10)
+    fig.tight_layout()
+    atomic_write_with(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)

@@ -28,6 +28,7 @@ BUILTIN: dict[str, str] = {
     "dqn": "aoibench.solvers.dqn:Dqn",
     "ppo": "aoibench.solvers.ppo:Ppo",
     "dqn-demo": "aoibench.solvers.dqn_demo:DqnDemo",
+    "ppo-general": "aoibench.solvers.ppo_general:PpoGeneral",
     "greedy-max-age": "aoibench.solvers.greedy:GreedyMaxAge",
     "max-weight": "aoibench.solvers.greedy:MaxWeight",
     "whittle": "aoibench.solvers.greedy:Whittle",

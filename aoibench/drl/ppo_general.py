@@ -1,0 +1,478 @@
+"""PPO over a distribution of instances: one policy for instances it has never seen, in one file.
+
+The loop, top to bottom (CleanRL's ppo.py, with what changes when every rollout holds other
+instances):
+
+1. Draw `instances` new instances from the train split's endless stream
+   (`aoibench.problem.distribution`); each gets `copies` copies, a share of them with exploring
+   starts (random cell and ages). Their content hashes are kept, so that a test set can be
+   proven disjoint from everything training drew.
+2. Play them together to their own horizons (`play`): each slot, every instance is stepped by
+   its own batched simulator call, and the tokens of all of them (`aoibench.drl.tokens`,
+   padded along the device axis) go through one forward pass of the device-attention network
+   (`aoibench.drl.attention`). Each UAV samples its move; each UAV serves its covered device of
+   largest theta*A (the rule schedule of `dqn`/`ppo`: an action space, not a planner in the
+   loop: the network learns the trajectories).
+3. Rewards: minus the slot's mean weighted age, sum theta A / sum theta / A_max, shared by the
+   UAVs of a copy (instances of any size on one scale). Advantages by GAE(lambda) per UAV (the
+   UAVs share weights, each is an agent with the team reward, as in MAPPO).
+4. `epochs` passes of the clipped surrogate + value loss + entropy bonus over shuffled
+   minibatches of rows.
+5. Every `eval_every_s` seconds, the greedy policy on the validation split; the curve (mean
+   weighted AoI over the validation instances, and its ratio to `greedy-max-age` there, a
+   yardstick for the curve only) is saved as CSV. Every `save_every_s` seconds and at the end
+   a checkpoint (weights, optimizer, RNG state, stream position, curve, drawn hashes) is
+   written atomically, so a killed run resumes where its checkpoint stands.
+
+Budget-true: training stops at `time_limit_s` of training time (summed over resumes) or at
+`total_steps` environment transitions (copy-slots), whichever comes first. With `total_steps`
+and a seed, a run is reproducible on one machine: every draw comes from
+`numpy.random.default_rng` state saved in the checkpoint, and torch only does arithmetic.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from aoibench.drl.attention import DeviceAttention, NetConfig, build
+from aoibench.drl.tokens import MOVES, Tokens, observe, stack
+from aoibench.fileio import atomic_write_text, atomic_write_with
+from aoibench.problem import InputError, Instance, SimState, initial_state, step
+from aoibench.problem.distribution import Distribution, content_hash
+from aoibench.solvers.common import schedule_by_index, weighted_age
+
+FORMAT = "aoibench-ppo-general/1"
+
+
+@dataclass(frozen=True)
+class GeneralConfig:
+    """Every knob of the distribution PPO (the network's shape is `net`)."""
+
+    net: NetConfig = field(default_factory=NetConfig)
+    """The network (what a checkpoint must match to load)."""
+    instances: int = 8
+    """Instances drawn from the train split per rollout."""
+    copies: int = 24
+    """Copies of each instance played per rollout."""
+    random_starts: float = 0.25
+    """Share of copies that start at a random cell with random ages (exploring starts)."""
+    reward_scale: float = 0.1
+    """Factor on the reward (minus the slot's mean weighted age over A_max)."""
+    lr: float = 3e-4
+    """Adam learning rate."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """lambda of generalised advantage estimation."""
+    epochs: int = 2
+    """Passes over each rollout."""
+    minibatch: int = 4096
+    """Rows (UAV-slots) per minibatch."""
+    clip_coef: float = 0.2
+    """Clip range of the probability ratio."""
+    ent_coef: float = 0.01
+    """Weight of the entropy bonus."""
+    vf_coef: float = 0.5
+    """Weight of the value loss."""
+    max_grad_norm: float = 0.5
+    """Clip the gradient norm at this value."""
+    total_steps: int | None = None
+    """Cap on environment transitions (copy-slots); None: train until the time limit."""
+    val_count: int = 16
+    """Validation instances evaluated (the first of the split)."""
+    eval_every_s: float = 120.0
+    """Seconds of training between validation evaluations."""
+    save_every_s: float = 120.0
+    """Seconds of training between checkpoints."""
+    threads: int = 1
+    """torch.set_num_threads while training."""
+
+    def check(self) -> None:
+        for name in ("instances", "copies", "epochs", "minibatch", "val_count", "threads"):
+            if getattr(self, name) < 1:
+                raise InputError(f"{name} must be >= 1", field=name)
+        if self.total_steps is not None and self.total_steps < 1:
+            raise InputError("total_steps must be >= 1", field="total_steps")
+        if not 0.0 <= self.random_starts <= 1.0:
+            raise InputError("random_starts must be in [0, 1]", field="random_starts")
+        if self.net.hidden < 1:
+            raise InputError("hidden must be >= 1", field="hidden")
+
+    def identity(self) -> dict[str, Any]:
+        """What a resumed run must match (everything that shapes the weights)."""
+        d = asdict(self)
+        for k in ("threads", "eval_every_s", "save_every_s", "total_steps", "val_count"):
+            d.pop(k)
+        return d
+
+
+@dataclass
+class Buffer:
+    """What `play` records of one instance's copies: [T, ...] per slot."""
+
+    tokens: list[Tokens] = field(default_factory=list)
+    action: list[np.ndarray] = field(default_factory=list)  # [B*U]
+    logp: list[np.ndarray] = field(default_factory=list)  # [B*U]
+    value: list[np.ndarray] = field(default_factory=list)  # [B*U]
+    reward: list[np.ndarray] = field(default_factory=list)  # [B]
+
+
+def start_states(inst: Instance, b: int, share: float, rng: np.random.Generator) -> SimState:
+    """B initial states; a `share` of them at a random cell with random ages (full battery)."""
+    state = initial_state(inst, b)
+    if share <= 0:
+        return state
+    pick = rng.random(b) < share
+    cells = rng.integers(0, inst.n_cells, size=state.pos.shape)
+    ages = rng.integers(1, inst.aoi_max + 1, size=state.age.shape)
+    return SimState(pos=np.where(pick[:, None], cells, state.pos), energy=state.energy,
+                    mode=state.mode, age=np.where(pick[:, None], ages, state.age), t=1)
+
+
+def choose(logits: torch.Tensor, rng: np.random.Generator | None) -> np.ndarray:
+    """Moves [N]: argmax (rng None) or a sample by Gumbel-max with numpy noise; a masked move
+    (logit -inf) is never chosen."""
+    x = torch.log_softmax(logits, dim=1).numpy()
+    if rng is not None:
+        x = x - np.log(-np.log(rng.random(x.shape) + 1e-300) + 1e-300)
+    return x.argmax(axis=1)
+
+
+@dataclass(frozen=True)
+class _Rows:
+    """Stands in for the tokens of an instance once the deadline has passed (rows only)."""
+
+    rows: int
+
+
+def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAttention,
+         rng: np.random.Generator | None, buffers: list[Buffer] | None = None,
+         reward_scale: float = 1.0, deadline: float | None = None,
+         stats: dict[str, Any] | None = None
+         ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Play every instance from its state to its horizon, all in one forward per slot; return
+    each one's plan (moves, schedule [B, T, U]) and weighted AoI [B] as simulated (the score
+    of the plan on the instance played, from its initial state). With `buffers`, record what
+    PPO needs. Past `deadline` (a `time.perf_counter()` reading) the network is no longer
+    asked: every UAV hovers for the remaining slots (still scheduled by the rule), so a plan
+    comes back in time; `stats["stopped_at"]` is then the first slot the network did not
+    decide (None when it decided all)."""
+    stopped_at = None
+    states = list(states)
+    plans = [(np.zeros((s.batch, i.horizon, i.n_uav), np.int64),
+              np.zeros((s.batch, i.horizon, i.n_uav), np.int64), np.zeros(s.batch))
+             for i, s in zip(insts, states, strict=True)]
+    for t in range(max(i.horizon for i in insts)):
+        live = [k for k, i in enumerate(insts) if t < i.horizon]
+        late = deadline is not None and time.perf_counter() > deadline and buffers is None
+        if late and stopped_at is None:
+            stopped_at = t
+        toks = [observe(insts[k], states[k]) for k in live] if not late else [
+            _Rows(states[k].batch * insts[k].n_uav) for k in live]
+        if late:
+            n = sum(tok.rows for tok in toks)
+            logits, value = torch.zeros(n, MOVES), torch.zeros(n)
+            moves = np.zeros(n, dtype=np.int64)  # hover
+        else:
+            with torch.no_grad():
+                logits, value = net.run(stack(toks))
+            moves = choose(logits, rng)
+        logp = torch.log_softmax(logits, 1).gather(1, torch.as_tensor(moves)[:, None])[:, 0]
+        start = 0
+        for k, tok in zip(live, toks, strict=True):
+            inst, state = insts[k], states[k]
+            rows = slice(start, start + tok.rows)
+            start += tok.rows
+            m = moves[rows].reshape(state.batch, inst.n_uav)
+            w = schedule_by_index(inst, state, weighted_age(inst, state))
+            nxt, info = step(inst, state, m, w)
+            plans[k][0][:, t], plans[k][1][:, t] = m, w
+            plans[k][2][:] += info.weighted_age / inst.horizon
+            if buffers is not None:
+                buf = buffers[k]
+                buf.tokens.append(tok)
+                buf.action.append(moves[rows])
+                buf.logp.append(logp[rows].numpy())
+                buf.value.append(value[rows].numpy())
+                wsum = float(inst.tables.weights.sum()) or 1.0
+                buf.reward.append(-info.weighted_age / wsum / inst.aoi_max * reward_scale)
+            states[k] = nxt
+    if stats is not None:
+        stats["stopped_at"] = stopped_at
+    return plans
+
+
+def gae(buf: Buffer, n_uav: int, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """(advantages, returns) [T * B * U] of one instance's copies; the episode ends at T."""
+    val = np.stack(buf.value)  # [T, B*U]
+    rew = np.repeat(np.stack(buf.reward), n_uav, axis=1)  # the team reward, per UAV
+    adv = np.zeros_like(val)
+    last = np.zeros(val.shape[1], dtype=np.float64)
+    for t in reversed(range(val.shape[0])):
+        nxt = val[t + 1] if t + 1 < val.shape[0] else 0.0
+        delta = rew[t] + gamma * nxt - val[t]
+        last = delta + gamma * lam * last
+        adv[t] = last
+    return adv.reshape(-1), (adv + val).reshape(-1)
+
+
+def update(net: DeviceAttention, opt: torch.optim.Optimizer, cfg: GeneralConfig,
+           insts: Sequence[Instance], buffers: list[Buffer], rng: np.random.Generator
+           ) -> dict[str, float]:
+    """`epochs` passes of the clipped PPO loss over shuffled minibatches of every row."""
+    tok = stack([t for b in buffers for t in b.tokens])
+    pairs = [gae(b, i.n_uav, cfg.gamma, cfg.gae_lambda)
+             for i, b in zip(insts, buffers, strict=True)]
+    adv, ret = [p[0] for p in pairs], [p[1] for p in pairs]
+    data = {
+        "dev": tok.dev, "delta": tok.delta, "dev_mask": tok.dev_mask, "uav": tok.uav,
+        "move_mask": tok.move_mask,
+        "act": np.concatenate([a for b in buffers for a in b.action]),
+        "logp": np.concatenate([a for b in buffers for a in b.logp]),
+        "adv": np.concatenate(adv).astype(np.float32), "ret": np.concatenate(ret).astype(
+            np.float32),
+    }
+    t = {k: torch.as_tensor(v) for k, v in data.items()}
+    n = len(data["act"])
+    mb = min(cfg.minibatch, n)
+    updates, kl, ent_mean, v_mean = 0, 0.0, 0.0, 0.0
+    for _ in range(cfg.epochs):
+        order = rng.permutation(n)
+        for s in range(0, n - mb + 1, mb):
+            i = torch.as_tensor(order[s:s + mb])
+            logits, value = net(t["dev"][i], t["delta"][i], t["dev_mask"][i], t["uav"][i],
+                                t["move_mask"][i])
+            logp_all = torch.log_softmax(logits, dim=1)
+            new = logp_all.gather(1, t["act"][i][:, None])[:, 0]
+            # Masked moves have log-probability -inf: zero them before the product, or their
+            # 0 * -inf poisons the gradient with NaN.
+            safe = torch.where(t["move_mask"][i], logp_all, torch.zeros_like(logp_all))
+            ent = -(safe.exp() * safe * t["move_mask"][i]).sum(1)
+            log_ratio = new - t["logp"][i]
+            ratio = log_ratio.exp()
+            a = t["adv"][i]
+            a = (a - a.mean()) / (a.std() + 1e-8)
+            pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef))
+            v_loss = 0.5 * ((value - t["ret"][i]) ** 2).mean()
+            loss = pg.mean() - cfg.ent_coef * ent.mean() + cfg.vf_coef * v_loss
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
+            opt.step()
+            updates += 1
+            with torch.no_grad():
+                kl = float(((ratio - 1) - log_ratio).mean())
+                ent_mean, v_mean = float(ent.mean()), float(v_loss)
+    return {"updates": updates, "approx_kl": kl, "entropy": ent_mean, "value_loss": v_mean}
+
+
+def greedy_scores(insts: Sequence[Instance], net: DeviceAttention) -> list[float]:
+    """Re-simulated weighted AoI of the greedy plan on each instance (one batched play)."""
+    from aoibench.problem import evaluate, make_plan
+
+    plans = play(insts, [initial_state(i, 1) for i in insts], net, None)
+    return [float(evaluate(i, make_plan(i, "ppo-general", m[0], w[0])).weighted_aoi)
+            for i, (m, w, _) in zip(insts, plans, strict=True)]
+
+
+# ---------------------------------------------------------------------------------------------
+# Checkpoints (plain data: read back with weights_only=True)
+
+
+def save(path: Path, blob: dict[str, Any]) -> None:
+    atomic_write_with(path, lambda tmp: torch.save(blob, tmp))
+
+
+def load(path: str | Path, net_cfg: NetConfig | None = None) -> dict[str, Any]:
+    """A checkpoint of this format; with `net_cfg`, refuse one of another network or layout
+    with a message that says how to retrain."""
+    src = str(path)
+    try:
+        blob = torch.load(src, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise InputError("checkpoint not found", source=src) from None
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is bad input
+        raise InputError(f"not a readable checkpoint ({type(exc).__name__})", source=src
+                         ) from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise InputError(f"not an {FORMAT} checkpoint", source=src)
+    if net_cfg is not None and blob.get("net") != net_cfg.identity():
+        raise InputError(
+            f"checkpoint has network/layout {blob.get('net')}, this code reads "
+            f"{net_cfg.identity()}; retrain it with `make train-general` (or `aoibench train "
+            f"--distribution uav-mixed --out PATH`)", source=src)
+    return blob
+
+
+def net_from(blob: dict[str, Any]) -> DeviceAttention:
+    cfg = NetConfig(**{k: blob["net"][k] for k in ("hidden", "layout")})
+    net = build(cfg, 0)
+    net.load_state_dict(blob["state_dict"])
+    return net.eval()
+
+
+# ---------------------------------------------------------------------------------------------
+# Training
+
+
+CURVE_FIELDS = ("iteration", "env_steps", "updates", "train_s", "val_weighted_aoi",
+                "val_ratio_to_greedy", "entropy", "approx_kl", "value_loss")
+
+
+@dataclass
+class TrainResult:
+    path: Path
+    stats: dict[str, Any]
+    curve: list[dict[str, Any]]
+
+
+def train(dist: Distribution, out: Path, cfg: GeneralConfig | None = None, *, seed: int = 0,
+          time_limit_s: float | None = None,
+          on_progress: Callable[[dict[str, Any]], None] | None = None,
+          reference: Callable[[Instance], float] | None = None) -> TrainResult:
+    """Train over `dist`'s train split until the budget; resume from `out` when it holds a
+    checkpoint of the same config, distribution and seed. Writes `out` and `out`.curve.csv.
+    `reference(inst)` (a planner's weighted AoI; the CLI passes greedy-max-age's) is the
+    validation curve's yardstick; None reports ratios to the untrained policy."""
+    cfg = cfg or GeneralConfig()
+    cfg.check()
+    if time_limit_s is None and cfg.total_steps is None:
+        raise InputError("training needs a time limit or total_steps", field="--time-limit")
+    before = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        return _train(dist, Path(out), cfg, seed, time_limit_s, on_progress, reference)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
+           time_limit_s: float | None, on_progress: Callable[[dict[str, Any]], None] | None,
+           reference: Callable[[Instance], float] | None) -> TrainResult:
+    run_id = {"config": cfg.identity(), "distribution": dist.spec.model_dump(), "seed": seed}
+    val = [dist.instance("validation", i) for i in range(cfg.val_count)]
+    net = build(cfg.net, seed)
+    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
+    rng = np.random.default_rng(seed)
+    st: dict[str, Any] = {"iteration": 0, "env_steps": 0, "updates": 0, "train_s": 0.0,
+                          "next_index": 0}
+    curve: list[dict[str, Any]] = []
+    drawn: list[str] = []
+    if out.exists():  # resume
+        blob = load(out, cfg.net)
+        if json.loads(json.dumps(run_id)) != blob.get("run"):
+            raise InputError("holds a checkpoint of another config, distribution or seed; "
+                             "give another --out or remove it", source=str(out))
+        net.load_state_dict(blob["state_dict"])
+        opt.load_state_dict(blob["optimizer"])
+        rng.bit_generator.state = blob["rng"]
+        st, curve, drawn = dict(blob["stats"]), list(blob["curve"]), list(blob["drawn"])
+        ref = list(blob["reference"])
+    elif reference is not None:
+        ref = [float(reference(i)) for i in val]
+    else:
+        ref = greedy_scores(val, net)
+    val_hashes = {content_hash(i) for i in val}
+
+    def checkpoint() -> None:
+        save(out, {"format": FORMAT, "net": cfg.net.identity(), "run": run_id,
+                   "state_dict": {k: v.detach().clone() for k, v in net.state_dict().items()},
+                   "optimizer": opt.state_dict(), "rng": rng.bit_generator.state,
+                   "stats": st, "curve": curve, "drawn": drawn, "reference": ref,
+                   "distribution": dist.name})
+        write_curve(out.with_suffix(".curve.csv"), curve)
+
+    def evaluate_now(info: dict[str, float]) -> None:
+        net.eval()
+        scores = greedy_scores(val, net)
+        net.train()
+        row = {"iteration": st["iteration"], "env_steps": st["env_steps"],
+               "updates": st["updates"], "train_s": round(st["train_s"], 2),
+               "val_weighted_aoi": float(np.mean(scores)),
+               "val_ratio_to_greedy": float(np.mean(np.array(scores) / np.array(ref))),
+               **{k: info.get(k, math.nan) for k in ("entropy", "approx_kl", "value_loss")}}
+        curve.append(row)
+        if on_progress is not None:
+            on_progress(dict(row, event="eval"))
+
+    info: dict[str, float] = {}
+    if not curve:
+        evaluate_now(info)
+    last_eval = last_save = st["train_s"]
+    stopped_by = "steps"
+    while True:
+        if time_limit_s is not None and st["train_s"] >= time_limit_s:
+            stopped_by = "time_limit"
+            break
+        t0 = time.perf_counter()
+        insts = []
+        while len(insts) < cfg.instances:
+            inst = dist.instance("train", st["next_index"])
+            st["next_index"] += 1
+            h = content_hash(inst)
+            if h in val_hashes:  # never train on what validates (or tests) the policy
+                continue
+            drawn.append(h)
+            insts.append(inst)
+        per_iter = cfg.copies * sum(i.horizon for i in insts)
+        if cfg.total_steps is not None and st["env_steps"] + per_iter > cfg.total_steps:
+            break
+        bufs = [Buffer() for _ in insts]
+        states = [start_states(i, cfg.copies, cfg.random_starts, rng) for i in insts]
+        play(insts, states, net, rng, bufs, cfg.reward_scale)
+        info = update(net, opt, cfg, insts, bufs, rng)
+        st["iteration"] += 1
+        st["env_steps"] += per_iter
+        st["updates"] += int(info["updates"])
+        st["train_s"] += time.perf_counter() - t0
+        if on_progress is not None:
+            on_progress(dict(st, event="iteration", **info))
+        if st["train_s"] - last_eval >= cfg.eval_every_s:
+            evaluate_now(info)
+            last_eval = st["train_s"]
+        if st["train_s"] - last_save >= cfg.save_every_s:
+            checkpoint()
+            last_save = st["train_s"]
+    if curve[-1]["iteration"] != st["iteration"]:
+        evaluate_now(info)
+    st["stopped_by"] = stopped_by
+    st["env_steps_per_s"] = round(st["env_steps"] / max(st["train_s"], 1e-9), 1)
+    st["updates_per_s"] = round(st["updates"] / max(st["train_s"], 1e-9), 2)
+    checkpoint()
+    return TrainResult(out, dict(st), list(curve))
+
+
+def write_curve(path: Path, curve: list[dict[str, Any]]) -> None:
+    """The validation curve as CSV, one row per evaluation."""
+    import io
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(CURVE_FIELDS), extrasaction="ignore")
+    w.writeheader()
+    w.writerows(curve)
+    atomic_write_text(path, buf.getvalue())
+
+
+def from_options(options: dict[str, Any]) -> GeneralConfig:
+    """A config from keyword options (`hidden`/`heads` go to the network)."""
+    opts = dict(options)
+    net = NetConfig(**{k: opts.pop(k) for k in ("hidden",) if k in opts})
+    known = {f.name for f in fields(GeneralConfig)} - {"net"}
+    bad = sorted(set(opts) - known)
+    if bad:
+        raise InputError(f"unknown option(s) {', '.join(bad)}; known: "
+                         f"{', '.join(sorted(known | {'hidden'}))}")
+    return replace(GeneralConfig(net=net), **opts)
+
+
+__all__ = ["FORMAT", "MOVES", "GeneralConfig", "load", "net_from", "play", "train"]

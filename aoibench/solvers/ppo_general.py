@@ -1,0 +1,202 @@
+"""One trained policy for any instance: the distribution PPO's checkpoint, no training."""
+
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from aoibench.problem import Instance, make_plan
+from aoibench.solvers.base import Solver, SolveResult
+
+SHIPPED = Path(__file__).resolve().parent.parent / "models" / "ppo-general.pt"
+DEFAULT_BUDGET_S = 10.0  # search time when the harness gives no limit
+SEARCHES = ("greedy", "symmetry", "sample")
+TOKEN_BUDGET = 120_000  # rows x devices per forward pass while sampling: bounds memory and time
+
+
+@lru_cache(maxsize=4)
+def _load(path: str, mtime_ns: int) -> tuple[Any, dict[str, Any]]:
+    """The network and the checkpoint's record, read once per process and file version."""
+    from aoibench.drl.attention import NetConfig
+    from aoibench.drl.ppo_general import load, net_from
+
+    blob = load(path, NetConfig())
+    return net_from(blob), blob
+
+
+def out_of_distribution(inst: Instance, spec: dict[str, Any]) -> list[str]:
+    """What puts `inst` outside the ranges the policy was trained on (empty: inside)."""
+    out = []
+    checks = (("grid", inst.n), ("uavs", inst.n_uav), ("devices", inst.n_devices),
+              ("horizon", inst.horizon))
+    for key, value in checks:
+        r = spec.get(key, {})
+        if r and not r["min"] <= value <= r["max"]:
+            out.append(f"{key} {value} outside {r['min']}..{r['max']}")
+    dirs = spec.get("directions")
+    if dirs and inst.directions not in dirs:
+        out.append(f"directions {inst.directions} not in {dirs}")
+    r = spec.get("radius_m")
+    radii = set(inst.coverage_radius_m)
+    if r and any(not r["min"] <= x <= r["max"] for x in radii):
+        out.append(f"radius outside {r['min']:g}..{r['max']:g} m")
+    return out
+
+
+class PpoGeneral(Solver):
+    """The generalising policy (`aoibench.drl.ppo_general`): a device-attention network trained
+    once over the `uav-mixed` distribution (`make train-general`), shipped in the package, that
+    solves any instance without training. The network learns the moves; each UAV serves its
+    covered device of largest theta*A (the rule schedule of `dqn` and `ppo`).
+
+    Search (`search`): "greedy" decodes the argmax policy once; "symmetry" adds the greedy
+    plans of the 7 other symmetries of the grid (`aoibench.problem.symmetry`: depots, devices
+    and moves mapped together, the plan mapped back and re-simulated on the original
+    instance); "sample" (default) then draws sampled rollouts of all 8 symmetries until the
+    time limit (POMO-style multi-start), keeping the best re-simulated plan. A round of
+    rollouts starts only when the previous round's duration says it fits in the budget (less
+    0.2 s and 10 %), so the solver returns within its limit. `anytime` has one point per
+    improvement. Options: `checkpoint` (a path; default the shipped one), `search`,
+    `symmetries` (1 or 8). An instance outside the training ranges still gets a plan, and the
+    meta field `message` says what is out of distribution.
+    """
+
+    name: ClassVar[str] = "ppo-general"
+    summary: ClassVar[str] = ("one PPO policy trained over a distribution; greedy, symmetries "
+                              "and sampled rollouts, no per-instance training")
+    uses_seed: ClassVar[bool] = True
+    family: ClassVar[str] = "drl"
+    option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
+        "checkpoint": str, "search": str, "symmetries": int}
+
+    @classmethod
+    def check_options(cls, options: dict[str, Any]) -> None:
+        super().check_options(options)
+        from aoibench.problem import InputError
+
+        if options.get("search", "sample") not in SEARCHES:
+            raise InputError(f"unknown search {options['search']!r}; expected one of "
+                             f"{', '.join(SEARCHES)}", field=f"--option {cls.name}.search")
+        if options.get("symmetries", 8) not in (1, 8):
+            raise InputError("symmetries must be 1 or 8", field=f"--option {cls.name}.symmetries")
+
+    def checkpoint_path(self) -> Path:
+        return Path(self.options.get("checkpoint") or SHIPPED)
+
+    def input_files(self) -> list[Path]:
+        """Files whose content the result depends on (their hashes key the cell)."""
+        return [self.checkpoint_path()]
+
+    def applicable(self, inst: Instance) -> str | None:
+        path = self.checkpoint_path()
+        if not path.is_file():
+            return f"no checkpoint at {path} (train one: make train-general)"
+        return None
+
+    def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
+              ) -> SolveResult:
+        import torch  # imported before the clock starts: imports are not solving
+
+        from aoibench.drl.ppo_general import play
+        from aoibench.problem import initial_state, simulate_batch
+        from aoibench.problem.anytime import AnytimeTrace
+        from aoibench.problem.symmetry import map_instance, unmap_moves
+
+        trace = AnytimeTrace(inst, self.name)
+        t0 = time.perf_counter()
+        budget = float(time_limit_s) if time_limit_s else DEFAULT_BUDGET_S
+        deadline = t0 + max(0.9 * budget - 0.05, 0.0)
+        path = self.checkpoint_path()
+        net, blob = _load(str(path.resolve()), path.stat().st_mtime_ns)
+        search = self.options.get("search", "sample")
+        n_sym = int(self.options.get("symmetries", 8)) if search != "greedy" else 1
+        rng = np.random.default_rng(seed)
+        best: dict[str, Any] = {"score": np.inf}
+        rounds = {"greedy": 0, "symmetry": 0, "sample": 0}
+        plans_tried = 0
+        round_s: list[float] = []
+        played: dict[str, Any] = {}
+
+        def consider(moves: np.ndarray, sched: np.ndarray, wa: np.ndarray | None) -> None:
+            """Keep the best of plans [B, T, U] of the original instance; `wa` is their
+            weighted AoI when they were played on it (else they are re-simulated here)."""
+            nonlocal plans_tried
+            if wa is None:
+                wa = simulate_batch(inst, moves, sched).weighted_age.mean(axis=1)
+            k = int(np.argmin(wa))
+            plans_tried += len(wa)
+            if wa[k] < best["score"] - 1e-12:
+                best.update(score=float(wa[k]), moves=moves[k], sched=sched[k])
+                trace.record_score(float(wa[k]))
+
+        def run(syms: list[int], copies: int, sampled: bool, hard: float | None = None
+                ) -> float:
+            """Play `copies` rollouts of each symmetry; return the seconds it took."""
+            start = time.perf_counter()
+            mapped = [map_instance(inst, g) for g in syms]
+            states = [initial_state(m, copies) for m in mapped]
+            plans = play(mapped, states, net, rng if sampled else None, deadline=hard,
+                         stats=played)
+            for (m, w, wa), g in zip(plans, syms, strict=True):
+                # A plan played on a mapped instance is mapped back and re-simulated here.
+                consider(unmap_moves(m, g), w, wa if g == 0 else None)
+            return time.perf_counter() - start
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # one core per solve; small nets gain nothing from more
+        try:
+            # Round 0, always: the greedy plan of the instance itself. Later rounds start only
+            # when the last round's time, scaled by the instances they play, still fits.
+            # Its deadline is the limit itself (less the reserve for the harness): past it the
+            # UAVs hover for the remaining slots and the status says `timeout`.
+            one = run([0], 1, False, hard=t0 + 0.95 * budget)
+            round_s.append(one)
+            stopped_at = played.get("stopped_at")
+            rounds["greedy"] += 1
+            more = time.perf_counter() + 1.2 * one * (n_sym - 1) < deadline
+            if stopped_at is None and n_sym > 1 and more:
+                round_s.append(run(list(range(1, n_sym)), 1, False))
+                rounds["symmetry"] += 1
+            if search == "sample" and stopped_at is None:
+                # Copies per symmetry start small and double while a round takes under a
+                # quarter of the time left (the token budget caps memory on big instances).
+                size = inst.n_uav * max(inst.n_devices, 1)
+                cap = max(1, min(64, TOKEN_BUDGET // (size * n_sym)))
+                copies = min(2, cap)
+                guess = 1.2 * max(round_s) * n_sym / max(n_sym - 1, 1) * 1.5
+                while time.perf_counter() + guess < deadline:
+                    round_s.append(run(list(range(n_sym)), copies, True))
+                    rounds["sample"] += 1
+                    grow = 2 if 4 * round_s[-1] < deadline - time.perf_counter() else 1
+                    grow = min(grow, cap // copies) or 1
+                    copies *= grow
+                    guess = 1.2 * round_s[-1] * grow
+        finally:
+            torch.set_num_threads(threads)
+        msg = out_of_distribution(inst, blob.get("run", {}).get("distribution", {}))
+        meta = {
+            "checkpoint": str(path), "search": search, "symmetries": n_sym,
+            "rounds": rounds, "plans_tried": plans_tried,
+            "round_s": [round(x, 3) for x in round_s],
+            "learned": "moves (schedule: covered device of max theta*A)",
+            "train_env_steps": blob["stats"].get("env_steps"),
+            "train_s": round(float(blob["stats"].get("train_s", 0.0)), 1),
+            "distribution": blob.get("distribution"),
+            "out_of_distribution": bool(msg),
+        }
+        notes = []
+        if stopped_at is not None:
+            meta["stopped_at_slot"] = int(stopped_at)
+            notes.append(f"time limit reached at slot {stopped_at + 1} of {inst.horizon}: the "
+                         f"UAVs hover from there")
+        if msg:
+            notes.append("out of distribution: " + "; ".join(msg))
+        if notes:
+            meta["message"] = "; ".join(notes)
+        return SolveResult(make_plan(inst, self.name, best["moves"], best["sched"]),
+                           status="timeout" if stopped_at is not None else "feasible",
+                           meta=meta, anytime=trace.points())

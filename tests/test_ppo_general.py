@@ -1,0 +1,165 @@
+"""The generalising policy: the shipped checkpoint on grids and fleets it never saw, its
+search, its budget, stale checkpoints, and a training run that resumes after a kill."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from aoibench.problem import InputError, evaluate, parse_instance
+from aoibench.problem.distribution import content_hash, load_distribution, parse_distribution
+from aoibench.solvers.ppo_general import SHIPPED, PpoGeneral
+from aoibench.solvers.random_walk import RandomWalk
+
+torch = pytest.importorskip("torch")
+
+TINY = {
+    "name": "tiny-mixed", "grid": {"min": 5, "max": 6}, "uavs": {"min": 1, "max": 2},
+    "devices": {"min": 2, "max": 4}, "radius_m": {"min": 100, "max": 200},
+    "horizon": {"min": 8, "max": 12}, "directions": [5, 9],
+    "splits": {"train": {"seed": 1}, "validation": {"seed": 2, "count": 2},
+               "test": {"seed": 3, "count": 2}},
+}
+
+
+def unseen(n: int, u: int, d: int, dirs: int, seed: int = 7):
+    """An instance with depots spread over the grid and a battery that can cross it."""
+    q = n // 4
+    depots = [[q, q], [n - 1 - q, q], [q, n - 1 - q], [n - 1 - q, n - 1 - q]]
+    return parse_instance({
+        "name": f"unseen-{n}-u{u}", "grid": {"size": n}, "horizon": 3 * n, "directions": dirs,
+        "uav": {"count": u}, "depots": depots,
+        "energy": {"battery_j": 50.0 * 20 * n, "quanta": 20 * n},
+        "devices": {"count": d, "seed": seed, "coverage_radius_m": 200,
+                    "weights": [float(1 + k % 3) for k in range(d)]}})
+
+
+@pytest.mark.parametrize(("n", "u", "d", "dirs"), [(7, 1, 6, 9), (7, 6, 8, 5), (27, 1, 40, 9),
+                                                   (27, 6, 60, 5)])
+def test_beats_the_random_walk_on_unseen_grids_and_fleets(n: int, u: int, d: int,
+                                                          dirs: int) -> None:
+    inst = unseen(n, u, d, dirs)
+    res = PpoGeneral(search="greedy").solve(inst, seed=0, time_limit_s=30)
+    ours = evaluate(inst, res.plan).weighted_aoi
+    walks = [evaluate(inst, RandomWalk().solve(inst, seed=s).plan).weighted_aoi
+             for s in range(3)]
+    assert ours < min(walks)
+    assert res.meta["out_of_distribution"]  # none of these is in uav-mixed's ranges
+
+
+def test_greedy_is_deterministic_and_search_never_worse() -> None:
+    inst = load_distribution("uav-mixed").instance("test", 0)
+    a = PpoGeneral(search="greedy").solve(inst, seed=0, time_limit_s=10)
+    b = PpoGeneral(search="greedy").solve(inst, seed=0, time_limit_s=10)
+    assert np.array_equal(a.plan.moves, b.plan.moves)
+    assert np.array_equal(a.plan.schedule, b.plan.schedule)
+    c = PpoGeneral(search="sample").solve(inst, seed=0, time_limit_s=4)
+    greedy, searched = evaluate(inst, a.plan).weighted_aoi, evaluate(inst, c.plan).weighted_aoi
+    assert searched <= greedy + 1e-9
+    assert c.meta["rounds"]["symmetry"] == 1 and not c.meta["out_of_distribution"]
+    # The trace holds re-simulated scores that only improve, the last one the plan's.
+    scores = [s for _, s in c.anytime]
+    assert scores == sorted(scores, reverse=True) and scores[-1] == pytest.approx(searched)
+
+
+def test_a_tight_limit_still_returns_a_plan_in_time() -> None:
+    inst = unseen(41, 4, 80, 9)
+    inst.tables  # noqa: B018 - instance set-up is the loader's, not the solver's
+    start = time.perf_counter()
+    res = PpoGeneral().solve(inst, seed=0, time_limit_s=0.5)
+    assert time.perf_counter() - start < 1.5
+    assert res.status == "timeout" and "time limit" in res.meta["message"]
+    assert len(res.plan.moves) == inst.horizon
+
+
+def test_test_split_never_drawn_for_training() -> None:
+    blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
+    drawn = set(blob["drawn"])
+    dist = load_distribution(blob["distribution"])
+    test = {content_hash(dist.instance("test", i)) for i in range(dist.split_count("test"))}
+    assert drawn and not drawn & test
+
+
+def test_stale_checkpoint_is_refused_with_how_to_retrain(tmp_path: Path) -> None:
+    blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
+    blob["net"] = dict(blob["net"], layout=blob["net"]["layout"] + 1)
+    bad = tmp_path / "stale.pt"
+    torch.save(blob, bad)
+    inst = unseen(7, 1, 4, 9)
+    with pytest.raises(InputError, match="retrain"):
+        PpoGeneral(checkpoint=str(bad)).solve(inst, time_limit_s=5)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(InputError, match="not a readable"):
+        PpoGeneral(checkpoint=str(junk)).solve(inst, time_limit_s=5)
+    assert PpoGeneral(checkpoint=str(tmp_path / "none.pt")).applicable(inst)
+
+
+def test_killed_training_resumes_from_its_checkpoint(tmp_path: Path) -> None:
+    src = tmp_path / "tiny.yaml"
+    src.write_text(yaml.safe_dump(TINY))
+    out = tmp_path / "m.pt"
+    code = (
+        "import sys; from pathlib import Path\n"
+        "from aoibench.problem.distribution import load_distribution\n"
+        "from aoibench.drl.ppo_general import GeneralConfig, train\n"
+        "cfg = GeneralConfig(instances=2, copies=2, val_count=2, save_every_s=0.0,"
+        " eval_every_s=1e9)\n"
+        f"train(load_distribution({str(src)!r}), Path({str(out)!r}), cfg, time_limit_s=600)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not out.exists():
+            time.sleep(0.2)
+        time.sleep(1.0)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert out.exists(), "no checkpoint written before the kill"
+    from aoibench.drl.ppo_general import GeneralConfig, load, train
+
+    before = load(out)["stats"]["iteration"]
+    cfg = GeneralConfig(instances=2, copies=2, val_count=2, save_every_s=0.0, eval_every_s=1e9)
+    res = train(load_distribution(src), out, cfg, time_limit_s=load(out)["stats"]["train_s"]
+                + 1.0)
+    assert before >= 1 and res.stats["iteration"] > before  # went on, did not start again
+    assert out.with_suffix(".curve.csv").exists()
+    other = parse_distribution({**TINY, "name": "other"}, source="other")
+    with pytest.raises(InputError, match="another config"):
+        train(other, out, cfg, time_limit_s=1.0)
+
+
+def test_training_is_reproducible_with_steps(tmp_path: Path) -> None:
+    from aoibench.drl.ppo_general import GeneralConfig, load, train
+
+    dist = parse_distribution(TINY, source="tiny")
+    cfg = GeneralConfig(instances=2, copies=2, val_count=1, total_steps=200)
+    a = train(dist, tmp_path / "a.pt", cfg, seed=3)
+    b = train(dist, tmp_path / "b.pt", cfg, seed=3)
+    wa, wb = load(a.path)["state_dict"], load(b.path)["state_dict"]
+    assert a.stats["env_steps"] == b.stats["env_steps"] <= 200
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_short_training_improves_on_its_untrained_score(tmp_path: Path) -> None:
+    from aoibench.drl.ppo_general import GeneralConfig, train
+
+    spec = {**TINY, "grid": {"min": 7, "max": 9}, "devices": {"min": 4, "max": 8},
+            "radius_m": {"min": 150, "max": 250}, "horizon": {"min": 30, "max": 40},
+            "splits": {**TINY["splits"], "validation": {"seed": 2, "count": 6}}}
+    dist = parse_distribution(spec, source="small")
+    cfg = GeneralConfig(instances=4, copies=8, val_count=6, eval_every_s=1e9)
+    res = train(dist, tmp_path / "m.pt", cfg, seed=0, time_limit_s=40)
+    first, last = res.curve[0]["val_weighted_aoi"], res.curve[-1]["val_weighted_aoi"]
+    assert last < 0.9 * first, (first, last)
+    assert np.isfinite(res.stats["env_steps_per_s"])
