@@ -3,7 +3,10 @@
 A checkpoint is one `torch.save` file of plain data (a dict of tensors, str, numbers, lists),
 read back with `weights_only=True`. It is bound to one instance (by `Instance.hash`) and one
 config (`DqnConfig.identity()`): loading it for another instance or config raises `InputError`
-saying what differs, never a silent mismatch.
+saying what differs, never a silent mismatch. A cached checkpoint is also bound to the code that
+trained it (`aoibench.fingerprint.code_fingerprint` of the solver: its import closure, the
+library versions, its input files): the fingerprint is part of its file name and of the file, and
+one trained by other code is refused.
 """
 
 from __future__ import annotations
@@ -67,19 +70,34 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "aoibench" / "dqn"
 
 
-def cache_path(tag: str, inst: Instance, config_id: str, seed: int) -> Path:
-    """The cache file of a DRL solver's checkpoint: `<tag><instance>-<hash>-<config>-s<seed>.pt`
-    in `cache_dir()`, built by `aoibench.safepath.safe_join` (instance names are user data)."""
+def cache_path(tag: str, inst: Instance, config_id: str, seed: int, code: str) -> Path:
+    """The cache file of a DRL solver's checkpoint:
+    `<tag><instance>-<hash>-<config>-<code>-s<seed>.pt` in `cache_dir()`, built by
+    `aoibench.safepath.safe_join` (instance names are user data). `code` is the solver's
+    `code_fingerprint`: a checkpoint trained by other code (an edited drl/ module, another torch)
+    is never found, so it is trained again."""
     from aoibench.safepath import safe_join
 
-    return safe_join(cache_dir(), f"{tag}{inst.name}-{inst.hash}-{config_id}-s{int(seed)}.pt")
+    return safe_join(cache_dir(),
+                     f"{tag}{inst.name}-{inst.hash}-{config_id}-{code}-s{int(seed)}.pt")
 
 
-def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult) -> Path:
-    """Write a DQN checkpoint atomically and return its path."""
+def solver_code(solver: Any) -> str:
+    """The code fingerprint of a solver instance with its options (what a cached checkpoint is
+    keyed and checked on)."""
+    from aoibench.fingerprint import code_fingerprint
+
+    return code_fingerprint(type(solver), dict(getattr(solver, "options", {}) or {}))
+
+
+def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult, code: str = ""
+                    ) -> Path:
+    """Write a DQN checkpoint atomically and return its path (`code`: the training solver's
+    code fingerprint; "" for `aoibench train`, whose file is an input of the cells using it)."""
     return save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=result.state_dict,
                                  identity=result.config.identity(),
-                                 seed=int(result.stats.get("seed", 0)), stats=result.stats)
+                                 seed=int(result.stats.get("seed", 0)), stats=result.stats,
+                                 code=code)
 
 
 def _config_from_identity(d: dict[str, Any]) -> DqnConfig:
@@ -90,13 +108,15 @@ def _config_from_identity(d: dict[str, Any]) -> DqnConfig:
 
 
 def load_checkpoint(path: str | Path, inst: Instance | None = None,
-                    config: DqnConfig | None = None) -> Checkpoint:
-    """Read a checkpoint; with `inst` / `config` given, refuse one made for another instance
-    or another (resolved) config with an `InputError` naming the difference."""
+                    config: DqnConfig | None = None, code: str | None = None) -> Checkpoint:
+    """Read a checkpoint; with `inst` / `config` / `code` given, refuse one made for another
+    instance, another (resolved) config or by other code with an `InputError` naming the
+    difference."""
     want = None
     if config is not None:
         want = config.resolve(inst).identity() if inst is not None else config.identity()
-    blob = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=want, kind="DQN ")
+    blob = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=want, kind="DQN ",
+                                 code=code)
     cfg = _config_from_identity(blob["config"])
     return Checkpoint(
         state_dict=blob["state_dict"],
@@ -115,9 +135,10 @@ def load_checkpoint(path: str | Path, inst: Instance | None = None,
 
 def save_model_checkpoint(path: str | Path, inst: Instance, *, fmt: str,
                           state_dict: dict[str, Any], identity: dict[str, Any], seed: int,
-                          stats: dict[str, Any]) -> Path:
+                          stats: dict[str, Any], code: str = "") -> Path:
     """Write a checkpoint of format `fmt` (e.g. "aoibench-ppo/1") atomically: plain data only,
-    so that `load_model_checkpoint` reads it with `weights_only=True`."""
+    so that `load_model_checkpoint` reads it with `weights_only=True`. `code` is the training
+    solver's code fingerprint (checked by a load that asks for one)."""
     import torch
 
     p = Path(path)
@@ -126,17 +147,19 @@ def save_model_checkpoint(path: str | Path, inst: Instance, *, fmt: str,
         "config": json.loads(json.dumps(identity)),
         "instance_hash": inst.hash, "instance_name": inst.name, "seed": int(seed),
         "stats": json.loads(json.dumps(stats, default=str)), "versions": library_versions(),
+        "code": str(code),
     }
     atomic_write_with(p, lambda tmp: torch.save(blob, tmp))
     return p
 
 
 def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None = None,
-                          identity: dict[str, Any] | None = None, kind: str = ""
-                          ) -> dict[str, Any]:
-    """Read a checkpoint of format `fmt` (`weights_only=True`); with `inst` / `identity` given,
-    refuse one made for another instance or another config with an `InputError` naming the
-    difference. Returns the stored dict (state_dict, config, instance_hash, seed, stats, ...)."""
+                          identity: dict[str, Any] | None = None, kind: str = "",
+                          code: str | None = None) -> dict[str, Any]:
+    """Read a checkpoint of format `fmt` (`weights_only=True`); with `inst` / `identity` /
+    `code` given, refuse one made for another instance, another config or by other code (another
+    code fingerprint) with an `InputError` naming the difference. Returns the stored dict
+    (state_dict, config, instance_hash, seed, stats, code, ...)."""
     import torch
 
     src = str(path)
@@ -164,6 +187,10 @@ def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None =
                               for k in diff)
             raise InputError(f"checkpoint was trained with another {kind}config ({shown})",
                              source=src)
+    if code is not None and blob.get("code") != code:
+        raise InputError(f"checkpoint was trained by other code (code fingerprint "
+                         f"{blob.get('code')!r}, this solver's is {code!r}): an edited module "
+                         "or another library version; train it again", source=src)
     return blob
 
 

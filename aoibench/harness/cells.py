@@ -1,24 +1,26 @@
 """The cells of a campaign: every (instance, solver, seed, time limit) to run, with its cache key.
 
 A cell's key hashes (instance hash, solver id, solver config, seed, time limit, the solver's code
-fingerprint): editing an instance, a solver's options or a solver's source gives new keys, so
-stale results are never reused.
+fingerprint — `aoibench.fingerprint.code_fingerprint`: its static import closure, aoibench's and
+its libraries' versions, its input files): editing an instance, a solver's options, any module a
+solver imports or an input file gives new keys, so stale results are never reused.
 """
 
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from aoibench import __version__
+from aoibench.fingerprint import code_fingerprint
 from aoibench.problem import InputError, Instance, load_instance, parse_instance
 from aoibench.problem.instance import read_yaml_text
+
+__all__ = ["CellSpec", "InstanceSource", "cell_key", "code_fingerprint", "family_of",
+           "load_sources", "plan_cells"]
 
 
 @dataclass(frozen=True)
@@ -88,25 +90,6 @@ def cell_key(instance_hash: str, solver: str, config: dict[str, Any], seed: int,
         sort_keys=True, separators=(",", ":"), default=str,
     )
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
-
-
-def code_fingerprint(cls: type) -> str:
-    """A hash of aoibench's version and the source files of the modules that define `cls` and
-    its base classes: editing a solver's file (or a base class's) gives its cells new keys, so
-    they run again. A module without a readable source file counts by its name only."""
-    h = hashlib.sha256(__version__.encode())
-    seen: set[str] = set()
-    for klass in cls.__mro__:
-        mod = sys.modules.get(klass.__module__)
-        if mod is None or klass.__module__ in seen or klass.__module__ == "builtins":
-            continue
-        seen.add(klass.__module__)
-        h.update(klass.__module__.encode())
-        try:
-            h.update(Path(inspect.getsourcefile(mod) or "").read_bytes())
-        except (OSError, TypeError):
-            pass
-    return h.hexdigest()[:16]
 
 
 def family_of(inst: Instance) -> str:
@@ -179,7 +162,7 @@ def plan_cells(
         except Exception as exc:  # noqa: BLE001 - a bad option is bad input
             raise InputError(f"cannot build solver {name!r}: {exc}", field="--option") from None
         config = json.loads(json.dumps(config, sort_keys=True, default=str))
-        built[name] = (cls, config, code_fingerprint(cls))
+        built[name] = (cls, config, code_fingerprint(cls, opts))
     cells: list[CellSpec] = []
     for inst, src in instances:
         for name in solvers:

@@ -7,6 +7,7 @@ its own plan (the harness re-simulates every plan with `aoibench.problem.evaluat
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar
 
 from aoibench.problem import Instance, Plan
@@ -91,6 +92,18 @@ class Solver:
     #: The options this solver takes and their types (`{"max_vars": int}`), checked by
     #: `check_options`; None accepts any keyword (a plugin that declares nothing).
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = None
+    #: Distributions this solver computes with that its modules do not import themselves
+    #: (`("highspy",)` for HiGHS behind Pyomo): their versions enter its cells' keys, beside
+    #: those of every library its modules import (`aoibench.fingerprint`).
+    libraries: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def input_files(cls, options: dict[str, Any]) -> list[Path]:
+        """Files this solver reads with these options (a shipped or given checkpoint, a data
+        table): their bytes enter the cell key and the checkpoint key (`aoibench.fingerprint`),
+        so a replaced file reruns its cells. Default: none. A solver shipping a pre-trained
+        model returns its path here, e.g. `[Path(__file__).with_name("model.pt")]`."""
+        return []
 
     def __init__(self, **options: Any) -> None:
         type(self).check_options(options)

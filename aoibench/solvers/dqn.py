@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any, ClassVar
 
 from aoibench.problem import InputError, Instance, make_plan
@@ -39,6 +40,12 @@ class Dqn(Solver):
     family: ClassVar[str] = "drl"
     #: Prefix of this solver's cache files (a hybrid keeps its checkpoints apart).
     cache_tag: ClassVar[str] = ""
+
+    @classmethod
+    def input_files(cls, options: dict[str, Any]) -> list[Path]:
+        """A given `checkpoint` is an input: its bytes enter the cell key."""
+        ck = options.get("checkpoint")
+        return [Path(ck)] if ck else []
 
     def demonstration(self, inst: Instance, cfg: Any) -> Any:
         """Learned components per slot [T, K] to seed the replay with; None for the pure DQN."""
@@ -115,11 +122,13 @@ class Dqn(Solver):
             config_hash,
             load_checkpoint,
             save_checkpoint,
+            solver_code,
         )
         from aoibench.drl.dqn import train
 
-        path = cache_path(self.cache_tag, inst, config_hash(cfg), seed)
-        ck = load_checkpoint(path, inst, cfg) if path.exists() else None
+        code = solver_code(self)
+        path = cache_path(self.cache_tag, inst, config_hash(cfg), seed, code)
+        ck = load_checkpoint(path, inst, cfg, code) if path.exists() else None
         if ck is not None and (ck.stats.get("complete", False)
                                or budget <= float(ck.stats.get("budget_s", 0.0)) + 1e-9):
             return path, ck, True
@@ -128,5 +137,5 @@ class Dqn(Solver):
         res = train(inst, cfg, seed=seed, time_limit_s=max(budget - reserve_s(budget), 0.1),
                     t0=t0, demo=self.demonstration(inst, cfg))
         res.stats["budget_s"] = budget
-        save_checkpoint(path, inst, res)
-        return path, load_checkpoint(path, inst, cfg), False
+        save_checkpoint(path, inst, res, code)
+        return path, load_checkpoint(path, inst, cfg, code), False

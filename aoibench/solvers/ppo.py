@@ -79,13 +79,16 @@ class Ppo(Solver):
             identity_hash,
             load_model_checkpoint,
             save_model_checkpoint,
+            solver_code,
         )
         from aoibench.drl.ppo import PpoConfig, greedy_plan, load_agent, train
 
         cfg = PpoConfig.from_options(self.options).resolve(inst)
         budget = float(time_limit_s) if time_limit_s else DEFAULT_BUDGET_S
-        path = cache_path("ppo-", inst, identity_hash(cfg.identity()), seed)
-        ck = (load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=cfg.identity())
+        code = solver_code(self)
+        path = cache_path("ppo-", inst, identity_hash(cfg.identity()), seed, code)
+        ck = (load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=cfg.identity(),
+                                    code=code)
               if path.exists() else None)
         if ck is not None and not ck["stats"].get("complete", False) \
                 and budget > float(ck["stats"].get("budget_s", 0.0)) + 1e-9:
@@ -101,8 +104,10 @@ class Ppo(Solver):
                                                                offset + row["wall_s"]))
             res.stats["budget_s"] = budget
             save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=res.state_dict,
-                                  identity=cfg.identity(), seed=seed, stats=res.stats)
-            ck = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=cfg.identity())
+                                  identity=cfg.identity(), seed=seed, stats=res.stats,
+                                  code=code)
+            ck = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=cfg.identity(),
+                                       code=code)
         moves, sched = greedy_plan(inst, load_agent(inst, cfg, ck["state_dict"]), cfg)
         trace.record_plan(moves, sched)
         st = ck["stats"]
