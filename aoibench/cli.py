@@ -102,7 +102,9 @@ def solve(
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     row.pop("traceback", None)
-    result = {k: v for k, v in row.items() if k != "plan"}
+    # the plans of the anytime points stay in the cell (`aoibench run` keeps them for verify)
+    result = {k: v for k, v in row.items() if k not in ("plan", "anytime_plans",
+                                                        "anytime_plan")}
     result.update(result.pop("meta", {}))
     if as_json:
         _print_json(result)
@@ -334,7 +336,8 @@ def bound_cmd(
     instance: Annotated[Path, typer.Argument(help="instance YAML")],
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     time_limit: Annotated[float, typer.Option(
-        "--time-limit", help="wall-time budget in seconds of the fleet bound")] = 60.0,
+        "--time-limit", help="wall-time budget in seconds of the fleet bound (default: the "
+        "budget of `aoibench run`)")] = 20.0,  # = harness.lowerbound.RUN_BOUND.seconds
 ) -> None:
     """Print lower bounds on weighted_aoi (relaxation R, the fleet bound) and the best."""
     from aoibench.problem.bounds import lower_bound

@@ -601,6 +601,13 @@ class _Trainer:
         self.ep_return = np.zeros(cfg.num_envs)
         self.best: tuple[float, dict[str, Any] | None] = (math.inf, None)
         self.curve: list[dict[str, Any]] = []
+        # The plan of every anytime point (the kept plan at each evaluation: the best so far
+        # with keep_best, else the current greedy plan), distinct plans stored once, so the
+        # harness can re-simulate the learning curve (`aoibench.problem.anytime`).
+        self.plans: list[list[list[list[int]]]] = []
+        self.plan_of: list[int] = []
+        self._plan_index: dict[bytes, int] = {}
+        self._best_plan = -1
         self.started = time.perf_counter()
         self.time_limit_s: float | None = None
 
@@ -708,10 +715,14 @@ class _Trainer:
     def evaluate(self, on_log: Callable[[dict[str, Any]], None] | None,
                  time_limit_s: float | None) -> dict[str, Any]:
         """Score the greedy plan by re-simulation; keep the best weights; log a curve row."""
-        score = greedy_score(self.inst, self.online, self.cfg)
+        moves, sched = greedy_plan(self.inst, self.online, self.cfg)
+        score = float(evaluate(self.inst, make_plan(self.inst, "dqn", moves, sched)).weighted_aoi)
+        idx = self._remember(moves, sched)
         if score < self.best[0]:
             self.best = (score, {k: v.detach().cpu().clone()
                                  for k, v in self.online.state_dict().items()})
+            self._best_plan = idx
+        self.plan_of.append(self._best_plan if self.cfg.keep_best else idx)
         now = time.perf_counter()
         row = {
             "vector_step": self.vsteps, "env_steps": self.env_steps, "updates": self.updates,
@@ -724,6 +735,13 @@ class _Trainer:
             on_log(dict(row, best_weighted_aoi=self.best[0], total_steps=self.cfg.total_steps,
                         time_limit_s=time_limit_s))
         return row
+
+    def _remember(self, moves: np.ndarray, sched: np.ndarray) -> int:
+        key = moves.astype(np.int64).tobytes() + b"|" + sched.astype(np.int64).tobytes()
+        if key not in self._plan_index:
+            self._plan_index[key] = len(self.plans)
+            self.plans.append([moves.astype(int).tolist(), sched.astype(int).tolist()])
+        return self._plan_index[key]
 
     def _stop_reason(self, time_limit_s: float | None) -> str | None:
         if self.cfg.total_steps is not None and self.env_steps >= self.cfg.total_steps:
@@ -767,6 +785,10 @@ class _Trainer:
             "anytime": [[r["solve_wall_s"], float(b if self.cfg.keep_best else
                                                   r["greedy_weighted_aoi"])]
                         for r, b in zip(self.curve, best_so_far, strict=True)],
+            # ... and the plan of each of those points: [moves, schedule] per distinct plan,
+            # one index per point (what the harness re-simulates).
+            "anytime_plans": self.plans,
+            "anytime_plan": self.plan_of,
         }
         return TrainResult(weights, self.cfg, stats, self.curve)
 

@@ -600,7 +600,8 @@ def train(
     on_eval: Callable[[dict[str, Any]], None] | None = None,
 ) -> TrainResult:
     """Train until `time_limit_s` (seconds from this call) or `cfg.total_steps` transitions,
-    whichever comes first (at least one of them must be set). `on_eval` gets each curve row."""
+    whichever comes first (at least one of them must be set). `on_eval` gets each curve row,
+    with the best greedy plan so far as `best_moves` / `best_schedule` ([T, U] arrays)."""
     import torch
 
     cfg = (cfg or PpoConfig()).resolve(inst)
@@ -640,18 +641,22 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     per_iter = cfg.num_envs * (cfg.num_steps or inst.horizon)
     stopped_by = "steps"
 
+    best_plan: tuple[np.ndarray, np.ndarray] | None = None
+
     def evaluate_now() -> None:
-        nonlocal best
-        score = greedy_score(inst, agent, cfg)
+        nonlocal best, best_plan
+        moves, sched = greedy_plan(inst, agent, cfg)
+        score = float(evaluate(inst, make_plan(inst, "ppo", moves, sched)).weighted_aoi)
         if score < best[0]:
             best = (score, {k: v.detach().clone() for k, v in agent.state_dict().items()})
+            best_plan = (moves, sched)
         row = {"iteration": it, "env_steps": env_steps, "updates": updates,
                "wall_s": round(time.perf_counter() - t0, 3), "episode_return": returns[-1],
                "entropy": info["entropy"], "approx_kl": info["approx_kl"],
                "greedy_weighted_aoi": score, "best_weighted_aoi": best[0]}
         curve.append(row)
-        if on_eval is not None:
-            on_eval(dict(row))
+        if on_eval is not None:  # with the best plan so far, for the anytime trace
+            on_eval(dict(row, best_moves=best_plan[0], best_schedule=best_plan[1]))
 
     evaluate_now()  # the untrained policy: the trace starts with a plan in hand
     while cfg.total_steps is None or env_steps + per_iter <= cfg.total_steps:

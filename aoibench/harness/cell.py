@@ -1,23 +1,25 @@
 """One cell of a benchmark: run one solver on one instance with one seed, then re-simulate its
-plan and score it. Used in-process by `aoibench solve` and inside the harness's workers."""
+plan and every point of its anytime trace and score them. Used in-process by `aoibench solve`
+and inside the harness's workers; the row is a `CellRow` (`harness.row`)."""
 
 from __future__ import annotations
 
 import time
 import traceback
+from dataclasses import replace
 from typing import Any
 
-from aoibench import __version__
+from aoibench.harness.lowerbound import RUN_BOUND, BoundBook, StoredBound
+from aoibench.harness.row import CellRow
 from aoibench.problem import Instance, evaluate, extra_metrics, validate_plan
-from aoibench.problem.anytime import check_trace
+from aoibench.problem.anytime import TraceError, resimulate
 from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.base import NotApplicable
 from aoibench.solvers.registry import make_solver
 
-#: Wall-time budget of the per-instance bound the cell checks plans against (any budget gives a
-#: valid bound; a longer one a tighter one). Computed once per instance and process.
-CELL_BOUND_S = 10.0
-_BOUNDS: dict[str, float] = {}
+#: The bounds of this process when no run stores them (`aoibench solve`): one per instance,
+#: under the run's budget (`harness.lowerbound.RUN_BOUND`), so every command shows one bound.
+_BOOK = BoundBook(None, RUN_BOUND)
 
 
 class BoundViolation(RuntimeError):
@@ -25,39 +27,41 @@ class BoundViolation(RuntimeError):
 
 
 def instance_bound(inst: Instance) -> float:
-    """The best lower bound on weighted_aoi of `inst` (cached by instance hash)."""
-    if inst.hash not in _BOUNDS:
-        from aoibench.problem.bounds import lower_bound
-
-        _BOUNDS[inst.hash] = float(lower_bound(inst, time_limit_s=CELL_BOUND_S).weighted_aoi)
-    return _BOUNDS[inst.hash]
+    """The best lower bound on weighted_aoi of `inst` under the run's budget (kept in
+    memory per process)."""
+    return _BOOK.get(inst).weighted_aoi
 
 
-def check_row(inst: Instance, row: dict[str, Any]) -> dict[str, Any]:
-    """Add `best_bound` and `certified_gap` to a cell row with a plan; a bound above the plan's
-    score turns the row into status `error` with the message (never a silent row)."""
-    if row.get("weighted_aoi") is None or "plan" not in row:
+def check_bound(bound: StoredBound, name: str, weighted_aoi: float, what: str = "the plan's"
+                ) -> float:
+    """The bound's value; BoundViolation when it exceeds a re-simulated score."""
+    if bound.weighted_aoi > weighted_aoi + 1e-9 * max(1.0, abs(weighted_aoi)):
+        raise BoundViolation(f"internal error: lower bound {bound.weighted_aoi!r} of {name} "
+                             f"({bound.budget.describe()}) is above {what} re-simulated "
+                             f"weighted_aoi {weighted_aoi!r}")
+    return bound.weighted_aoi
+
+
+def check_row(inst: Instance, row: CellRow, book: BoundBook | None = None) -> CellRow:
+    """The row with `best_bound`, its budget and `certified_gap` when it has a plan; a bound
+    above the plan's score or any trace point's makes it an `error` with the message (never a
+    silent row)."""
+    w = row.weighted_aoi
+    if row.plan is None or w is None:
         return row
+    bound = (book or _BOOK).get(inst)
     try:
-        bound = check_bound(inst, float(row["weighted_aoi"]))
+        check_bound(bound, inst.name, w)
+        for i, (t, s) in enumerate(row.anytime):
+            check_bound(bound, inst.name, s, f"anytime point {i}'s (at {t:g} s)")
     except BoundViolation as exc:
-        row.update(status="error", message=str(exc))
-        return row
-    row.update(best_bound=bound,
-               certified_gap=float(row["weighted_aoi"]) / bound if bound > 0 else None)
-    return row
+        return row.as_failure("error", str(exc))
+    value = bound.weighted_aoi
+    return replace(row, best_bound=value, bound_budget=bound.budget.to_json(),
+                   certified_gap=w / value if value > 0 else None)
 
 
-def check_bound(inst: Instance, weighted_aoi: float) -> float:
-    """The instance's best bound; BoundViolation when it exceeds the plan's score."""
-    bound = instance_bound(inst)
-    if bound > weighted_aoi + 1e-9 * max(1.0, abs(weighted_aoi)):
-        raise BoundViolation(f"internal error: lower bound {bound!r} of {inst.name} is above "
-                             f"the plan's re-simulated weighted_aoi {weighted_aoi!r}")
-    return bound
-
-
-def solve_cell(
+def run_cell(
     inst: Instance,
     solver_name: str,
     *,
@@ -65,63 +69,57 @@ def solve_cell(
     time_limit_s: float | None = None,
     options: dict[str, Any] | None = None,
     bound_check: bool = True,
-) -> dict[str, Any]:
+) -> CellRow:
     """Run and score one cell; never raises for a solver's failure (status `error`, `n/a`).
 
-    A MemoryError is recorded as status `killed` (out of memory), any other exception as `error`.
-    Returns a JSON-ready dict: `solver`, `seed`, `status`, `message`, `wall_s`, `time_limit_s`,
-    `meta`, `config`, and when a plan exists, `plan` plus every SPEC section 5 score, the
-    extra metrics and `anytime` (the solver's `[wall_s, weighted_aoi]` trace, ending with the
-    final plan's score). With `bound_check` the row is checked against the instance's best
-    bound (`check_row`); the harness's isolated children skip it and the parent checks the
-    row it receives, so the bound's time is never charged to the solver's deadline.
+    A MemoryError is recorded as status `killed` (out of memory), any other exception as
+    `error`. With a plan the row holds the plan, every SPEC section 5 score, the extra metrics
+    and the re-simulated anytime trace (`aoibench.problem.anytime.resimulate`: a point whose
+    claimed score is not its plan's makes the cell an `error` naming the point; bare-score
+    points are dropped with a warning). With `bound_check` the row is checked against the
+    instance's bound (`check_row`); the harness's isolated children skip it and the parent
+    checks the row it receives, so the bound's time is never charged to the solver's deadline.
     """
-    row: dict[str, Any] = {
-        "instance": inst.name,
-        "instance_hash": inst.hash,
-        "solver": solver_name,
-        "seed": seed,
-        "time_limit_s": time_limit_s,
-        "status": "error",
-        "message": "",
-        "wall_s": 0.0,
-        "meta": {},
-        "config": dict(options or {}),
-        "version": __version__,
-    }
+    base = CellRow(status="error", solver=solver_name, seed=seed, time_limit_s=time_limit_s,
+                   config=dict(options or {}), instance=inst.name, instance_hash=inst.hash)
     t0 = time.perf_counter()
     try:
         solver = make_solver(solver_name, **(options or {}))
-        row["config"] = solver.config()
+        base = replace(base, config=solver.config())
         reason = solver.applicable(inst)
         if reason is not None:
             raise NotApplicable(reason)
         res = solver.solve(inst, seed=seed, time_limit_s=time_limit_s)
-        row["wall_s"] = time.perf_counter() - t0
+        wall = time.perf_counter() - t0
         # Re-validate: a plugin's plan is user input as far as scoring is concerned.
         plan = validate_plan(inst, res.plan.to_json(), source=f"<{solver_name} plan>")
         score = evaluate(inst, plan)
-        row.update(status=res.status, meta=dict(res.meta), plan=plan.to_json())
-        row.update(score.to_json())
-        # The solver's trace, then the final plan's re-simulated score at the cell's wall time.
-        trace = check_trace(res.anytime)
-        trace.append([round(max(row["wall_s"], trace[-1][0] if trace else 0.0), 4),
-                      float(score.weighted_aoi)])
-        row["anytime"] = trace
-        row.update(extra_metrics(inst, simulate_plan(inst, plan)))
-        if bound_check:
-            check_row(inst, row)
+        try:
+            trace = resimulate(inst, solver_name, res.anytime, plan, wall)
+        except TraceError as exc:
+            return replace(base, status="error", wall_s=wall, meta=dict(res.meta),
+                           message=f"the solver's anytime trace does not check out: {exc}")
+        row = replace(
+            base, status=res.status, wall_s=wall, meta=dict(res.meta), plan=plan.to_json(),
+            scores={**score.to_json(), **extra_metrics(inst, simulate_plan(inst, plan))},
+            anytime=trace.points, anytime_plans=trace.plans, anytime_plan=trace.plan_of,
+            warnings=tuple(trace.warnings),
+        )
+        return check_row(inst, row) if bound_check else row
     except NotApplicable as exc:
-        row.update(status="n/a", message=str(exc), wall_s=time.perf_counter() - t0)
+        return replace(base, status="n/a", message=str(exc), wall_s=time.perf_counter() - t0)
     except MemoryError as exc:
         # Out of memory (the harness sets an address-space limit on each cell's process).
-        row.update(status="killed", message=f"MemoryError: out of memory {exc}".strip(),
-                   wall_s=time.perf_counter() - t0)
+        return replace(base, status="killed",
+                       message=f"MemoryError: out of memory {exc}".strip(),
+                       wall_s=time.perf_counter() - t0)
     except Exception as exc:  # a failing solver never takes the run down
-        row.update(
-            status="error",
-            message=f"{type(exc).__name__}: {exc}",
-            traceback=traceback.format_exc(limit=20),
-            wall_s=time.perf_counter() - t0,
-        )
-    return row
+        return replace(base, status="error", message=f"{type(exc).__name__}: {exc}",
+                       traceback=traceback.format_exc(limit=20),
+                       wall_s=time.perf_counter() - t0)
+
+
+def solve_cell(inst: Instance, solver_name: str, **kw: Any) -> dict[str, Any]:
+    """`run_cell` as the JSON of its row (what a cell process writes and `aoibench solve`
+    prints)."""
+    return run_cell(inst, solver_name, **kw).to_json()

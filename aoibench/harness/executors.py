@@ -15,6 +15,7 @@ from typing import Any
 
 from aoibench.harness.cells import CellSpec
 from aoibench.harness.isolate import kill_all, run_isolated
+from aoibench.harness.row import CellRow
 from aoibench.problem import InputError
 
 EXECUTORS = ("local", "ray")
@@ -22,7 +23,8 @@ EXECUTORS = ("local", "ray")
 MAX_RAY_RETRIES = 3
 
 OnStart = Callable[[CellSpec], None]
-OnDone = Callable[[CellSpec, dict[str, Any]], None]
+#: Gets a cell process's JSON row (`isolate.run_isolated`) or a `CellRow`.
+OnDone = Callable[[CellSpec, "dict[str, Any] | CellRow"], None]
 
 
 def require_ray() -> Any:
@@ -106,9 +108,10 @@ def run_ray(cells: Iterable[CellSpec], *, jobs: int | None, address: str | None,
                 try:
                     row = ray.get(ref)
                 except Exception as exc:  # noqa: BLE001 - a lost worker is a failed cell
-                    row = {"solver": spec.solver, "seed": spec.seed, "status": "killed",
-                           "message": f"Ray task failed: {type(exc).__name__}: {exc}"[:500],
-                           "meta": {}, "config": spec.config, "wall_s": 0.0}
+                    row = CellRow(
+                        status="killed", solver=spec.solver, seed=spec.seed,
+                        time_limit_s=spec.time_limit_s, config=spec.config,
+                        message=f"Ray task failed: {type(exc).__name__}: {exc}"[:500])
                 on_done(spec, row)
                 submit()
     except BaseException:

@@ -27,6 +27,7 @@ from aoibench.harness.cell import check_row
 from aoibench.harness.cells import CellSpec, InstanceSource, plan_cells
 from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
 from aoibench.harness.lock import run_lock
+from aoibench.harness.lowerbound import RUN_BOUND, BoundBook, BoundBudget
 from aoibench.harness.options import (
     DEFAULT_EXECUTOR,
     DEFAULT_GRACE_S,
@@ -35,10 +36,10 @@ from aoibench.harness.options import (
     DEFAULT_TIME_LIMIT_S,
     default_jobs,
 )
+from aoibench.harness.row import CellRow
 from aoibench.harness.store import plan_path, read_checked_cell, write_cell, write_instances
 from aoibench.harness.table import build_table
 from aoibench.problem import InputError, Instance
-from aoibench.solvers.base import FAILED_STATUSES
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,9 @@ class RunOptions:
     grace_s: float = DEFAULT_GRACE_S
     options: dict[str, dict[str, Any]] = field(default_factory=dict)
     wait: bool = False  # wait for another run holding the output folder instead of exit 2
+    #: Budget of the one lower bound per instance the cells are checked against (stored in
+    #: OUT/bounds/ under the instance hash and this budget; `harness.lowerbound`).
+    bound: BoundBudget = RUN_BOUND
 
     def check(self) -> None:
         if self.seeds < 1:
@@ -121,7 +125,7 @@ def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str]
     return CampaignPlan(cells, [c for c in cells if c.key not in cached_keys], cached, stale)
 
 
-def not_applicable(spec: CellSpec) -> dict[str, Any] | None:
+def not_applicable(spec: CellSpec) -> CellRow | None:
     """The `n/a` row of a cell whose solver does not apply to its instance, found in the parent
     without starting a process (so a solver that does not apply costs nothing); None when it
     applies, or when asking raises (then the cell process records what happens)."""
@@ -134,8 +138,9 @@ def not_applicable(spec: CellSpec) -> dict[str, Any] | None:
         return None
     if reason is None:
         return None
-    return {"status": "n/a", "message": str(reason), "wall_s": time.perf_counter() - t0,
-            "meta": {}, "config": spec.config, "version": __version__}
+    return CellRow(status="n/a", message=str(reason), wall_s=time.perf_counter() - t0,
+                   solver=spec.solver, seed=spec.seed, time_limit_s=spec.time_limit_s,
+                   config=spec.config)
 
 
 class _Display:
@@ -166,16 +171,18 @@ class _Display:
         self.running[spec.key] = spec
         self._refresh()
 
-    def finish(self, spec: CellSpec, row: dict[str, Any]) -> None:
+    def finish(self, spec: CellSpec, row: CellRow) -> None:
         self.running.pop(spec.key, None)
         self.done += 1
-        if row.get("status") in FAILED_STATUSES:
+        if row.failed:
             self.failed += 1
             self.progress.console.print(
-                f"[red]{escape(str(row['status']))}[/] {escape(spec.label)}: "
-                f"{escape(str(row.get('message', '')))}",
+                f"[red]{escape(row.status)}[/] {escape(spec.label)}: {escape(row.message)}",
                 highlight=False, soft_wrap=True, markup=True,
             )
+        for w in row.warnings:
+            self.progress.console.print(f"[yellow]warning[/] {escape(spec.label)}: {escape(w)}",
+                                        highlight=False, soft_wrap=True, markup=True)
         self.progress.advance(self.task)
         self._refresh()
 
@@ -222,6 +229,7 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
         "seeds": opts.seeds, "time_limits_s": list(opts.time_limits_s),
         "executor": opts.executor,
         "jobs": opts.jobs, "memory_mb": opts.memory_mb, "force": opts.force,
+        "bound_budget": opts.bound.to_json(),
         "keys": [c.key for c in plan.cells],
         "cached": [c.key for c in plan.cached],
         "stale": {c.key: why for c, why in plan.stale},
@@ -233,9 +241,13 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
     atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")
 
     display = _Display(len(plan.cells), console, cached=len(plan.cached))
+    # One bound per instance and budget, computed here once (never in a cell's time) and
+    # stored in OUT/bounds/; a later run reads it back.
+    book = BoundBook(out, opts.bound)
 
-    def on_done(spec: CellSpec, row: dict[str, Any]) -> None:
-        check_row(spec.instance.load(), row)  # a bound above the plan: status error
+    def on_done(spec: CellSpec, raw: dict[str, Any] | CellRow) -> None:
+        row = raw if isinstance(raw, CellRow) else CellRow.from_worker(raw, spec.time_limit_s)
+        row = check_row(spec.instance.load(), row, book)  # a bound above the plan: error
         write_cell(out, spec, row)
         manifest["ran"].append(spec.key)
         display.finish(spec, row)

@@ -15,9 +15,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-from aoibench import __version__
 from aoibench.fileio import atomic_write_text
 from aoibench.harness.cells import CellSpec, InstanceSource
+from aoibench.harness.row import CellRow
 from aoibench.problem import InputError, Instance
 from aoibench.safepath import plan_file, safe_join
 
@@ -44,19 +44,19 @@ def plan_path(out: Path, spec: CellSpec) -> Path:
     return plan_file(out, spec.instance_name, spec.solver, spec.seed, spec.time_limit_s)
 
 
-def write_cell(out: Path, spec: CellSpec, row: dict[str, Any]) -> dict[str, Any]:
-    """Complete a worker's row with the cell's identity and store it atomically (plan file
-    first, cell file last: the cell file is what marks the cell done)."""
-    row = dict(row)
-    row.update(key=spec.key, instance=spec.instance_name, family=spec.family,
-               instance_hash=spec.instance.hash, instance_file=spec.instance.source,
-               solver=spec.solver, seed=spec.seed, time_limit_s=spec.time_limit_s)
-    row.setdefault("config", spec.config)
-    row.setdefault("version", __version__)
-    if "plan" in row:
-        atomic_write_text(plan_path(out, spec), json.dumps(row["plan"]) + "\n")
-    atomic_write_text(cell_path(out, spec.key), json.dumps(row, default=str) + "\n")
-    return row
+def write_cell(out: Path, spec: CellSpec, row: CellRow) -> dict[str, Any]:
+    """Complete a row with the cell's identity and store it atomically (plan file first, cell
+    file last: the cell file is what marks the cell done). Returns the cell file's JSON."""
+    row = row.with_identity(key=spec.key, instance=spec.instance_name, family=spec.family,
+                            instance_hash=spec.instance.hash,
+                            instance_file=spec.instance.source, solver=spec.solver,
+                            seed=spec.seed, time_limit_s=spec.time_limit_s,
+                            config=row.config or spec.config)
+    data = row.to_json()
+    if row.plan is not None:
+        atomic_write_text(plan_path(out, spec), json.dumps(row.plan) + "\n")
+    atomic_write_text(cell_path(out, spec.key), json.dumps(data, default=str) + "\n")
+    return data
 
 
 def write_instances(out: Path, instances: list[tuple[Instance, InstanceSource]]) -> None:
@@ -106,11 +106,14 @@ def cell_problem(row: Any, inst: Instance | None, key: str | None = None) -> str
     """Why a stored cell cannot be trusted, or None when it checks out.
 
     A cell with a plan status must hold a plan that validates against its instance, and every
-    stored score must equal the plan's re-simulated one (and the last point of its `anytime`
-    trace its weighted AoI); a cell without a plan must carry no score; its key must be its
-    file's name. Such a cell is stale: a run runs it again, a report leaves it out.
+    stored score must equal the plan's re-simulated one; every point of its `anytime` trace
+    must name a stored plan that re-simulates to the point's score, the last one its final plan
+    (`aoibench.problem.anytime.trace_problem`); a cell without a plan must carry no score; its
+    key must be its file's name. Such a cell is stale: a run runs it again, a report leaves it
+    out.
     """
     from aoibench.problem import extra_metrics, validate_plan
+    from aoibench.problem.anytime import trace_problem
     from aoibench.problem.scoring import scores_from_trajectory, simulate_plan
     from aoibench.solvers.base import NO_PLAN_STATUSES, PLAN_STATUSES, STATUSES
 
@@ -121,7 +124,7 @@ def cell_problem(row: Any, inst: Instance | None, key: str | None = None) -> str
     status = row.get("status")
     if status not in STATUSES:
         return f"unknown status {status!r}"
-    if "plan" not in row and status in NO_PLAN_STATUSES:  # `timeout` may be either
+    if "plan" not in row and status in NO_PLAN_STATUSES:
         scored = [f for f in SCORE_FIELDS if row.get(f) is not None]
         return f"status {status!r} without a plan but with {', '.join(scored)}" if scored \
             else None
@@ -140,11 +143,7 @@ def cell_problem(row: Any, inst: Instance | None, key: str | None = None) -> str
     for f in CHECKED_FIELDS:
         if not _same(row.get(f), fresh[f]):
             return f"stored {f} = {row.get(f)!r}, its plan re-simulates to {fresh[f]!r}"
-    trace = row.get("anytime")
-    if trace and not (isinstance(trace, list) and isinstance(trace[-1], list)
-                      and len(trace[-1]) == 2 and _same(trace[-1][1], fresh["weighted_aoi"])):
-        return "the last point of its anytime trace is not its plan's weighted AoI"
-    return None
+    return trace_problem(inst, row, plan)
 
 
 def read_checked_cell(out: Path, key: str, instances: dict[str, Instance]

@@ -12,17 +12,20 @@ from typing import Any, ClassVar
 
 from aoibench.problem import Instance, Plan
 
-# Statuses a solve can end in. `optimal` only when proven; an exact solver stopped at its
-# limit with an incumbent says `feasible` and reports its `gap`.
-#: A cell whose solver returned a plan ends in one of these (`timeout`: the solver's own
-#: time limit stopped it with a plan in hand).
+# Statuses. `optimal` only when proven; an exact solver stopped at its limit with an
+# incumbent says `feasible` and reports its `gap`.
+#: A cell whose solver returned a plan ends in one of these (`timeout`: the solver's own time
+#: limit stopped it, and it returned a plan all the same, e.g. a placeholder).
 PLAN_STATUSES = ("optimal", "feasible", "timeout")
-#: A cell the harness could not get a plan from: the solver raised, ran past the harness's
-#: limit (`timeout`), or its process died / ran out of memory (`killed`).
-FAILED_STATUSES = ("error", "timeout", "killed")
+#: The harness killed the cell at its deadline (time limit + grace): no plan.
+OVERTIME = "overtime"
+#: A cell the harness could not get a plan from: the solver raised (`error`), ran past the
+#: harness's deadline (`overtime`), or its process died / ran out of memory (`killed`).
+FAILED_STATUSES = ("error", OVERTIME, "killed")
 #: Every status of a cell without a plan: the failures and `n/a` (the solver does not apply).
 NO_PLAN_STATUSES = (*FAILED_STATUSES, "n/a")
-STATUSES = (*PLAN_STATUSES, "error", "n/a", "killed")
+#: Each status means one thing: a plan status always has a plan, the others never.
+STATUSES = (*PLAN_STATUSES, *NO_PLAN_STATUSES)
 
 
 def check_option_types(solver: str, options: dict[str, Any],
@@ -60,11 +63,13 @@ class SolveResult:
     plan: Plan
     status: str = "feasible"
     meta: dict[str, Any] = field(default_factory=dict)
-    #: Quality against time of an improving solver: `[wall_s, weighted_aoi]` pairs, seconds
-    #: since its solve started and the score `aoibench.problem.evaluate` gave the plan it held
-    #: then (`aoibench.problem.anytime.AnytimeTrace` records them). The harness stores them
-    #: as the cell's `anytime` list, ending with the final plan's re-simulated score.
-    anytime: tuple[tuple[float, float], ...] = ()
+    #: Quality against time of an improving solver: `AnytimePoint`s, the plan it held some
+    #: seconds into its solve and the score it believes that plan has
+    #: (`aoibench.problem.anytime.AnytimeTrace.record_plan` records them). The harness
+    #: re-simulates every point (a wrong score makes the cell an `error`) and stores its own
+    #: scores as the cell's `anytime` list, ending with the final plan. Bare
+    #: `(wall_s, weighted_aoi)` pairs cannot be checked: the harness drops them with a warning.
+    anytime: tuple[Any, ...] = ()
 
     def __post_init__(self) -> None:
         if self.status not in PLAN_STATUSES:

@@ -12,6 +12,19 @@ from aoibench.solvers.base import Solver, SolveResult, check_option_types
 DEFAULT_BUDGET_S = 60.0  # training budget when the harness gives no time limit
 
 
+def anytime_points(stats: dict[str, Any]) -> tuple[Any, ...]:
+    """The anytime points of a training run's stats: each evaluation's time and kept plan (and
+    the score training gave it, which the harness checks against the plan's re-simulation)."""
+    from aoibench.problem.anytime import AnytimePoint
+
+    plans, plan_of = stats.get("anytime_plans"), stats.get("anytime_plan")
+    trace = stats.get("anytime", ())
+    if plans is None or plan_of is None:  # a checkpoint of an older release: bare scores
+        return tuple((float(w), float(s)) for w, s in trace)
+    return tuple(AnytimePoint.of(w, plans[i][0], plans[i][1], s)
+                 for (w, s), i in zip(trace, plan_of, strict=True))
+
+
 def reserve_s(budget_s: float) -> float:
     """Seconds of a budget kept back for the last evaluation, saving, loading and the rollout."""
     return 0.5 + 0.05 * budget_s
@@ -110,7 +123,7 @@ class Dqn(Solver):
             "train_stopped_by": ck.stats.get("stopped_by"),
             "train_budget_s": ck.stats.get("budget_s"),
         }
-        anytime = tuple((float(w), float(s)) for w, s in ck.stats.get("anytime", ()))
+        anytime = anytime_points(ck.stats)
         return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
                            meta=meta, anytime=anytime)
 

@@ -107,7 +107,7 @@ class Lns(Solver):
         trace = AnytimeTrace(inst, self.name)
         rng = np.random.default_rng(seed)
         plan, start_name, best = _start_plan(inst, self.starts)
-        trace.record_score(best)
+        trace.record_plan(plan.moves, plan.schedule, best)
         start_score = best
         moves, sched = _canonical(inst, plan)
         net, dist = build_network(inst), _dist(inst)
@@ -128,7 +128,7 @@ class Lns(Solver):
                 if score < best - 1e-9:
                     best, improved, stale = score, improved + 1, 0
                     moves, sched = _canonical(inst, make_plan(inst, self.name, *cand))
-                    trace.record_score(score)
+                    trace.record_plan(moves, sched, score)
             # CP-SAT stops at sub_s; the rest of an iteration is what the next must leave room for
             overhead = max(overhead, trace.elapsed() - t_iter - sub_s)
             if stale >= self.patience:

@@ -100,8 +100,9 @@ class Ppo(Solver):
             left = max(0.85 * budget - 1.0 - trace.elapsed(), 0.1)
             offset = trace.elapsed()
             res = train(inst, cfg, seed=seed, time_limit_s=left,
-                        on_eval=lambda row: trace.record_score(row["best_weighted_aoi"],
-                                                               offset + row["wall_s"]))
+                        on_eval=lambda row: trace.record_plan(
+                            row["best_moves"], row["best_schedule"], row["best_weighted_aoi"],
+                            offset + row["wall_s"]))
             res.stats["budget_s"] = budget
             save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=res.state_dict,
                                   identity=cfg.identity(), seed=seed, stats=res.stats,

@@ -83,7 +83,41 @@ class SlowWalk(RandomWalk):
         return super().solve(inst, seed=seed, time_limit_s=time_limit_s)
 
 
+class LyingTrace(RandomWalk):
+    """A good final plan, but an anytime point whose plan is the all-hover plan claimed to
+    score half the final plan's weighted AoI: a curve better than what the solver had."""
+
+    name: ClassVar[str] = "test-lying-trace"
+    summary: ClassVar[str] = "claims a better score for an earlier plan than it has"
+    uses_seed: ClassVar[bool] = False
+
+    def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
+              ) -> SolveResult:
+        from aoibench.problem import evaluate
+        from aoibench.problem.anytime import AnytimePoint
+
+        res = super().solve(inst, seed=seed, time_limit_s=time_limit_s)
+        final = evaluate(inst, res.plan).weighted_aoi
+        hover = np.zeros((inst.horizon, inst.n_uav), dtype=int)
+        lie = AnytimePoint.of(0.0, hover, hover, 0.5 * final)
+        return SolveResult(res.plan, res.status, res.meta, anytime=(lie,))
+
+
+class BareTrace(RandomWalk):
+    """Reports its anytime points the old way: bare (wall_s, weighted_aoi) pairs."""
+
+    name: ClassVar[str] = "test-bare-trace"
+    summary: ClassVar[str] = "anytime points without plans"
+    uses_seed: ClassVar[bool] = False
+
+    def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
+              ) -> SolveResult:
+        res = super().solve(inst, seed=seed, time_limit_s=time_limit_s)
+        return SolveResult(res.plan, res.status, res.meta, anytime=((0.0, 1.0), (0.1, 0.5)))
+
+
 TARGETS = {
     cls.name: f"{__name__}:{cls.__name__}"
-    for cls in (Raises, Sleeps, KillsItself, EatsMemory, NotForThis, SlowWalk)
+    for cls in (Raises, Sleeps, KillsItself, EatsMemory, NotForThis, SlowWalk, LyingTrace,
+                BareTrace)
 }

@@ -1,0 +1,189 @@
+"""The one lower bound of an instance that a run checks its cells against and a report shows.
+
+It is computed once per instance and budget by the run (in the parent, never charged to a cell)
+and stored in the results folder as `OUT/bounds/<instance hash>__<budget>.json`; `aoibench
+report` and `aoibench verify` only read it. A budget is wall seconds *and* an iteration cap of
+the fleet bound's subgradient steps, and the stored bound records how many steps it took: the
+steps are deterministic, so `aoibench verify` recomputes the same value by running that many
+steps with no clock (`recompute`), whatever the machine's speed.
+
+The value is the larger of relaxation R and the fleet bound of `aoibench.problem.bounds` (the
+module docstring there argues both): the composition of `lower_bound`, but with the fleet
+bound's step count kept and its iteration cap given, which `lower_bound` does not expose.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from aoibench.fileio import atomic_write_text
+from aoibench.problem import Instance
+from aoibench.safepath import safe_join
+
+#: Version of the bound methods (a tighter method gives new files, never a stale value).
+BOUND_VERSION = "fleet-1"
+
+
+@dataclass(frozen=True)
+class BoundBudget:
+    """What the fleet bound may spend: wall seconds and subgradient steps, whichever ends
+    first (the stall rule of `fleet_bound` may stop it earlier)."""
+
+    seconds: float
+    iters: int
+
+    @property
+    def tag(self) -> str:
+        """The budget in file names and reports: `20s-3000it`."""
+        return f"{self.seconds:g}s-{self.iters}it"
+
+    def describe(self) -> str:
+        return f"{self.seconds:g} s / {self.iters} subgradient steps"
+
+    def to_json(self) -> dict[str, Any]:
+        return {"seconds": self.seconds, "iters": self.iters}
+
+    @staticmethod
+    def from_json(d: Any) -> BoundBudget:
+        return BoundBudget(float(d["seconds"]), int(d["iters"]))
+
+
+#: The budget of `aoibench run`, `aoibench solve` and `aoibench bound` (one budget everywhere).
+RUN_BOUND = BoundBudget(20.0, 3000)
+
+
+@dataclass(frozen=True)
+class StoredBound:
+    """The best lower bound on weighted_aoi of one instance under one budget."""
+
+    instance_hash: str
+    budget: BoundBudget
+    weighted_aoi: float
+    method: str  # relaxation-R or fleet-lagrangian
+    relaxation_r: float
+    fleet: float | None  # None: refused (too large) or no devices
+    fleet_steps: int  # subgradient steps taken (what `recompute` runs again)
+    fleet_cut: bool  # stopped by the clock rather than by the cap or the stall rule
+    seconds: float
+    version: str = BOUND_VERSION
+
+    def to_json(self) -> dict[str, Any]:
+        return {"format": "aoibench-bound/1", "instance_hash": self.instance_hash,
+                "budget": self.budget.to_json(), "weighted_aoi": self.weighted_aoi,
+                "method": self.method, "relaxation_r": self.relaxation_r, "fleet": self.fleet,
+                "fleet_steps": self.fleet_steps, "fleet_cut": self.fleet_cut,
+                "seconds": self.seconds, "version": self.version}
+
+    @staticmethod
+    def from_json(d: Any) -> StoredBound:
+        if not isinstance(d, dict) or d.get("format") != "aoibench-bound/1":
+            raise ValueError("not an aoibench-bound/1 file")
+        return StoredBound(
+            str(d["instance_hash"]), BoundBudget.from_json(d["budget"]),
+            float(d["weighted_aoi"]), str(d["method"]), float(d["relaxation_r"]),
+            None if d.get("fleet") is None else float(d["fleet"]), int(d["fleet_steps"]),
+            bool(d["fleet_cut"]), float(d["seconds"]), str(d.get("version", "")))
+
+
+def _fleet(inst: Instance, seconds: float, iters: int) -> tuple[float | None, int, bool]:
+    """The fleet bound on weighted_aoi (None when refused), its steps, whether the clock cut it
+    (as `aoibench.problem.bounds.relaxation_f`, which does not report its steps)."""
+    from aoibench.problem.bounds import FLEET_MAX_ENTRIES, fleet_bound
+
+    if inst.n_devices == 0:
+        return None, 0, False
+    if inst.horizon * inst.n_cells * inst.n_devices > FLEET_MAX_ENTRIES:
+        return None, 0, False
+    value, steps, cut = fleet_bound(inst, time_limit_s=seconds, iters=iters)
+    return max(0.0, value / inst.horizon), int(steps), bool(cut)
+
+
+def compute_bound(inst: Instance, budget: BoundBudget = RUN_BOUND) -> StoredBound:
+    """Relaxation R and the fleet bound within `budget`; the larger is the bound."""
+    import time
+
+    from aoibench.problem.bounds import relaxation_r
+
+    t0 = time.perf_counter()
+    r = relaxation_r(inst)
+    r_value = float(r.weighted_aoi or 0.0)
+    fleet, steps, cut = _fleet(inst, max(0.5, budget.seconds - (time.perf_counter() - t0)),
+                               budget.iters)
+    best, method = r_value, "relaxation-R"
+    if fleet is not None and fleet > best:
+        best, method = fleet, "fleet-lagrangian"
+    return StoredBound(inst.hash, budget, best, method, r_value, fleet, steps, cut,
+                       round(time.perf_counter() - t0, 3))
+
+
+def recompute(inst: Instance, stored: StoredBound) -> float:
+    """The stored bound's value again, from its step count and without a clock (what
+    `aoibench verify` checks a stored bound with)."""
+    from aoibench.problem.bounds import relaxation_r
+
+    r_value = float(relaxation_r(inst).weighted_aoi or 0.0)
+    if stored.fleet is None:
+        return r_value
+    fleet, _, _ = _fleet(inst, math.inf, max(1, stored.fleet_steps))
+    return max(r_value, fleet if fleet is not None else -math.inf)
+
+
+def bound_path(out: Path, instance_hash: str, budget: BoundBudget) -> Path:
+    return safe_join(out, "bounds", f"{instance_hash}__{budget.tag}.json")
+
+
+def read_bound(out: Path, inst: Instance, budget: BoundBudget) -> StoredBound | None:
+    """The stored bound of `inst` under `budget`, or None (missing, unreadable, another
+    instance, budget or method version)."""
+    try:
+        b = StoredBound.from_json(json.loads(
+            bound_path(out, inst.hash, budget).read_text(encoding="utf-8")))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    if b.instance_hash != inst.hash or b.budget != budget or b.version != BOUND_VERSION:
+        return None
+    return b
+
+
+def write_bound(out: Path, bound: StoredBound) -> Path:
+    p = bound_path(out, bound.instance_hash, bound.budget)
+    atomic_write_text(p, json.dumps(bound.to_json(), indent=1) + "\n")
+    return p
+
+
+def stored_bounds(out: Path) -> list[tuple[Path, StoredBound | None]]:
+    """Every file of `OUT/bounds/` with its bound (None: unreadable)."""
+    found: list[tuple[Path, StoredBound | None]] = []
+    for p in sorted((Path(out) / "bounds").glob("*.json")):
+        try:
+            found.append((p, StoredBound.from_json(json.loads(p.read_text(encoding="utf-8")))))
+        except (OSError, ValueError, KeyError, TypeError):
+            found.append((p, None))
+    return found
+
+
+class BoundBook:
+    """The bounds of one run: read from the results folder when stored, else computed once
+    and stored (with `out` None, as in `aoibench solve`, kept in memory only)."""
+
+    def __init__(self, out: Path | None, budget: BoundBudget = RUN_BOUND) -> None:
+        self.out, self.budget = out, budget
+        self._known: dict[str, StoredBound] = {}
+
+    def get(self, inst: Instance) -> StoredBound:
+        if inst.hash not in self._known:
+            b = read_bound(self.out, inst, self.budget) if self.out is not None else None
+            if b is None:
+                b = compute_bound(inst, self.budget)
+                if self.out is not None:
+                    write_bound(self.out, b)
+            self._known[inst.hash] = b
+        return self._known[inst.hash]
+
+    def put(self, bound: StoredBound) -> None:
+        """Use this value for its instance (tests; a bound known from elsewhere)."""
+        self._known[bound.instance_hash] = bound
