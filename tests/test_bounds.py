@@ -100,18 +100,35 @@ def test_cell_records_the_bound_and_its_certified_gap() -> None:
     row = solve_cell(inst, "greedy-max-age")
     assert row["status"] == "feasible"
     assert row["best_bound"] == pytest.approx(lower_bound(inst, time_limit_s=20).weighted_aoi)
+    assert row["bound_budget"] == {"seconds": 20.0, "iters": 3000}
     assert row["certified_gap"] == pytest.approx(row["weighted_aoi"] / row["best_bound"])
     assert row["certified_gap"] >= 1.0
 
 
 def test_cell_with_a_bound_above_the_plan_is_an_internal_error(monkeypatch) -> None:
+    from dataclasses import replace
+
     from aoibench.harness import cell
+    from aoibench.harness.lowerbound import BoundBook, compute_bound
 
     inst = load_instance(TINY[0])
-    monkeypatch.setitem(cell._BOUNDS, inst.hash, 1e9)
+    book = BoundBook(None)
+    book.put(replace(compute_bound(inst), weighted_aoi=1e9))
+    monkeypatch.setattr(cell, "_BOOK", book)
     row = cell.solve_cell(inst, "greedy-max-age")
-    assert row["status"] == "error"
+    assert row["status"] == "error" and "plan" not in row
     assert "lower bound" in row["message"] and "internal error" in row["message"]
+
+
+def test_a_stored_bound_recomputes_from_its_steps_without_a_clock() -> None:
+    from aoibench.harness.lowerbound import BoundBudget, compute_bound, recompute
+
+    for path in TINY[:3]:
+        inst = load_instance(path)
+        for budget in (BoundBudget(20.0, 3000), BoundBudget(20.0, 7), BoundBudget(0.01, 3000)):
+            b = compute_bound(inst, budget)
+            assert b.fleet_steps <= budget.iters
+            assert recompute(inst, b) == b.weighted_aoi
 
 
 # --- validity on generated instances: short batteries, sparse coverage, 2 UAVs -------------

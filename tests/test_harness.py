@@ -55,8 +55,8 @@ def small(tmp_path: Path) -> list[Path]:
 def test_misbehaving_solvers_are_recorded_and_the_rest_completes(tmp_path, small):
     out = tmp_path / "out"
     solvers = ("random-walk,test-raises,test-sleeps,test-kills-itself,test-eats-memory,"
-               "test-not-applicable")
-    aoibench("run", *map(str, small), "--solvers", solvers, "--seeds", "2", "--time-limit", "1",
+               "test-not-applicable,test-lying-trace,test-bare-trace")
+    proc = aoibench("run", *map(str, small), "--solvers", solvers, "--seeds", "2", "--time-limit", "1",
              "--grace", "1", "--memory-limit", "1024", "--jobs", "2", "--out", str(out),
              "--no-report")
     df = pd.read_parquet(out / "results.parquet")
@@ -71,7 +71,14 @@ def test_misbehaving_solvers_are_recorded_and_the_rest_completes(tmp_path, small
         assert (inst, "test-sleeps", 1) not in by
         assert by[(inst, "test-raises", 0)].status == "error"
         assert "this solver always fails" in by[(inst, "test-raises", 0)].message
-        assert by[(inst, "test-sleeps", 0)].status == "timeout"
+        # killed at the deadline, no plan: `overtime` (`timeout` always carries a plan)
+        assert by[(inst, "test-sleeps", 0)].status == "overtime"
+        assert "killed after" in by[(inst, "test-sleeps", 0)].message
+        # a curve better than the plans behind it is caught, naming the point
+        assert by[(inst, "test-lying-trace", 0)].status == "error"
+        assert "anytime point 0" in by[(inst, "test-lying-trace", 0)].message
+        # bare scores: the plan is kept, the points are dropped, the run warns
+        assert by[(inst, "test-bare-trace", 0)].status == "feasible"
         assert by[(inst, "test-kills-itself", 0)].status == "killed"
         assert "SIGKILL" in by[(inst, "test-kills-itself", 0)].message
         assert by[(inst, "test-eats-memory", 0)].status == "killed"
@@ -80,11 +87,16 @@ def test_misbehaving_solvers_are_recorded_and_the_rest_completes(tmp_path, small
         assert "only for instances" in by[(inst, "test-not-applicable", 0)].message
     # Every cell has its file, with the plan of those that have one.
     cells = [json.loads(p.read_text()) for p in (out / "cells").glob("*.json")]
-    assert len(cells) == len(df) == 2 * (2 + 2 + 1 + 1 + 1 + 1)
+    assert len(cells) == len(df) == 2 * (2 + 2 + 1 + 1 + 1 + 1 + 1 + 1)
     for c in cells:
         assert ("plan" in c) == (c["status"] == "feasible")
         assert c["version"] and c["instance_hash"] and "config" in c
-    assert len(list((out / "plans").glob("*.json"))) == 4
+        assert (len(c["anytime_plan"]) == len(c["anytime"])) if "plan" in c else \
+            "anytime" not in c
+    assert len(list((out / "plans").glob("*.json"))) == 6
+    assert "anytime point(s) without a plan dropped" in proc.stderr
+    # one bound per instance, stored by the run under its hash and budget
+    assert len(list((out / "bounds").glob("*__20s-3000it.json"))) == 2
 
 
 def _table(out: Path) -> pd.DataFrame:

@@ -161,9 +161,10 @@ def read_checked_cell(out: Path, key: str, instances: dict[str, Instance]
 
 
 def check_folder(out: Path) -> tuple[int, list[tuple[str, str]]]:
-    """What `aoibench verify` checks: every cell file of a results folder, and every row of its
-    table against its cell. Returns (cells checked, [(file, problem)]); InputError when `out`
-    is not a results folder."""
+    """What `aoibench verify` checks: every cell file of a results folder, every row of its
+    table against its cell, every stored bound (recomputed from its step count) and every
+    cell's `best_bound` against its instance's stored bound. Returns (cells checked,
+    [(file, problem)]); InputError when `out` is not a results folder. Writes nothing."""
     out = Path(out)
     if not (out / "cells").is_dir() or not (out / "instances").is_dir():
         raise InputError("not a results folder of `aoibench run` (no cells/ and instances/)",
@@ -179,7 +180,48 @@ def check_folder(out: Path) -> tuple[int, list[tuple[str, str]]]:
         elif row is not None:
             good[p.stem] = row
     bad.extend(_check_table(out, good))
+    bad.extend(_check_bounds(out, instances, good))
     return len(files), bad
+
+
+def _check_bounds(out: Path, instances: dict[str, Instance], good: dict[str, dict[str, Any]]
+                  ) -> list[tuple[str, str]]:
+    """Each stored bound recomputes to its value (`harness.lowerbound.recompute`: the same
+    subgradient steps, no clock), and each cell's `best_bound` is the stored bound of its
+    instance under the budget it names."""
+    from aoibench.harness.lowerbound import BoundBudget, read_bound, recompute, stored_bounds
+
+    bad: list[tuple[str, str]] = []
+    for p, b in stored_bounds(out):
+        where = str(p.relative_to(out))
+        if b is None:
+            bad.append((where, "not a readable aoibench-bound/1 file"))
+            continue
+        inst = instances.get(b.instance_hash)
+        if inst is None:
+            bad.append((where, f"its instance {b.instance_hash!r} is not stored"))
+            continue
+        again = recompute(inst, b)
+        if not _same(again, b.weighted_aoi):
+            bad.append((where, f"stored bound {b.weighted_aoi!r}, recomputed with its "
+                               f"{b.fleet_steps} steps: {again!r}"))
+    for key, row in good.items():
+        if row.get("best_bound") is None:
+            continue
+        where = f"cells/{key}.json"
+        inst = instances.get(str(row.get("instance_hash")))
+        try:
+            budget = BoundBudget.from_json(row.get("bound_budget"))
+        except (KeyError, TypeError, ValueError):
+            bad.append((where, "best_bound without the budget it was computed with"))
+            continue
+        b = read_bound(out, inst, budget) if inst is not None else None
+        if b is None:
+            bad.append((where, f"no stored bound of its instance under {budget.tag}"))
+        elif not _same(b.weighted_aoi, row["best_bound"]):
+            bad.append((where, f"best_bound {row['best_bound']!r} is not its instance's "
+                               f"stored bound {b.weighted_aoi!r}"))
+    return bad
 
 
 def _check_table(out: Path, good: dict[str, dict[str, Any]]) -> list[tuple[str, str]]:

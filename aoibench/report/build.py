@@ -99,7 +99,8 @@ def summary_section(ctx: ReportContext) -> list[Block]:
 
 
 def certified_gap_section(ctx: ReportContext) -> list[Block]:
-    """Per instance: the best plan found against the best lower bound (`aoibench bound`)."""
+    """Per instance: the best plan found against the best lower bound (the one the run stored,
+    its budget named)."""
     gaps = certified_gaps(ctx.res)
     if not gaps:
         return []
@@ -114,10 +115,12 @@ def certified_gap_section(ctx: ReportContext) -> list[Block]:
         "certified gap": [f"{gaps[n]:.3f}" for n in names],
     })
     worst = max(gaps.values())
+    note = ctx.res.lower_bound_note
     return [Heading("Certified gaps"),
             Para("Best plan found (mean AoI) ÷ the best proven lower bound of the instance: the "
                  "optimum lies between the two, so a gap of g means no solver can beat the best "
-                 f"plan by more than a factor g. Worst here: {worst:.3f}."),
+                 f"plan by more than a factor g. Worst here: {worst:.3f}."
+                 + (f" Lower bound: {note}." if note else "")),
             TableBlock(table)]
 
 

@@ -12,7 +12,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from aoibench.fileio import atomic_write_text
 from aoibench.harness.store import checked_table, load_stored_instances
 from aoibench.problem import InputError, Instance
 from aoibench.solvers.base import NO_PLAN_STATUSES
@@ -65,11 +64,6 @@ class Results:
         return self.table[self.table["has_plan"]]
 
 
-#: Version of the bound methods whose values RESULTS/bounds.json holds (2: + the fleet bound).
-BOUND_VERSION = "fleet-1"
-REPORT_BOUND_S = 20.0  # wall-time budget of the fleet bound per instance (cached afterwards)
-
-
 def best_bounds(table: pd.DataFrame, instances: dict[str, Instance],
                 computed: dict[str, float]) -> dict[str, float]:
     """Best lower bound on mean_aoi per instance: the larger of the computed one and every
@@ -94,34 +88,36 @@ def certified_gaps(res: Results) -> dict[str, float]:
 
 
 def _lower_bounds(root: Path, instances: dict[str, Instance]) -> tuple[dict[str, float], str]:
-    """Lower bound on mean_aoi per instance from `aoibench.problem.bounds`, when available;
-    cached in RESULTS/bounds.json by instance hash (a campaign may hold hundreds)."""
-    try:
-        from aoibench.problem.bounds import lower_bound
-    except ImportError as exc:
-        return {}, f"no lower bound available ({exc})"
-    cache_path = root / "bounds.json"
-    try:
-        cache = json.loads(cache_path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        cache = {}
+    """Lower bound on mean_aoi per instance: the one the run stored in RESULTS/bounds/ under the
+    instance hash and its budget (`aoibench.harness.lowerbound`; the largest when several
+    budgets were run). A report computes no bound and writes nothing in the results folder;
+    the note names the budget, or says which instances have none."""
+    from aoibench.harness.lowerbound import BOUND_VERSION, stored_bounds
+
+    by_hash: dict[str, Any] = {}
+    for _, b in stored_bounds(root):
+        if b is None or b.version != BOUND_VERSION:
+            continue
+        if b.instance_hash not in by_hash or b.weighted_aoi > by_hash[b.instance_hash].weighted_aoi:
+            by_hash[b.instance_hash] = b
     out: dict[str, float] = {}
-    notes = []
+    budgets: set[str] = set()
+    missing = []
     for name, inst in instances.items():
-        key = f"{inst.hash}:{BOUND_VERSION}"  # a tighter bound method invalidates the cache
-        if key not in cache:
-            try:
-                lb = lower_bound(inst, time_limit_s=REPORT_BOUND_S)
-                cache[key] = float(lb.weighted_aoi) / (float(sum(inst.weights)) or 1.0)
-            except Exception as exc:  # noqa: BLE001 - a report never fails on a bound
-                notes.append(f"{name}: {type(exc).__name__}: {exc}")
-                continue
-        out[name] = cache[key]
-    try:
-        atomic_write_text(cache_path, json.dumps(cache, indent=0) + "\n")
-    except OSError:
-        pass  # a read-only results folder still gets its report
-    return out, "; ".join(notes[:3])
+        b = by_hash.get(inst.hash)
+        if b is None:
+            missing.append(name)
+            continue
+        out[name] = b.weighted_aoi / (float(sum(inst.weights)) or 1.0)
+        budgets.add(b.budget.describe())
+    notes = []
+    if budgets:
+        notes.append("the best of relaxation R and the fleet bound, computed by the run with a "
+                     f"budget of {', '.join(sorted(budgets))} per instance")
+    if missing:
+        notes.append(f"no stored bound for {', '.join(missing[:3])}"
+                     + (f" and {len(missing) - 3} more" if len(missing) > 3 else ""))
+    return out, "; ".join(notes)
 
 
 def load_results(root: Path) -> Results:
