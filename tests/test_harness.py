@@ -56,9 +56,9 @@ def test_misbehaving_solvers_are_recorded_and_the_rest_completes(tmp_path, small
     out = tmp_path / "out"
     solvers = ("random-walk,test-raises,test-sleeps,test-kills-itself,test-eats-memory,"
                "test-not-applicable,test-lying-trace,test-bare-trace")
-    proc = aoibench("run", *map(str, small), "--solvers", solvers, "--seeds", "2", "--time-limit", "1",
-             "--grace", "1", "--memory-limit", "1024", "--jobs", "2", "--out", str(out),
-             "--no-report")
+    proc = aoibench("run", *map(str, small), "--solvers", solvers, "--seeds", "2",
+                    "--time-limit", "1", "--grace", "1", "--memory-limit", "1024", "--jobs", "2",
+                    "--out", str(out), "--no-report")
     df = pd.read_parquet(out / "results.parquet")
     assert set(REQUIRED) <= set(df.columns)
     assert set(df.columns) == set(pd.read_csv(out / "results.csv").columns)

@@ -170,3 +170,44 @@ def test_every_kind_of_tampering_is_caught_in_process(tmp_path):
         assert why is not None and needle in why, (needle, why)
     assert "not stored" in cell_problem(row, None, "k")
     assert cell_problem({"status": "n/a", "key": "k"}, None, "k") is None
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+def test_the_run_stores_one_bound_and_verify_recomputes_it(done):
+    out, _ = done
+    (bound,) = (out / "bounds").glob("*.json")
+    stored = json.loads(bound.read_text())
+    assert stored["budget"] == {"seconds": 20.0, "iters": 3000}
+    assert stored["instance_hash"] in bound.name and "20s-3000it" in bound.name
+    for c in (out / "cells").glob("*.json"):
+        cell = json.loads(c.read_text())
+        assert cell["best_bound"] == stored["weighted_aoi"]
+        assert cell["bound_budget"] == stored["budget"]
+    # report and verify write nothing outside the report folder
+    before = _snapshot(out)
+    assert aoibench("verify", out).returncode == 0
+    assert aoibench("report", out, "--out", out / "rep").returncode == 0
+    after = {k: v for k, v in _snapshot(out).items() if not k.startswith("rep/")}
+    assert after == before
+    md = (out / "rep" / "report.md").read_text()
+    assert "20 s / 3000 subgradient steps" in md
+    # a stored bound that is not what its steps give is caught
+    bound.write_text(json.dumps({**stored, "weighted_aoi": stored["weighted_aoi"] * 0.9}))
+    proc = aoibench("verify", out)
+    assert proc.returncode == 1 and "recomputed with its" in proc.stderr
+    assert "is not its instance's stored bound" in proc.stderr
+
+
+def test_a_tampered_anytime_point_is_caught_by_verify(done):
+    out, _ = done
+    cell = _cell(out, "greedy-max-age")
+    d = json.loads(cell.read_text())
+    d["anytime"] = [[0.0, d["weighted_aoi"] * 0.5], *d["anytime"]]
+    d["anytime_plan"] = [0, *d["anytime_plan"]]
+    cell.write_text(json.dumps(d))
+    proc = aoibench("verify", out)
+    assert proc.returncode == 1 and "anytime point 0" in proc.stderr
