@@ -218,6 +218,15 @@ def test_dqn_solver_conforms_and_caches(tmp_path: Path, monkeypatch: pytest.Monk
     np.testing.assert_array_equal(again.plan.moves, res.plan.moves)
     assert len(list((tmp_path / "cache").glob("*.pt"))) == 1
     assert again.anytime == res.anytime and len(again.anytime) >= 2  # the stored curve
+    # every point is a plan (the kept, best-so-far plan), and the harness agrees with it
+    from aoibench.harness.cell import solve_cell
+    from aoibench.problem.anytime import AnytimePoint
+
+    assert all(isinstance(p, AnytimePoint) for p in res.anytime)
+    row = solve_cell(inst, "dqn", time_limit_s=20, options=SOLVER_OPTS)
+    assert row["status"] == "feasible", row["message"]
+    assert [s for _, s in row["anytime"][:-1]] == [p.weighted_aoi for p in res.anytime]
+    assert "warnings" not in row
     with pytest.raises(InputError, match="unknown option"):
         Dqn(bogus=1)
     with pytest.raises(InputError, match="trained on instance"):
