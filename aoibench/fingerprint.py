@@ -27,6 +27,7 @@ import functools
 import hashlib
 import importlib.util
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
@@ -83,17 +84,37 @@ def module_file(name: str) -> Path | None:
     return None
 
 
+def _statements(body: list[ast.AST]) -> Iterator[ast.AST]:
+    """Every statement of a body, nested ones included (in functions, classes, if / try / with
+    / match blocks). An import is a statement, so expressions need not be walked."""
+    for node in body:
+        yield node
+        for attr in ("body", "orelse", "finalbody", "handlers", "cases"):
+            sub = getattr(node, attr, None)
+            if isinstance(sub, list):
+                yield from _statements(sub)
+
+
 def _imports(path: Path, name: str) -> set[str]:
     """Every module name `path` (module `name`) imports anywhere in its body, relative imports
     resolved; `from x import y` gives both `x` and `x.y` (y may be a submodule)."""
     try:
-        tree = ast.parse(path.read_bytes(), filename=str(path))
-    except (OSError, SyntaxError, ValueError):
+        source = path.read_bytes()
+    except OSError:
         return set()
-    is_pkg = path.name == "__init__.py"
+    return set(_imports_of(source, str(path), name))
+
+
+@functools.lru_cache(maxsize=512)
+def _imports_of(source: bytes, filename: str, name: str) -> frozenset[str]:
+    try:
+        tree = ast.parse(source, filename=filename)
+    except (SyntaxError, ValueError):
+        return frozenset()
+    is_pkg = Path(filename).name == "__init__.py"
     package = name if is_pkg else name.rpartition(".")[0]
     out: set[str] = set()
-    for node in ast.walk(tree):
+    for node in _statements(tree.body):
         if isinstance(node, ast.Import):
             out.update(a.name for a in node.names)
         elif isinstance(node, ast.ImportFrom):
@@ -109,7 +130,7 @@ def _imports(path: Path, name: str) -> set[str]:
                 continue
             out.add(base)
             out.update(f"{base}.{a.name}" for a in node.names if a.name != "*")
-    return out
+    return frozenset(out)
 
 
 def import_closure(roots: list[str], follow: tuple[str, ...] = FOLLOWED) -> Closure:
@@ -140,9 +161,29 @@ def import_closure(roots: list[str], follow: tuple[str, ...] = FOLLOWED) -> Clos
     return Closure(modules, frozenset(external))
 
 
+#: Import names whose distribution is named otherwise (looked up first, before the slow scan of
+#: every installed distribution's file list).
+ALIASES = {"yaml": "PyYAML", "sklearn": "scikit-learn", "PIL": "Pillow", "cv2": "opencv-python"}
+
+
 @functools.lru_cache(maxsize=1)
 def _distributions() -> dict[str, tuple[str, ...]]:
     return {k: tuple(v) for k, v in metadata.packages_distributions().items()}
+
+
+@functools.lru_cache(maxsize=256)
+def _dists_of(top: str) -> tuple[str, ...]:
+    """The distributions providing import name `top`: the same name or a known alias first
+    (cheap), else the scan of every installed distribution (about half a second, once)."""
+    for name in (top, ALIASES.get(top)):
+        if name is None:
+            continue
+        try:
+            metadata.version(name)
+            return (name,)
+        except metadata.PackageNotFoundError:
+            continue
+    return _distributions().get(top, ())
 
 
 def library_versions(import_names: set[str] | frozenset[str], extra: tuple[str, ...] = ()
@@ -150,9 +191,8 @@ def library_versions(import_names: set[str] | frozenset[str], extra: tuple[str, 
     """Distribution name -> version for top-level import names (and distribution names in
     `extra`), from package metadata: nothing is imported. Unknown names are left out."""
     dists: set[str] = set(extra)
-    table = _distributions()
     for top in import_names:
-        dists.update(table.get(top, ()))
+        dists.update(_dists_of(top))
     out = {}
     for d in sorted(dists):
         try:

@@ -27,12 +27,12 @@ from aoibench.drl.checkpoint import cache_path, config_hash, solver_code
 from aoibench.drl.dqn import DqnConfig
 from aoibench.solvers.registry import make_solver
 insts = load_sources([Path(sys.argv[2])])
-(cell,) = plan_cells(insts, ["dqn"], seeds=1, time_limit_s=5.0)
+cell, greedy = plan_cells(insts, ["dqn", "greedy-max-age"], seeds=1, time_limit_s=5.0)
 inst = insts[0][0]
 solver = make_solver("dqn")
 cfg = DqnConfig.from_options({}).resolve(inst)
 code = solver_code(solver)
-print(json.dumps({"key": cell.key, "code": code,
+print(json.dumps({"key": cell.key, "code": code, "greedy": greedy.key,
                   "path": str(cache_path("", inst, config_hash(cfg), 0, code))}))
 """
 
@@ -85,6 +85,7 @@ def test_editing_a_drl_module_changes_the_dqn_key_and_refuses_the_old_checkpoint
     assert after["key"] != before["key"]
     assert after["code"] != before["code"]
     assert after["path"] != before["path"]  # the old checkpoint is never looked up ...
+    assert after["greedy"] == before["greedy"]  # a solver that does not import it is kept
 
     # ... and a checkpoint trained by the old code is refused by name
     pytest.importorskip("torch")

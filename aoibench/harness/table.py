@@ -17,7 +17,7 @@ TABLE_COLUMNS = [
     "wall_s", "time_limit_s", "instance_hash", "peak_aoi", "never_delivered", "stale_share",
     "stale_threshold", "overrides", "out_of_coverage", "clipped", "objective", "bound", "gap",
     "message", "n_uav", "n_devices", "directions", "grid", "horizon", "family", "key", "version",
-    "best_bound", "certified_gap",
+    "best_bound", "certified_gap", "bound_budget",
 ]
 
 
@@ -30,6 +30,10 @@ def table_row(row: dict[str, Any], inst: Instance | None) -> dict[str, Any]:
     # best_bound: the instance's best lower bound (cell.check_bound); certified_gap = the
     # plan's weighted_aoi / that bound (>= 1; 1 proves the plan optimal)
     out["best_bound"], out["certified_gap"] = row.get("best_bound"), row.get("certified_gap")
+    # the budget the bound was computed with (`harness.lowerbound.BoundBudget.tag`)
+    budget = row.get("bound_budget")
+    out["bound_budget"] = (f"{float(budget['seconds']):g}s-{int(budget['iters'])}it"
+                           if isinstance(budget, dict) else "")
     if inst is not None:
         out.update(n_uav=inst.n_uav, n_devices=inst.n_devices, directions=inst.directions,
                    grid=inst.n, horizon=inst.horizon)
@@ -55,7 +59,8 @@ def build_table(out: Path, keys: list[str], instances: dict[str, Instance]):
                 "stale_share", "stale_threshold", "wall_s", "time_limit_s", "best_bound",
                 "certified_gap"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("float64")
-    for col in ("message", "status", "instance", "solver", "family", "key", "version"):
+    for col in ("message", "status", "instance", "solver", "family", "key", "version",
+                "bound_budget"):
         df[col] = df[col].fillna("").astype(str)
     for col in ("peak_aoi", "never_delivered", "overrides", "out_of_coverage", "clipped"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
