@@ -4,11 +4,12 @@ A harness cell key and a DRL checkpoint's cache key both carry `code_fingerprint
 a hash of
 
 - the solver's *static import closure*: the source of the module defining the class and of its
-  base classes' modules, and, transitively, of every module they import inside `aoibench` or
-  inside the solver's own top-level package (a plugin), read with `ast` — function-level imports
-  included, since the key is computed before `solve()` runs and the DRL solvers import their
-  learners inside it. Importing `a.b.c` runs `a/__init__.py` and `a/b/__init__.py`, so those
-  count too;
+  base classes' modules (and of the solvers it runs by name, `Solver.uses_solvers`: a warm
+  start, LNS's start heuristics), and, transitively, of every module they import inside
+  `aoibench` or inside the solver's own top-level package (a plugin), read with `ast` —
+  function-level imports included, since the key is computed before `solve()` runs and the DRL
+  solvers import their learners inside it. Importing `a.b.c` runs `a/__init__.py` and
+  `a/b/__init__.py`, so those count too;
 - aoibench's version;
 - the versions of the third-party distributions the closure imports (torch, ortools, pyomo,
   numpy, ...), plus those a solver names in `Solver.libraries` because it uses them only
@@ -16,8 +17,9 @@ a hash of
 - the bytes of the solver's input files (`Solver.input_files(options)`: a shipped or user-given
   checkpoint is an input, not code, but a changed one must rerun its cells).
 
-Nothing is imported to compute it, so an edited module changes the key of exactly the solvers
-whose closure holds it, and an upgrade of aoibench or of a library reruns what it affects.
+Nothing but the solver classes themselves is imported to compute it (no torch, no ortools), so
+an edited module changes the key of exactly the solvers whose closure holds it, and an upgrade
+of aoibench or of a library reruns what it affects.
 """
 
 from __future__ import annotations
@@ -210,19 +212,40 @@ def file_digest(path: Path) -> str:
         return "missing"
 
 
+def _solvers_used(cls: type, options: dict[str, Any]) -> list[type]:
+    """`cls` and, transitively, the solver classes it runs by name (`Solver.uses_solvers`);
+    an id the registry cannot load is left out (the cell will fail and say why)."""
+    from aoibench.solvers.registry import get_solver
+
+    out, todo = [cls], [(cls, options)]
+    while todo:
+        klass, opts = todo.pop()
+        uses = getattr(klass, "uses_solvers", None)
+        for sid in (uses(opts) if callable(uses) else []):
+            try:
+                other = get_solver(sid)
+            except Exception:  # noqa: BLE001 - reported by the cell that runs it
+                continue
+            if other not in out:
+                out.append(other)
+                todo.append((other, {}))
+    return out
+
+
 def fingerprint_parts(cls: type, options: dict[str, Any] | None = None) -> dict[str, Any]:
     """What `code_fingerprint` hashes, readable (for debugging a key that changed)."""
-    roots = [k.__module__ for k in cls.__mro__ if k.__module__ not in ("builtins",)]
-    own = cls.__module__.split(".")[0]
-    follow = tuple(dict.fromkeys((*FOLLOWED, own)))
+    options = dict(options or {})
+    classes = _solvers_used(cls, options)
+    roots = [k.__module__ for c in classes for k in c.__mro__ if k.__module__ != "builtins"]
+    follow = tuple(dict.fromkeys((*FOLLOWED, *(c.__module__.split(".")[0] for c in classes))))
     closure = import_closure(roots, follow)
     files = getattr(cls, "input_files", None)
-    inputs = [Path(p) for p in files(dict(options or {}))] if callable(files) else []
+    inputs = [Path(p) for p in files(options)] if callable(files) else []
+    extra = tuple(lib for c in classes for lib in (getattr(c, "libraries", ()) or ()))
     return {
         "aoibench": __version__,
         "modules": {n: file_digest(p) for n, p in sorted(closure.modules.items())},
-        "libraries": library_versions(closure.external,
-                                      tuple(getattr(cls, "libraries", ()) or ())),
+        "libraries": library_versions(closure.external, extra),
         "inputs": {str(p): file_digest(p) for p in inputs},
     }
 

@@ -128,3 +128,14 @@ def test_input_files_enter_the_key(tmp_path: Path) -> None:
     dqn = get_solver("dqn")
     model.write_bytes(b"weights v1")
     assert code_fingerprint(dqn, {"checkpoint": str(model)}) != code_fingerprint(dqn)
+
+
+def test_solvers_run_by_name_count_as_code() -> None:
+    lns = fingerprint_parts(get_solver("lns"))["modules"]
+    assert "aoibench.solvers.greedy" in lns and "aoibench.solvers.tour" in lns
+    only = fingerprint_parts(get_solver("lns"), {"starts": "greedy-max-age"})["modules"]
+    assert "aoibench.solvers.tour" not in only
+    cpsat = get_solver("cpsat")
+    assert "aoibench.solvers.greedy" in fingerprint_parts(cpsat)["modules"]
+    assert "aoibench.solvers.greedy" not in fingerprint_parts(cpsat, {"warm_start": None}
+                                                              )["modules"]

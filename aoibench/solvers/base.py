@@ -110,6 +110,13 @@ class Solver:
         model returns its path here, e.g. `[Path(__file__).with_name("model.pt")]`."""
         return []
 
+    @classmethod
+    def uses_solvers(cls, options: dict[str, Any]) -> list[str]:
+        """Ids of the solvers whose plans this one starts from with these options (a warm
+        start, LNS's start plans): it runs them by name through the registry, which no static
+        import shows, so their fingerprints enter this one's. Default: none."""
+        return []
+
     def __init__(self, **options: Any) -> None:
         type(self).check_options(options)
         self.options = dict(options)

@@ -87,6 +87,12 @@ class Lns(Solver):
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
         "window": int, "sub_time_s": float, "starts": str, "patience": int}
 
+    @classmethod
+    def uses_solvers(cls, options: dict[str, Any]) -> list[str]:
+        """The start heuristics (`starts`): LNS begins from the best of their plans."""
+        starts = options.get("starts", ",".join(STARTS))
+        return [s.strip() for s in str(starts).split(",") if s.strip()]
+
     def __init__(self, window: int = 12, sub_time_s: float = 2.0,
                  starts: str = ",".join(STARTS), patience: int = 60) -> None:
         super().__init__(window=window, sub_time_s=sub_time_s, starts=starts,

@@ -252,6 +252,16 @@ def status_from(objective: float | None, bound: float | None, proven: bool
 class TimeExpandedSolver(Solver):
     """What `milp` and `cpsat` share: the model is refused when it would exceed `max_vars`."""
 
+    @classmethod
+    def uses_solvers(cls, options: dict[str, Any]) -> list[str]:
+        """The warm-start solver (`warm_start`, default the constructor's), when there is one."""
+        import inspect
+
+        param = inspect.signature(cls.__init__).parameters.get("warm_start")
+        default = param.default if param is not None else None
+        start = options.get("warm_start", default)
+        return [start] if isinstance(start, str) and start else []
+
     max_vars: int
     warm_start: str | None
 
