@@ -106,6 +106,8 @@ def solve(
     result = {k: v for k, v in row.items() if k not in ("plan", "anytime_plans",
                                                         "anytime_plan")}
     result.update(result.pop("meta", {}))
+    for w in row.get("warnings", ()):  # e.g. anytime points without plans, dropped
+        err.print(f"warning: {w}", highlight=False, soft_wrap=True)
     if as_json:
         _print_json(result)
     elif "weighted_aoi" in row:
