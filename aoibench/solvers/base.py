@@ -8,9 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from aoibench.problem import Instance, Plan
+
+if TYPE_CHECKING:
+    from aoibench.problem.anytime import AnytimePoint
 
 # Statuses. `optimal` only when proven; an exact solver stopped at its limit with an
 # incumbent says `feasible` and reports its `gap`.
@@ -69,7 +72,7 @@ class SolveResult:
     #: re-simulates every point (a wrong score makes the cell an `error`) and stores its own
     #: scores as the cell's `anytime` list, ending with the final plan. Bare
     #: `(wall_s, weighted_aoi)` pairs cannot be checked: the harness drops them with a warning.
-    anytime: tuple[Any, ...] = ()
+    anytime: tuple[AnytimePoint | tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
         if self.status not in PLAN_STATUSES:
