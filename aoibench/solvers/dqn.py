@@ -3,12 +3,26 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any, ClassVar
 
 from aoibench.problem import InputError, Instance, make_plan
 from aoibench.solvers.base import Solver, SolveResult, check_option_types
 
 DEFAULT_BUDGET_S = 60.0  # training budget when the harness gives no time limit
+
+
+def anytime_points(stats: dict[str, Any]) -> tuple[Any, ...]:
+    """The anytime points of a training run's stats: each evaluation's time and kept plan (and
+    the score training gave it, which the harness checks against the plan's re-simulation)."""
+    from aoibench.problem.anytime import AnytimePoint
+
+    plans, plan_of = stats.get("anytime_plans"), stats.get("anytime_plan")
+    trace = stats.get("anytime", ())
+    if plans is None or plan_of is None:  # a checkpoint of an older release: bare scores
+        return tuple((float(w), float(s)) for w, s in trace)
+    return tuple(AnytimePoint.of(w, plans[i][0], plans[i][1], s)
+                 for (w, s), i in zip(trace, plan_of, strict=True))
 
 
 def reserve_s(budget_s: float) -> float:
@@ -39,6 +53,12 @@ class Dqn(Solver):
     family: ClassVar[str] = "drl"
     #: Prefix of this solver's cache files (a hybrid keeps its checkpoints apart).
     cache_tag: ClassVar[str] = ""
+
+    @classmethod
+    def input_files(cls, options: dict[str, Any]) -> list[Path]:
+        """A given `checkpoint` is an input: its bytes enter the cell key."""
+        ck = options.get("checkpoint")
+        return [Path(ck)] if ck else []
 
     def demonstration(self, inst: Instance, cfg: Any) -> Any:
         """Learned components per slot [T, K] to seed the replay with; None for the pure DQN."""
@@ -103,7 +123,7 @@ class Dqn(Solver):
             "train_stopped_by": ck.stats.get("stopped_by"),
             "train_budget_s": ck.stats.get("budget_s"),
         }
-        anytime = tuple((float(w), float(s)) for w, s in ck.stats.get("anytime", ()))
+        anytime = anytime_points(ck.stats)
         return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
                            meta=meta, anytime=anytime)
 
@@ -115,11 +135,13 @@ class Dqn(Solver):
             config_hash,
             load_checkpoint,
             save_checkpoint,
+            solver_code,
         )
         from aoibench.drl.dqn import train
 
-        path = cache_path(self.cache_tag, inst, config_hash(cfg), seed)
-        ck = load_checkpoint(path, inst, cfg) if path.exists() else None
+        code = solver_code(self)
+        path = cache_path(self.cache_tag, inst, config_hash(cfg), seed, code)
+        ck = load_checkpoint(path, inst, cfg, code) if path.exists() else None
         if ck is not None and (ck.stats.get("complete", False)
                                or budget <= float(ck.stats.get("budget_s", 0.0)) + 1e-9):
             return path, ck, True
@@ -128,5 +150,5 @@ class Dqn(Solver):
         res = train(inst, cfg, seed=seed, time_limit_s=max(budget - reserve_s(budget), 0.1),
                     t0=t0, demo=self.demonstration(inst, cfg))
         res.stats["budget_s"] = budget
-        save_checkpoint(path, inst, res)
-        return path, load_checkpoint(path, inst, cfg), False
+        save_checkpoint(path, inst, res, code)
+        return path, load_checkpoint(path, inst, cfg, code), False
