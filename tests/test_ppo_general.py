@@ -61,10 +61,14 @@ def test_greedy_is_deterministic_and_search_never_worse() -> None:
     b = PpoGeneral(search="greedy").solve(inst, seed=0, time_limit_s=10)
     assert np.array_equal(a.plan.moves, b.plan.moves)
     assert np.array_equal(a.plan.schedule, b.plan.schedule)
-    c = PpoGeneral(search="sample").solve(inst, seed=0, time_limit_s=4)
-    greedy, searched = evaluate(inst, a.plan).weighted_aoi, evaluate(inst, c.plan).weighted_aoi
+    sym = PpoGeneral(search="symmetry").solve(inst, seed=0, time_limit_s=60)
+    assert sym.meta["rounds"] == {"greedy": 1, "symmetry": 1, "sample": 0}
+    assert not sym.meta["out_of_distribution"]
+    c = PpoGeneral(search="sample").solve(inst, seed=0, time_limit_s=6)
+    greedy = evaluate(inst, a.plan).weighted_aoi
+    assert evaluate(inst, sym.plan).weighted_aoi <= greedy + 1e-9
+    searched = evaluate(inst, c.plan).weighted_aoi
     assert searched <= greedy + 1e-9
-    assert c.meta["rounds"]["symmetry"] == 1 and not c.meta["out_of_distribution"]
     # The trace holds re-simulated scores that only improve, the last one the plan's.
     scores = [s for _, s in c.anytime]
     assert scores == sorted(scores, reverse=True) and scores[-1] == pytest.approx(searched)

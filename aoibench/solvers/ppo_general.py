@@ -87,9 +87,11 @@ class PpoGeneral(Solver):
     def checkpoint_path(self) -> Path:
         return Path(self.options.get("checkpoint") or SHIPPED)
 
-    def input_files(self) -> list[Path]:
-        """Files whose content the result depends on (their hashes key the cell)."""
-        return [self.checkpoint_path()]
+    @classmethod
+    def input_files(cls, options: dict[str, Any]) -> list[Path]:
+        """The checkpoint: its bytes key the cell, so a retrained policy reruns its cells
+        while an edit elsewhere in the package does not force a retrain."""
+        return [Path(options.get("checkpoint") or SHIPPED)]
 
     def applicable(self, inst: Instance) -> str | None:
         path = self.checkpoint_path()
@@ -99,15 +101,15 @@ class PpoGeneral(Solver):
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
-        import torch  # imported before the clock starts: imports are not solving
+        t0 = time.perf_counter()  # the limit counts from here, imports included
+        import torch
 
         from aoibench.drl.ppo_general import play
         from aoibench.problem import initial_state, simulate_batch
         from aoibench.problem.anytime import AnytimeTrace
         from aoibench.problem.symmetry import map_instance, unmap_moves
 
-        trace = AnytimeTrace(inst, self.name)
-        t0 = time.perf_counter()
+        trace = AnytimeTrace(inst, self.name, t0=t0)
         budget = float(time_limit_s) if time_limit_s else DEFAULT_BUDGET_S
         deadline = t0 + max(0.9 * budget - 0.05, 0.0)
         path = self.checkpoint_path()
@@ -131,7 +133,7 @@ class PpoGeneral(Solver):
             plans_tried += len(wa)
             if wa[k] < best["score"] - 1e-12:
                 best.update(score=float(wa[k]), moves=moves[k], sched=sched[k])
-                trace.record_score(float(wa[k]))
+                trace.record_plan(moves[k], sched[k], float(wa[k]))
 
         def run(syms: list[int], copies: int, sampled: bool, hard: float | None = None
                 ) -> float:
