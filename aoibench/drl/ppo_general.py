@@ -426,6 +426,10 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
             insts.append(inst)
         per_iter = cfg.copies * sum(i.horizon for i in insts)
         if cfg.total_steps is not None and st["env_steps"] + per_iter > cfg.total_steps:
+            if st["iteration"] == 0:  # nothing written yet: refuse rather than train nothing
+                raise InputError(f"{cfg.total_steps} steps are fewer than one rollout "
+                                 f"({per_iter} transitions: {cfg.instances} instances x "
+                                 f"{cfg.copies} copies x their horizons)", field="--steps")
             break
         bufs = [Buffer() for _ in insts]
         states = [start_states(i, cfg.copies, cfg.random_starts, rng) for i in insts]
