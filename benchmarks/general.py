@@ -303,7 +303,8 @@ def training_note() -> str:
     return (f"`{SHIPPED.relative_to(ROOT)}`: {st['train_s'] / 60:.0f} min of training on one "
             f"core ({st['iteration']} rollouts, {st['env_steps']:,} environment steps, "
             f"{st['updates']:,} minibatch updates; {st.get('env_steps_per_s', 0):,.0f} env "
-            f"steps/s, {st.get('updates_per_s', 0):.2f} updates/s), "
+            f"steps/s, {st.get('updates_per_s', 0):.2f} updates/s; peak memory "
+            f"{st.get('peak_rss_mb', float('nan')):,.0f} MB in its last segment), "
             f"{len(blob['drawn']):,} training instances drawn, {clash} of them in the test "
             f"split. Validation split ({len(blob['reference'])} instances) at the end: weighted "
             f"AoI ÷ greedy-max-age {last['val_ratio_to_greedy']:.3f}.")

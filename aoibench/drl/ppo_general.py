@@ -35,6 +35,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import resource
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields, replace
@@ -450,6 +451,9 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
     if curve[-1]["iteration"] != st["iteration"]:
         evaluate_now(info)
     st["stopped_by"] = stopped_by
+    # Peak resident memory of this process (the largest over resumed segments).
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    st["peak_rss_mb"] = round(max(float(st.get("peak_rss_mb", 0.0)), rss), 1)
     st["env_steps_per_s"] = round(st["env_steps"] / max(st["train_s"], 1e-9), 1)
     st["updates_per_s"] = round(st["updates"] / max(st["train_s"], 1e-9), 2)
     checkpoint()
