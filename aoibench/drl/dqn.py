@@ -12,7 +12,7 @@ The default `dqn` (no options) changes four things, each a switch of `DqnConfig`
 benchmarks/dqn.py, reports/dqn/README.md):
 - `schedule="rule"`: an action-space choice. The network chooses the moves only; each UAV
   serves the covered device of largest theta_d * A_d (no two UAVs on one device), as the random
-  walk and the greedy planners do (`aoibench.solvers.common.schedule_by_index`). What is
+  walk and the greedy planners do (`aoibench.problem.schedule.schedule_by_index`). What is
   learned is the trajectory. `schedule="learned"` keeps the paper's learned schedule.
 - `obs="geo"`: per-UAV observations that carry the geometry (`aoibench.drl.features`): for
   every device its age, whether this UAV covers it now, and the moves and offset to its nearest
@@ -64,7 +64,7 @@ import numpy as np
 from aoibench.drl.env import Layout, encode, join_actions
 from aoibench.drl.features import learned_mask, uav_feature_dim, uav_features
 from aoibench.problem import InputError, Instance, SimState, evaluate, make_plan, rollout
-from aoibench.solvers.common import schedule_by_index, weighted_age
+from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
     import torch

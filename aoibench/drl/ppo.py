@@ -10,7 +10,7 @@ Policy head: factored (MultiDiscrete): one categorical per action component, all
 torso, log pi(a|s) = sum over components. Which components the network chooses is the
 `schedule` switch:
 - ``"rule"`` (default): the network chooses each UAV's move only; each UAV schedules the
-  covered device of largest theta_d * A_d (`schedule_by_index` of `aoibench.solvers.common`,
+  covered device of largest theta_d * A_d (`schedule_by_index` of `aoibench.problem.schedule`,
   the random walk's schedule). This is a choice of action space, not a planner in the loop:
   what is learned is the trajectory.
 - ``"learned"``: the network chooses (move, schedule) per UAV, the paper's action space; with
@@ -74,7 +74,7 @@ from aoibench.problem import (
     make_plan,
     rollout,
 )
-from aoibench.solvers.common import schedule_by_index, weighted_age
+from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
     import torch

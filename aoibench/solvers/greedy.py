@@ -17,8 +17,8 @@ from typing import ClassVar
 import numpy as np
 
 from aoibench.problem import FLYING, Instance, SimState, make_plan, rollout
+from aoibench.problem.schedule import schedule_by_index
 from aoibench.solvers.base import Solver, SolveResult
-from aoibench.solvers.common import schedule_by_index
 
 UNREACHABLE = 1 << 30  # distance sentinel (never reached on a connected grid)
 
@@ -162,7 +162,7 @@ class GreedyMaxAge(Solver):
 
     Each slot:
     1. every UAV schedules the covered device of largest index that no lower-numbered UAV
-       schedules (`common.schedule_by_index`); the index is theta_d * A_d here;
+       schedules (`aoibench.problem.schedule`); the index is theta_d * A_d here;
     2. with the ages this slot leads to, every UAV in index order targets the device of
        largest index that no other UAV targets (ties: the nearest, then the lowest device),
        among the devices whose cover set it can still reach in the horizon with the energy

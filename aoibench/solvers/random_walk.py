@@ -7,8 +7,9 @@ from typing import ClassVar
 import numpy as np
 
 from aoibench.problem import Instance, SimState, make_plan, rollout
+from aoibench.problem.schedule import schedule_by_index, weighted_age
 from aoibench.solvers.base import Solver, SolveResult
-from aoibench.solvers.common import schedule_by_index, valid_moves, weighted_age
+from aoibench.solvers.common import valid_moves
 
 
 class RandomWalk(Solver):

@@ -10,8 +10,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from aoibench.problem import FLYING, Instance, SimState, make_plan, rollout
+from aoibench.problem.schedule import schedule_by_index, weighted_age
 from aoibench.solvers.base import Solver, SolveResult
-from aoibench.solvers.common import schedule_by_index, weighted_age
 from aoibench.solvers.greedy import (
     GridTables,
     cell_value,
@@ -155,7 +155,7 @@ class Tour(Solver):
        search runs `search_s` seconds at most (capped at half of `time_limit_s`).
 
     Flying (closed loop, turned into a plan by `simulator.rollout`): every slot each UAV
-    schedules the covered device of largest weighted age (`common.schedule_by_index`) and
+    schedules the covered device of largest weighted age (`problem.schedule`) and
     moves (`greedy.choose_moves`) towards the cells that cover every device of its current
     stop not yet delivered, flying rather than hovering inside that set. When a stop's
     devices are all delivered it moves on to the next stop of its cycle, round and round,
