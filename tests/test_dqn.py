@@ -247,7 +247,7 @@ def test_trains_on_cuda() -> None:
 
 
 def test_n_step_returns_and_terminal_flush() -> None:
-    from aoibench.drl.dqn import NStep
+    from aoibench.drl.buffers import NStep
 
     ns = NStep(3, 0.5)
     obs = [np.full((2, 1), float(t)) for t in range(5)]

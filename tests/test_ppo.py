@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from aoibench.drl.buffers import Rollout
 from aoibench.drl.checkpoint import load_model_checkpoint
 from aoibench.drl.env import VecUAVEnv, move_masks
 from aoibench.drl.ppo import (
     OPTION_TYPES,
     PpoConfig,
-    Rollout,
     build_agent,
     collect,
     component_sizes,

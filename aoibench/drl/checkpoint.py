@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aoibench.drl.dqn import DqnConfig, TrainResult
+from aoibench.drl.dqn import DqnConfig
+from aoibench.drl.training import TrainResult
 from aoibench.fileio import atomic_write_with
 from aoibench.problem import InputError, Instance
 
@@ -75,7 +76,7 @@ def cache_path(tag: str, inst: Instance, config_id: str, seed: int) -> Path:
     return safe_join(cache_dir(), f"{tag}{inst.name}-{inst.hash}-{config_id}-s{int(seed)}.pt")
 
 
-def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult) -> Path:
+def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnConfig]) -> Path:
     """Write a DQN checkpoint atomically and return its path."""
     return save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=result.state_dict,
                                  identity=result.config.identity(),

@@ -45,7 +45,8 @@ def train_command(
     """Train, save `<out>` (checkpoint) and `<out>.curve.csv`; return the training stats."""
     check_train_args(steps, time_limit_s, device)  # before torch loads: bad input is quick
     from aoibench.drl.checkpoint import save_checkpoint
-    from aoibench.drl.dqn import DqnConfig, check_device, train, write_curve
+    from aoibench.drl.dqn import CURVE_FIELDS, DqnConfig, train
+    from aoibench.drl.training import check_device, write_curve
 
     con = console or Console(stderr=True)
     inst = load_instance(instance)
@@ -92,7 +93,7 @@ def train_command(
         result = train(inst, cfg, seed=seed, time_limit_s=time_limit_s, on_log=on_log)
     result.stats["budget_s"] = time_limit_s or 0.0
     save_checkpoint(path, inst, result)
-    write_curve(curve_path, result.curve)
+    write_curve(curve_path, result.curve, CURVE_FIELDS)
     s = result.stats
     con.print(f"{s['env_steps']} env steps, {s['updates']} updates in {s['wall_s']:.1f}s "
               f"({s['env_steps_per_s']:,.0f} env steps/s, {s['updates_per_s']:,.0f} updates/s); "

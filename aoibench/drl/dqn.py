@@ -50,20 +50,27 @@ Design choices fixed here:
 
 from __future__ import annotations
 
-import csv
 import math
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
-from pathlib import Path
+from dataclasses import asdict, dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from aoibench.drl.buffers import NStep, Replay
 from aoibench.drl.env import Layout, encode, join_actions
 from aoibench.drl.features import learned_mask, uav_feature_dim, uav_features
-from aoibench.problem import InputError, Instance, SimState, evaluate, make_plan, rollout
+from aoibench.drl.training import (
+    TrainResult,
+    anytime_of,
+    check_device,
+    plan_of,
+    plan_score,
+    seeded_torch,
+    torch_threads,
+)
+from aoibench.problem import InputError, Instance, SimState
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
@@ -299,51 +306,18 @@ def state_mask(inst: Instance, state: SimState, cfg: DqnConfig) -> np.ndarray:
 
 
 def build_qnet(cfg: DqnConfig, inst: Instance) -> torch.nn.Module:
-    """The Q network of a resolved config: an MLP torso and a joint, factored or shared head.
-    All heads but the joint one output branch utilities [B, sum(nvec)] in the action layout."""
-    import torch
-    from torch import nn
+    """The Q network of a resolved config (`aoibench.drl.nets.QNet`): an MLP torso and a
+    joint, factored or shared head. All heads but the joint one output branch utilities
+    [B, sum(nvec)] in the action layout; the shared head is one UAV's network applied to each
+    UAV's block of the observation."""
+    from aoibench.drl.nets import QNet
 
     nvec = action_nvec(inst, cfg)
-    shared = cfg.head == "shared"
-    n_uav = inst.n_uav
-    per_in = uav_feature_dim(inst) if shared else obs_dim(inst, cfg)
-    branches = nvec[: len(nvec) // n_uav] if shared else nvec  # one UAV's branches if shared
-
-    class QNet(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            layers: list[nn.Module] = []
-            width = per_in
-            for h in cfg.hidden or ():
-                layers += [nn.Linear(width, h), nn.ReLU()]
-                width = h
-            self.torso = nn.Sequential(*layers)
-            out = int(np.prod(nvec)) if cfg.head == "joint" else sum(branches)
-            self.adv = nn.Linear(width, out)
-            self.value = nn.Linear(width, 1) if cfg.dueling else None
-
-        def _branches(self, a: torch.Tensor, v: torch.Tensor | None) -> torch.Tensor:
-            if v is None:
-                return a
-            parts = torch.split(a, branches, dim=-1)
-            share = v / len(branches)  # V shared out evenly: Q = sum of gathered utilities
-            return torch.cat([share + p - p.mean(dim=-1, keepdim=True) for p in parts], dim=-1)
-
-        def forward(self, x: torch.Tensor) -> torch.Tensor:
-            """Joint head: [B, prod(nvec)] Q values. Factored / shared: [B, sum(nvec)] branch
-            utilities (shared: the same network applied to each UAV's block of x)."""
-            if shared:
-                x = x.reshape(x.shape[0] * n_uav, per_in)
-            h = self.torso(x)
-            a = self.adv(h)
-            v = self.value(h) if self.value is not None else None
-            if cfg.head == "joint":
-                return a if v is None else v + a - a.mean(dim=1, keepdim=True)
-            out = self._branches(a, v)
-            return out.reshape(-1, n_uav * sum(branches)) if shared else out
-
-    return QNet()
+    if cfg.head == "shared":
+        return QNet(uav_feature_dim(inst), cfg.hidden or (), nvec[: len(nvec) // inst.n_uav],
+                    joint=False, dueling=cfg.dueling, per_uav=inst.n_uav)
+    return QNet(obs_dim(inst, cfg), cfg.hidden or (), nvec, joint=cfg.head == "joint",
+                dueling=cfg.dueling)
 
 
 def joint_mask(flat_mask: np.ndarray | torch.Tensor, nvec: list[int]):
@@ -404,60 +378,6 @@ class QFunction:
 
 
 # ---------------------------------------------------------------------------------------------
-# Replay
-
-
-class Replay:
-    """Uniform replay of (obs, action, n-step return, next obs, done, next mask), numpy arrays."""
-
-    def __init__(self, capacity: int, obs_dim: int, n_comp: int, mask_dim: int) -> None:
-        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.act = np.zeros((capacity, n_comp), dtype=np.int64)
-        self.ret = np.zeros(capacity, dtype=np.float32)
-        self.done = np.zeros(capacity, dtype=np.float32)
-        self.next_mask = np.zeros((capacity, mask_dim), dtype=bool)
-        self.capacity, self.size, self.pos = capacity, 0, 0
-
-    def add(self, obs: np.ndarray, act: np.ndarray, ret: np.ndarray, next_obs: np.ndarray,
-            done: np.ndarray, next_mask: np.ndarray) -> None:
-        b = obs.shape[0]
-        idx = (self.pos + np.arange(b)) % self.capacity
-        self.obs[idx], self.act[idx], self.ret[idx] = obs, act, ret
-        self.next_obs[idx], self.done[idx], self.next_mask[idx] = next_obs, done, next_mask
-        self.pos = int((self.pos + b) % self.capacity)
-        self.size = int(min(self.size + b, self.capacity))
-
-    def sample(self, rng: np.random.Generator, batch: int) -> tuple[np.ndarray, ...]:
-        i = rng.integers(0, self.size, size=batch)
-        return (self.obs[i], self.act[i], self.ret[i], self.next_obs[i], self.done[i],
-                self.next_mask[i])
-
-
-class NStep:
-    """n-step returns over a synchronous vector env (all copies end their episodes together).
-
-    `push` takes one vector step and returns the transitions that became complete:
-    (obs, action, sum_k gamma^k r_{t+k}, obs_{t+n}, done, mask_{t+n}). At the end of an
-    episode the last n-1 steps are flushed with their shorter (terminal) returns.
-    """
-
-    def __init__(self, n: int, gamma: float) -> None:
-        self.n, self.disc = n, gamma ** np.arange(n)
-        self.pending: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque()
-
-    def push(self, obs: np.ndarray, act: np.ndarray, rew: np.ndarray, next_obs: np.ndarray,
-             done: bool, next_mask: np.ndarray) -> list[tuple[np.ndarray, ...]]:
-        self.pending.append((obs, act, rew))
-        out = []
-        while self.pending and (done or len(self.pending) == self.n):
-            ret = sum(self.disc[k] * self.pending[k][2] for k in range(len(self.pending)))
-            o0, a0, _ = self.pending.popleft()
-            out.append((o0, a0, ret, next_obs, np.full(len(o0), float(done)), next_mask))
-        return out
-
-
-# ---------------------------------------------------------------------------------------------
 # Acting, evaluating
 
 
@@ -493,39 +413,16 @@ def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
 def greedy_plan(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
                 ) -> tuple[np.ndarray, np.ndarray]:
     """The open-loop plan (moves [T, U], schedule [T, U]) of the greedy rollout."""
-    moves, sched = rollout(inst, greedy_policy(inst, net, cfg), 1)
-    return moves[0], sched[0]
+    return plan_of(inst, greedy_policy(inst, net, cfg))
 
 
 def greedy_score(inst: Instance, net: torch.nn.Module, cfg: DqnConfig) -> float:
     """weighted_aoi of the greedy plan, re-simulated by the scorer."""
-    moves, sched = greedy_plan(inst, net, cfg)
-    return float(evaluate(inst, make_plan(inst, "dqn", moves, sched)).weighted_aoi)
+    return plan_score(inst, "dqn", *greedy_plan(inst, net, cfg))
 
 
 # ---------------------------------------------------------------------------------------------
 # Training
-
-
-@dataclass
-class TrainResult:
-    """Trained weights (CPU state dict), the resolved config and what happened."""
-
-    state_dict: dict[str, Any]
-    config: DqnConfig
-    stats: dict[str, Any]
-    curve: list[dict[str, Any]] = field(default_factory=list)
-
-
-def check_device(device: str) -> None:
-    """Refuse a CUDA device when torch sees none (nothing requires a GPU)."""
-    import torch
-
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise InputError(f"device {device!r} asked for, but torch sees no CUDA device",
-                         field="device")
-    if not (device == "cpu" or device.startswith("cuda")):
-        raise InputError(f"unknown device {device!r}; expected cpu or cuda", field="device")
 
 
 CURVE_FIELDS = ("vector_step", "env_steps", "updates", "episodes", "wall_s", "solve_wall_s",
@@ -541,7 +438,7 @@ def train(
     on_log: Callable[[dict[str, Any]], None] | None = None,
     t0: float | None = None,
     demo: np.ndarray | None = None,
-) -> TrainResult:
+) -> TrainResult[DqnConfig]:
     """Train a DQN on `inst` until `time_limit_s` (seconds from `t0`, a `time.perf_counter()`
     reading, default now) or `cfg.total_steps` transitions, whichever comes first; without
     either it refuses (an unbounded run is never what was meant).
@@ -551,22 +448,16 @@ def train(
     `demo` (learned components per slot, [T, K]; only the hybrid `dqn-demo` solver passes one)
     seeds the replay with episodes that follow it, perturbed (`_Trainer.add_demonstrations`).
     """
-    import torch
-
     cfg = (cfg or DqnConfig()).resolve(inst)
     if cfg.total_steps is None and time_limit_s is None:
         raise InputError("give total_steps or a time limit: training would never stop",
                          field="total_steps")
     check_device(cfg.device)
-    before = torch.get_num_threads()
-    torch.set_num_threads(max(1, cfg.threads))
-    try:
+    with torch_threads(cfg.threads):  # the caller's setting comes back afterwards
         trainer = _Trainer(inst, cfg, seed, time.perf_counter() if t0 is None else t0)
         if demo is not None:
             trainer.add_demonstrations(np.asarray(demo, dtype=np.int64))
         return trainer.run(time_limit_s, on_log)
-    finally:
-        torch.set_num_threads(before)  # leave the caller's process as it was
 
 
 class _Trainer:
@@ -581,10 +472,9 @@ class _Trainer:
         self.dev = torch.device(cfg.device)
         self.nvec = action_nvec(inst, cfg)
         self.rng = np.random.default_rng(seed)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
+        with seeded_torch(seed):  # the global torch RNG is spared
             self.online = build_qnet(cfg, inst).to(self.dev)
-            self.target = build_qnet(cfg, inst).to(self.dev)  # the global torch RNG is spared
+            self.target = build_qnet(cfg, inst).to(self.dev)
         self.target.load_state_dict(self.online.state_dict())
         # foreach: one fused update over all tensors (the per-tensor loop dominates tiny nets).
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, foreach=True)
@@ -733,7 +623,7 @@ class _Trainer:
         return None
 
     def run(self, time_limit_s: float | None,
-            on_log: Callable[[dict[str, Any]], None] | None) -> TrainResult:
+            on_log: Callable[[dict[str, Any]], None] | None) -> TrainResult[DqnConfig]:
         cfg = self.cfg
         self.time_limit_s = time_limit_s
         self.evaluate(on_log, time_limit_s)  # the untrained plan: the trace starts at once
@@ -747,13 +637,12 @@ class _Trainer:
         final = self.evaluate(on_log, time_limit_s)
         return self._result(stopped_by, final)
 
-    def _result(self, stopped_by: str, final: dict[str, Any]) -> TrainResult:
+    def _result(self, stopped_by: str, final: dict[str, Any]) -> TrainResult[DqnConfig]:
         wall = time.perf_counter() - self.started
         weights = {k: v.detach().cpu().clone() for k, v in self.online.state_dict().items()}
         if self.cfg.keep_best and self.best[1] is not None \
                 and self.best[0] < final["greedy_weighted_aoi"]:
             weights = self.best[1]
-        best_so_far = np.minimum.accumulate([r["greedy_weighted_aoi"] for r in self.curve])
         stats = {
             "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
             "wall_s": round(wall, 3), "stopped_by": stopped_by,
@@ -764,9 +653,7 @@ class _Trainer:
             "final_weighted_aoi": final["greedy_weighted_aoi"], "seed": self.seed,
             # The kept plan's score against time since the solve started (keep_best: running
             # minimum), i.e. the anytime trace of the solver.
-            "anytime": [[r["solve_wall_s"], float(b if self.cfg.keep_best else
-                                                  r["greedy_weighted_aoi"])]
-                        for r, b in zip(self.curve, best_so_far, strict=True)],
+            "anytime": anytime_of(self.curve, self.cfg.keep_best),
         }
         return TrainResult(weights, self.cfg, stats, self.curve)
 
@@ -777,13 +664,3 @@ def load_net(inst: Instance, cfg: DqnConfig, state_dict: dict[str, Any],
     net = build_qnet(cfg, inst)
     net.load_state_dict(state_dict)
     return net.to(device).eval()
-
-
-def write_curve(path: str | Path, curve: list[dict[str, Any]]) -> None:
-    """The learning curve as CSV, one row per evaluation."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    with p.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(CURVE_FIELDS), extrasaction="ignore")
-        w.writeheader()
-        w.writerows(curve)

@@ -53,27 +53,27 @@ step cap give the same weights on the same machine.
 
 from __future__ import annotations
 
-import csv
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields, replace
-from pathlib import Path
+from dataclasses import asdict, dataclass, fields, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from aoibench.drl.buffers import Rollout
 from aoibench.drl.env import VecUAVEnv, encode, join_actions
 from aoibench.drl.features import learned_mask
-from aoibench.problem import (
-    InputError,
-    Instance,
-    SimState,
-    evaluate,
-    initial_state,
-    make_plan,
-    rollout,
+from aoibench.drl.training import (
+    TrainResult,
+    anytime_of,
+    check_device,
+    plan_of,
+    plan_score,
+    seeded_torch,
+    torch_threads,
 )
+from aoibench.problem import InputError, Instance, SimState, initial_state
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
@@ -313,64 +313,24 @@ def to_env_actions(inst: Instance, cfg: PpoConfig, state: SimState, comp: np.nda
 
 
 def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
-    """Actor (one logit per action of every component) and critic MLPs, CleanRL's init."""
+    """Actor (one logit per action of every component) and critic MLPs, CleanRL's init
+    (`aoibench.drl.nets.ActorCritic`); the field head reads its inputs where `make_observer`
+    puts them. Built inside `torch.random.fork_rng`: the global torch RNG is left as it was."""
     import torch
-    from torch import nn
 
-    def layer(i: int, o: int, std: float = math.sqrt(2)) -> nn.Linear:
-        lin = nn.Linear(i, o)
-        nn.init.orthogonal_(lin.weight, std)
-        nn.init.constant_(lin.bias, 0.0)
-        return lin
+    from aoibench.drl.nets import ActorCritic, FieldLayout
 
-    def mlp(out: int, std: float) -> nn.Sequential:
-        mods: list[nn.Module] = []
-        width = obs_dim(inst, cfg)
-        for h in cfg.hidden:
-            mods += [layer(width, h), nn.Tanh()]
-            width = h
-        return nn.Sequential(*mods, layer(width, out, std))
-
-    u, d, m = inst.n_uav, inst.n_devices, inst.directions
-    # Where the field head's inputs sit in the observation (layout of `make_observer`).
-    ages, cov = slice(5 * u, 5 * u + d), 5 * u + d + 1
-    fuel = cov + 3 * u * d
-    weights = torch.as_tensor(np.asarray(inst.weights) / max(max(inst.weights), 1e-9),
-                              dtype=torch.float32)
-
-    class Agent(nn.Module):
-        def __init__(self) -> None:
-            super().__init__()
-            self.actor = mlp(sum(component_sizes(inst, cfg)), 0.01)
-            self.critic = mlp(1, 1.0)
-            self.urgency = (nn.Sequential(layer(6, 32), nn.Tanh(), layer(32, 1, 0.01))
-                            if cfg.head == "field" else None)
-
-        def value(self, x: torch.Tensor) -> torch.Tensor:
-            return self.critic(x)[:, 0]
-
-        def logits(self, x: torch.Tensor) -> torch.Tensor:
-            """[B, sum(component_sizes)]. Field head: the move logit of UAV u adds
-            -sum_d urgency(u, d) * (moves to device d's coverage after the move), with
-            urgency(u, d) = g(age_d, theta_d, covered, moves now, t, fuel_u), one g for
-            every device, so what it learns about ageing transfers between devices."""
-            out = self.actor(x)
-            if self.urgency is None:
-                return out
-            b = x.shape[0]
-            field = x[:, fuel + u:].reshape(b, u, m, d) * max(inst.n - 1, 1)
-            feats = torch.stack([
-                x[:, ages][:, None, :].expand(b, u, d), weights.expand(b, u, d),
-                x[:, cov:cov + u * d].reshape(b, u, d), field[:, :, 0, :],
-                x[:, cov - 1:cov, None].expand(b, u, d),
-                x[:, fuel:fuel + u, None].expand(b, u, d)], dim=3)
-            pull = -(self.urgency(feats)[..., 0][:, :, None, :] * field).sum(dim=3)  # [B,U,M]
-            per = out.reshape(b, u, -1)
-            per = torch.cat([per[:, :, :m] + pull, per[:, :, m:]], dim=2)
-            return per.reshape(b, -1)
-
+    field = None
+    if cfg.head == "field":
+        u, d = inst.n_uav, inst.n_devices
+        cov = 5 * u + d + 1  # after encode's 5U + D + 1 features (the slot is the last)
+        w = np.asarray(inst.weights) / max(max(inst.weights), 1e-9)
+        field = FieldLayout(n_uav=u, n_devices=d, directions=inst.directions,
+                            ages=slice(5 * u, 5 * u + d), cover_at=cov, fuel_at=cov + 3 * u * d,
+                            grid_scale=max(inst.n - 1, 1), weights=tuple(float(x) for x in w))
     with torch.random.fork_rng(devices=[]):
-        return Agent()
+        return ActorCritic(obs_dim(inst, cfg), cfg.hidden, sum(component_sizes(inst, cfg)),
+                           field)
 
 
 def masked_log_probs(logits: torch.Tensor, mask: torch.Tensor, sizes: list[int]
@@ -434,32 +394,20 @@ def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
 def greedy_plan(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
                 ) -> tuple[np.ndarray, np.ndarray]:
     """The open-loop plan (moves [T, U], schedule [T, U]) of the greedy rollout."""
-    moves, sched = rollout(inst, greedy_policy(inst, agent, cfg), 1)
-    return moves[0], sched[0]
+    return plan_of(inst, greedy_policy(inst, agent, cfg))
 
 
 def greedy_score(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig) -> float:
     """weighted_aoi of the greedy plan, re-simulated by the scorer."""
-    moves, sched = greedy_plan(inst, agent, cfg)
-    return float(evaluate(inst, make_plan(inst, "ppo", moves, sched)).weighted_aoi)
+    return plan_score(inst, "ppo", *greedy_plan(inst, agent, cfg))
 
 
 # ---------------------------------------------------------------------------------------------
 # Training
 
 
-@dataclass
-class TrainResult:
-    """Trained weights (CPU state dict), the resolved config and what happened."""
-
-    state_dict: dict[str, Any]
-    config: PpoConfig
-    stats: dict[str, Any]
-    curve: list[dict[str, Any]] = field(default_factory=list)
-
-
-CURVE_FIELDS = ("iteration", "env_steps", "updates", "wall_s", "episode_return", "entropy",
-                "approx_kl", "greedy_weighted_aoi", "best_weighted_aoi")
+CURVE_FIELDS = ("iteration", "env_steps", "updates", "wall_s", "solve_wall_s", "episode_return",
+                "entropy", "approx_kl", "greedy_weighted_aoi", "best_weighted_aoi")
 
 
 def start_states(inst: Instance, b: int, share: float, rng: np.random.Generator) -> SimState:
@@ -475,20 +423,6 @@ def start_states(inst: Instance, b: int, share: float, rng: np.random.Generator)
                     mode=state.mode, age=np.where(pick[:, None], ages, state.age), t=1)
 
 
-@dataclass
-class Rollout:
-    """One rollout of `num_steps` x `num_envs` transitions (numpy, [S, B, ...])."""
-
-    obs: np.ndarray
-    mask: np.ndarray
-    act: np.ndarray
-    logp: np.ndarray
-    val: np.ndarray
-    rew: np.ndarray
-    done: np.ndarray  # the episode ended after this step
-    last_val: np.ndarray  # V of the observation after the last step (0 where it ended)
-
-
 def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.random.Generator,
             observe: Callable[[SimState], np.ndarray], ep_return: np.ndarray,
             returns: list[float]) -> Rollout:
@@ -498,10 +432,7 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
     inst, s, b = env.inst, cfg.num_steps or env.inst.horizon, env.num_envs
     sizes = component_sizes(inst, cfg)
     dim, k = obs_dim(inst, cfg), len(sizes)
-    ro = Rollout(np.zeros((s, b, dim), np.float32), np.zeros((s, b, sum(sizes)), bool),
-                 np.zeros((s, b, k), np.int64), np.zeros((s, b), np.float32),
-                 np.zeros((s, b), np.float32), np.zeros((s, b), np.float32),
-                 np.zeros((s, b), np.float32), np.zeros(b, np.float32))
+    ro = Rollout.zeros(s, b, dim, sum(sizes), k)
     for t in range(s):
         state = env.state
         ro.obs[t], ro.mask[t] = observe(state), policy_mask(inst, cfg, state)
@@ -580,17 +511,6 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
     return {"updates": steps, "approx_kl": kl, "entropy": ent_mean}
 
 
-def check_device(device: str) -> None:
-    """Refuse a CUDA device when torch sees none (nothing requires a GPU)."""
-    import torch
-
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise InputError(f"device {device!r} asked for, but torch sees no CUDA device",
-                         field="device")
-    if not (device == "cpu" or device.startswith("cuda")):
-        raise InputError(f"unknown device {device!r}; expected cpu or cuda", field="device")
-
-
 def train(
     inst: Instance,
     cfg: PpoConfig | None = None,
@@ -598,33 +518,30 @@ def train(
     seed: int = 0,
     time_limit_s: float | None = None,
     on_eval: Callable[[dict[str, Any]], None] | None = None,
-) -> TrainResult:
-    """Train until `time_limit_s` (seconds from this call) or `cfg.total_steps` transitions,
-    whichever comes first (at least one of them must be set). `on_eval` gets each curve row."""
-    import torch
-
+    t0: float | None = None,
+) -> TrainResult[PpoConfig]:
+    """Train until `time_limit_s` (seconds from `t0`, a `time.perf_counter()` reading, default
+    now) or `cfg.total_steps` transitions, whichever comes first (at least one of them must be
+    set). `on_eval` gets each curve row (`solve_wall_s` counted from `t0`)."""
     cfg = (cfg or PpoConfig()).resolve(inst)
     if time_limit_s is None and cfg.total_steps is None:
         raise InputError("PPO needs a time limit or total_steps", field="total_steps")
     check_device(cfg.device)
     if cfg.device != "cpu":  # rollouts and updates here run on CPU tensors
         raise InputError("the PPO trains on cpu only (its nets are tiny)", field="device")
-    before = torch.get_num_threads()
-    torch.set_num_threads(max(1, cfg.threads))
-    try:
-        return _train(inst, cfg, seed, time_limit_s, on_eval)
-    finally:
-        torch.set_num_threads(before)  # leave the caller's process as it was
+    with torch_threads(cfg.threads):  # the caller's setting comes back afterwards
+        return _train(inst, cfg, seed, time_limit_s, on_eval,
+                      time.perf_counter() if t0 is None else t0)
 
 
 def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None,
-           on_eval: Callable[[dict[str, Any]], None] | None) -> TrainResult:
+           on_eval: Callable[[dict[str, Any]], None] | None, t0: float
+           ) -> TrainResult[PpoConfig]:
     import torch
 
-    t0 = time.perf_counter()
+    started = time.perf_counter()
     rng = np.random.default_rng(seed)
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
+    with seeded_torch(seed):
         agent = build_agent(inst, cfg)
     opt = torch.optim.Adam(agent.parameters(), lr=cfg.lr, eps=1e-5, foreach=True)
     sizes = component_sizes(inst, cfg)
@@ -639,14 +556,17 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     info: dict[str, float] = {"approx_kl": math.nan, "entropy": math.nan}
     per_iter = cfg.num_envs * (cfg.num_steps or inst.horizon)
     stopped_by = "steps"
+    last_iter_s = 0.0  # how long the last iteration took: the next one is about as long
 
     def evaluate_now() -> None:
         nonlocal best
         score = greedy_score(inst, agent, cfg)
         if score < best[0]:
             best = (score, {k: v.detach().clone() for k, v in agent.state_dict().items()})
+        now = time.perf_counter()
         row = {"iteration": it, "env_steps": env_steps, "updates": updates,
-               "wall_s": round(time.perf_counter() - t0, 3), "episode_return": returns[-1],
+               "wall_s": round(now - started, 3), "solve_wall_s": round(now - t0, 4),
+               "episode_return": returns[-1],
                "entropy": info["entropy"], "approx_kl": info["approx_kl"],
                "greedy_weighted_aoi": score, "best_weighted_aoi": best[0]}
         curve.append(row)
@@ -655,7 +575,10 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
 
     evaluate_now()  # the untrained policy: the trace starts with a plan in hand
     while cfg.total_steps is None or env_steps + per_iter <= cfg.total_steps:
-        if time_limit_s is not None and time.perf_counter() - t0 > time_limit_s:
+        # An iteration is coarse (a whole rollout and its update epochs), so stop before one
+        # that would end past the limit rather than after: the solver's reserve stays whole.
+        begin = time.perf_counter()
+        if time_limit_s is not None and begin - t0 + last_iter_s > time_limit_s:
             stopped_by = "time_limit"
             break
         ro = collect(env, agent, cfg, rng, observe, ep_return, returns)
@@ -665,13 +588,16 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
         it += 1
         if it % cfg.eval_every == 0:
             evaluate_now()
+        last_iter_s = time.perf_counter() - begin
     if curve[-1]["iteration"] != it:
         evaluate_now()
-    wall = time.perf_counter() - t0
+    wall = time.perf_counter() - started
     weights = {k: v.detach().clone() for k, v in agent.state_dict().items()}
     if cfg.keep_best and best[1] is not None and best[0] < curve[-1]["greedy_weighted_aoi"]:
         weights = best[1]
     stats = _stats(cfg, curve[-1], wall, stopped_by, seed)
+    # The kept plan's score against seconds since the solve started: the solver's anytime trace.
+    stats["anytime"] = anytime_of(curve, cfg.keep_best)
     return TrainResult(weights, cfg, stats, curve)
 
 
@@ -695,13 +621,3 @@ def load_agent(inst: Instance, cfg: PpoConfig, state_dict: dict[str, Any]) -> to
     agent = build_agent(inst, cfg)
     agent.load_state_dict(state_dict)
     return agent.eval()
-
-
-def write_curve(path: str | Path, curve: list[dict[str, Any]]) -> None:
-    """The learning curve as CSV, one row per evaluation."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    with p.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(CURVE_FIELDS), extrasaction="ignore")
-        w.writeheader()
-        w.writerows(curve)

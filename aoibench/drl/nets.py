@@ -1,0 +1,161 @@
+"""The networks of the DRL trainers, as plain `torch.nn.Module` classes.
+
+This module imports torch at the top; the trainers (`aoibench.drl.dqn`, `aoibench.drl.ppo`)
+import it inside the functions that build a network, so that ``import aoibench.drl`` and the
+environments stay torch-free. The classes know nothing of instances or configs: each trainer's
+builder (`dqn.build_qnet`, `ppo.build_agent`) reads the sizes off its config and instance.
+
+Parameters are created in a fixed order (torso, then heads), so the same torch seed gives the
+same weights, and their names are the state-dict keys of stored checkpoints: renaming an
+attribute here makes every cached checkpoint unreadable.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+# ---------------------------------------------------------------------------------------------
+# DQN
+
+
+class QNet(nn.Module):
+    """The DQN's Q network: a ReLU MLP torso and a joint, factored or shared head.
+
+    `branches` are the sizes of the action components one pass chooses. Joint head
+    (`joint=True`): one output per joint action, prod(branches). Otherwise one utility per
+    action of every branch, [B, sum(branches)] in the action layout. With `dueling`, a value
+    V(s) is added (joint: V + A - mean A; per branch: V / n_branches + A_b - mean A_b, so that
+    the sum of the gathered utilities is V + the advantages). With `per_uav=U`, the input holds
+    U blocks of `in_dim` features and the same network is applied to each (parameter sharing):
+    the output is the U blocks of branch utilities side by side, [B, U * sum(branches)].
+    """
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], branches: Sequence[int], *,
+                 joint: bool, dueling: bool, per_uav: int | None = None) -> None:
+        super().__init__()
+        self.in_dim, self.branches = in_dim, list(branches)
+        self.joint, self.per_uav = joint, per_uav
+        layers: list[nn.Module] = []
+        width = in_dim
+        for h in hidden:
+            layers += [nn.Linear(width, h), nn.ReLU()]
+            width = h
+        self.torso = nn.Sequential(*layers)
+        out = int(np.prod(self.branches)) if joint else sum(self.branches)
+        self.adv = nn.Linear(width, out)
+        self.value = nn.Linear(width, 1) if dueling else None
+
+    def _branches(self, a: torch.Tensor, v: torch.Tensor | None) -> torch.Tensor:
+        if v is None:
+            return a
+        parts = torch.split(a, self.branches, dim=-1)
+        share = v / len(self.branches)  # V shared out evenly: Q = sum of gathered utilities
+        return torch.cat([share + p - p.mean(dim=-1, keepdim=True) for p in parts], dim=-1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Joint head: [B, prod(branches)] Q values. Factored / shared: branch utilities."""
+        if self.per_uav is not None:
+            x = x.reshape(x.shape[0] * self.per_uav, self.in_dim)
+        h = self.torso(x)
+        a = self.adv(h)
+        v = self.value(h) if self.value is not None else None
+        if self.joint:
+            return a if v is None else v + a - a.mean(dim=1, keepdim=True)
+        out = self._branches(a, v)
+        if self.per_uav is not None:
+            return out.reshape(-1, self.per_uav * sum(self.branches))
+        return out
+
+
+# ---------------------------------------------------------------------------------------------
+# PPO
+
+
+def ortho_linear(i: int, o: int, std: float = math.sqrt(2)) -> nn.Linear:
+    """A linear layer with CleanRL's init: orthogonal weights of gain `std`, zero bias."""
+    lin = nn.Linear(i, o)
+    nn.init.orthogonal_(lin.weight, std)
+    nn.init.constant_(lin.bias, 0.0)
+    return lin
+
+
+def tanh_mlp(in_dim: int, hidden: Sequence[int], out: int, std: float) -> nn.Sequential:
+    """CleanRL's actor / critic MLP: tanh hidden layers, last layer of gain `std`."""
+    mods: list[nn.Module] = []
+    width = in_dim
+    for h in hidden:
+        mods += [ortho_linear(width, h), nn.Tanh()]
+        width = h
+    return nn.Sequential(*mods, ortho_linear(width, out, std))
+
+
+@dataclass(frozen=True)
+class FieldLayout:
+    """Where the field head's inputs sit in the PPO observation (`ppo.make_observer` fixes the
+    layout; `ppo.build_agent` fills this in)."""
+
+    n_uav: int
+    """U: UAVs."""
+    n_devices: int
+    """D: devices."""
+    directions: int
+    """M: moves per UAV (the first M logits of each UAV's block are its moves)."""
+    ages: slice
+    """The D age features."""
+    cover_at: int
+    """Start of the U x D 'covered now' flags (the slot feature sits just before it)."""
+    fuel_at: int
+    """Start of the U fuel ratios; the U x M x D move distances follow them."""
+    grid_scale: int
+    """n - 1: the distances are stored divided by it."""
+    weights: tuple[float, ...]
+    """theta_d / max theta."""
+
+
+class ActorCritic(nn.Module):
+    """The PPO agent: actor (one logit per action of every component) and critic MLPs, and with
+    a `field` layout the urgency network of the field head (`logits`)."""
+
+    def __init__(self, in_dim: int, hidden: Sequence[int], n_logits: int,
+                 field: FieldLayout | None = None) -> None:
+        super().__init__()
+        self.actor = tanh_mlp(in_dim, hidden, n_logits, 0.01)
+        self.critic = tanh_mlp(in_dim, hidden, 1, 1.0)
+        self.urgency = (nn.Sequential(ortho_linear(6, 32), nn.Tanh(), ortho_linear(32, 1, 0.01))
+                        if field is not None else None)
+        self.field = field
+        # A plain attribute, not a buffer: it is not learned and stays out of the state dict
+        # (the PPO trains on the CPU, so it never needs moving).
+        self.theta = (torch.as_tensor(field.weights, dtype=torch.float32)
+                      if field is not None else None)
+
+    def value(self, x: torch.Tensor) -> torch.Tensor:
+        return self.critic(x)[:, 0]
+
+    def logits(self, x: torch.Tensor) -> torch.Tensor:
+        """[B, n_logits]. Field head: the move logit of UAV u adds -sum_d urgency(u, d) *
+        (moves to device d's coverage after the move), with urgency(u, d) = g(age_d, theta_d,
+        covered, moves now, t, fuel_u), one g for every device, so what it learns about
+        ageing transfers between devices."""
+        out = self.actor(x)
+        if self.urgency is None or self.field is None or self.theta is None:
+            return out
+        f = self.field
+        b, u, d, m = x.shape[0], f.n_uav, f.n_devices, f.directions
+        cov, fuel = f.cover_at, f.fuel_at
+        field = x[:, fuel + u:].reshape(b, u, m, d) * f.grid_scale
+        feats = torch.stack([
+            x[:, f.ages][:, None, :].expand(b, u, d), self.theta.expand(b, u, d),
+            x[:, cov:cov + u * d].reshape(b, u, d), field[:, :, 0, :],
+            x[:, cov - 1:cov, None].expand(b, u, d),
+            x[:, fuel:fuel + u, None].expand(b, u, d)], dim=3)
+        pull = -(self.urgency(feats)[..., 0][:, :, None, :] * field).sum(dim=3)  # [B, U, M]
+        per = out.reshape(b, u, -1)
+        per = torch.cat([per[:, :, :m] + pull, per[:, :, m:]], dim=2)
+        return per.reshape(b, -1)

@@ -1,0 +1,107 @@
+"""What every DRL trainer shares: the result record, the device check, the torch thread and
+seed scopes, the greedy rollout to a plan, the anytime trace of a learning curve, the curve CSV.
+
+Each algorithm (`aoibench.drl.dqn`, `aoibench.drl.ppo`) still reads top to bottom in its own
+file; only what is the same in both lives here. torch is imported inside the functions, so this
+module loads without it.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Generic, TypeVar
+
+import numpy as np
+
+from aoibench.problem import InputError, Instance, SimState, evaluate, make_plan, rollout
+
+C = TypeVar("C")
+
+#: A closed-loop policy for `aoibench.problem.rollout`: state -> (moves [B, U], sched [B, U]).
+Policy = Callable[[SimState], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass
+class TrainResult(Generic[C]):
+    """Trained weights (CPU state dict), the resolved config and what happened."""
+
+    state_dict: dict[str, Any]
+    """The kept weights (the best evaluation's with `keep_best`, else the last)."""
+    config: C
+    """The resolved config the weights were trained with."""
+    stats: dict[str, Any]
+    """Counts, rates, why it stopped, `complete`, scores and the `anytime` trace."""
+    curve: list[dict[str, Any]] = field(default_factory=list)
+    """The learning curve: one row per greedy evaluation."""
+
+
+def check_device(device: str) -> None:
+    """Refuse a CUDA device when torch sees none (nothing requires a GPU)."""
+    import torch
+
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise InputError(f"device {device!r} asked for, but torch sees no CUDA device",
+                         field="device")
+    if not (device == "cpu" or device.startswith("cuda")):
+        raise InputError(f"unknown device {device!r}; expected cpu or cuda", field="device")
+
+
+@contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """torch.set_num_threads(n) for the block, then the caller's setting again (training
+    leaves the process as it found it)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(max(1, n))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+@contextmanager
+def seeded_torch(seed: int) -> Iterator[None]:
+    """torch.manual_seed(seed) inside `torch.random.fork_rng`: network initialisation in the
+    block depends on the seed only, and the global torch RNG is left untouched."""
+    import torch
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        yield
+
+
+def plan_of(inst: Instance, policy: Policy) -> tuple[np.ndarray, np.ndarray]:
+    """The open-loop plan (moves [T, U], schedule [T, U]) of a closed-loop policy's rollout."""
+    moves, sched = rollout(inst, policy, 1)
+    return moves[0], sched[0]
+
+
+def plan_score(inst: Instance, solver: str, moves: np.ndarray, sched: np.ndarray) -> float:
+    """weighted_aoi of a plan, re-simulated by the scorer (the MDP is deterministic, so this
+    is the plan's true score)."""
+    return float(evaluate(inst, make_plan(inst, solver, moves, sched)).weighted_aoi)
+
+
+def anytime_of(curve: Sequence[dict[str, Any]], keep_best: bool) -> list[list[float]]:
+    """The anytime trace of a learning curve: `[solve_wall_s, score of the plan held then]` per
+    evaluation; with `keep_best` the held plan is the best so far (running minimum)."""
+    scores = [float(r["greedy_weighted_aoi"]) for r in curve]
+    held = np.minimum.accumulate(scores) if keep_best and scores else scores
+    return [[float(r["solve_wall_s"]), float(s)] for r, s in zip(curve, held, strict=True)]
+
+
+
+
+def write_curve(path: str | Path, curve: list[dict[str, Any]], fields: Sequence[str]) -> None:
+    """A learning curve as CSV, one row per evaluation, the columns `fields`."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with p.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(fields), extrasaction="ignore")
+        w.writeheader()
+        w.writerows(curve)
