@@ -175,7 +175,7 @@ def test_checkpoint_is_reused_and_refused_elsewhere(_cache: Path) -> None:
     again = Ppo(**TINY).solve(inst, seed=0, time_limit_s=60)
     assert first.meta["cached"] is False and again.meta["cached"] is True
     assert np.array_equal(first.plan.moves, again.plan.moves)
-    assert len(again.anytime) == 1
+    assert again.anytime == first.anytime and len(again.anytime) >= 2  # the stored trace
     path = first.meta["checkpoint"]
     assert Path(path).parent == _cache
     cfg = PpoConfig.from_options(TINY).resolve(inst)

@@ -2,45 +2,38 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any, ClassVar
 
-from aoibench.problem import InputError, Instance, make_plan
-from aoibench.solvers.base import Solver, SolveResult, check_option_types
+import numpy as np
 
-DEFAULT_BUDGET_S = 60.0  # training budget when the harness gives no time limit
-
-
-def reserve_s(budget_s: float) -> float:
-    """Seconds of a budget kept back for the last evaluation, saving, loading and the rollout."""
-    return 0.5 + 0.05 * budget_s
+from aoibench.problem import InputError, Instance
+from aoibench.solvers.base import check_option_types
+from aoibench.solvers.drl_base import DrlSolver
 
 
-class Dqn(Solver):
+class Dqn(DrlSolver):
     """Deep Q-network (`aoibench.drl.dqn`). Options: any `DqnConfig` field, `preset=paper` for
     Table II as printed (`fast`: its factored head), `checkpoint=PATH` for a model trained by
     `aoibench train`. By default the network learns the UAV moves and each UAV serves the covered
     device of largest weighted age (`schedule=rule`; `schedule=learned` learns it too).
 
-    Budget-true: without `checkpoint` it trains until the time limit (default 60 s) less the
-    torch import and `reserve_s`, or until `total_steps` when that is set, and caches the result
+    Budget-true and cached as every DRL solver (`aoibench.solvers.drl_base`): without
+    `checkpoint` it trains until the time limit (default 60 s) less 0.5 s + 10 % (the torch
+    import counted), or until `total_steps` when that is set, and caches the result
     ($AOIBENCH_CACHE, default ~/.cache/aoibench/dqn) under this instance hash, config and seed.
-    A cached checkpoint is reused when it was complete (its `total_steps` trained) or trained for
-    at least this budget; its stored learning curve is then returned as the anytime trace (meta
-    `cached: true`, wall times of the run that trained it). Every evaluation of the greedy plan
-    during training is an anytime point `[s since solve() started, re-simulated weighted_aoi]`.
+    Every evaluation of the greedy plan during training is an anytime point `[s since solve()
+    started, re-simulated weighted_aoi]`; a cache hit returns the stored trace (`cached: true`).
     A checkpoint of another instance or config is refused with an `InputError`.
     """
 
     name: ClassVar[str] = "dqn"
     summary: ClassVar[str] = ("DQN: learned moves, rule schedule, shared per-UAV network "
                               "(preset=paper: Table II); budget-true, cached")
-    uses_seed: ClassVar[bool] = True
-    family: ClassVar[str] = "drl"
-    #: Prefix of this solver's cache files (a hybrid keeps its checkpoints apart).
     cache_tag: ClassVar[str] = ""
+    checkpoint_format: ClassVar[str] = "aoibench-dqn/1"
+    checkpoint_kind: ClassVar[str] = "DQN "
 
-    def demonstration(self, inst: Instance, cfg: Any) -> Any:
+    def demonstration(self, inst: Instance, cfg: Any) -> np.ndarray | None:
         """Learned components per slot [T, K] to seed the replay with; None for the pure DQN."""
         return None
 
@@ -61,72 +54,30 @@ class Dqn(Solver):
             raise InputError(str(exc), field=f"--option {cls.name}") from None
 
     def applicable(self, inst: Instance) -> str | None:
-        from aoibench.drl.dqn import DqnConfig
-
-        opts = {k: v for k, v in self.options.items() if k != "checkpoint"}
         try:
-            DqnConfig.from_options(opts).resolve(inst)
+            self.make_config(inst)
         except InputError as exc:
             return str(exc)
         return None
 
-    def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
-              ) -> SolveResult:
-        t0 = time.perf_counter()
-        import torch  # noqa: F401 - imported first so that its import time counts below
+    def make_config(self, inst: Instance) -> Any:
+        from aoibench.drl.dqn import DqnConfig
 
-        from aoibench.drl.checkpoint import load_checkpoint
-        from aoibench.drl.dqn import DqnConfig, greedy_plan, load_net
+        opts = {k: v for k, v in self.options.items() if k != "checkpoint"}
+        return DqnConfig.from_options(opts).resolve(inst)
 
-        opts: dict[str, Any] = dict(self.options)
-        explicit = opts.pop("checkpoint", None)
-        cfg = DqnConfig.from_options(opts).resolve(inst)
-        budget = float(time_limit_s) if time_limit_s else DEFAULT_BUDGET_S
-        if explicit is not None:
-            path, cached = explicit, True
-            ck = load_checkpoint(path, inst, cfg)
-        else:
-            path, ck, cached = self._cached_or_trained(inst, cfg, seed, budget, t0)
-        net = load_net(inst, ck.config, ck.state_dict)
-        moves, sched = greedy_plan(inst, net, ck.config)
-        meta = {
-            "checkpoint": str(path),
-            "cached": cached,
-            "head": ck.config.head,
-            "obs": ck.config.obs,
-            "schedule": ck.config.schedule,
-            "learned": "moves" if ck.config.schedule == "rule" else "moves and schedule",
-            "train_env_steps": ck.stats.get("env_steps"),
-            "train_updates": ck.stats.get("updates"),
-            "train_wall_s": ck.stats.get("wall_s"),
-            "train_complete": ck.stats.get("complete"),
-            "train_stopped_by": ck.stats.get("stopped_by"),
-            "train_budget_s": ck.stats.get("budget_s"),
-        }
-        anytime = tuple((float(w), float(s)) for w, s in ck.stats.get("anytime", ()))
-        return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
-                           meta=meta, anytime=anytime)
-
-    def _cached_or_trained(self, inst: Instance, cfg: Any, seed: int, budget: float,
-                           t0: float) -> tuple[Any, Any, bool]:
-        """(path, checkpoint, cached): a reusable cached checkpoint, else a freshly trained one."""
-        from aoibench.drl.checkpoint import (
-            cache_path,
-            config_hash,
-            load_checkpoint,
-            save_checkpoint,
-        )
+    def train_model(self, inst: Instance, cfg: Any, *, seed: int, time_limit_s: float,
+                    t0: float) -> Any:
         from aoibench.drl.dqn import train
 
-        path = cache_path(self.cache_tag, inst, config_hash(cfg), seed)
-        ck = load_checkpoint(path, inst, cfg) if path.exists() else None
-        if ck is not None and (ck.stats.get("complete", False)
-                               or budget <= float(ck.stats.get("budget_s", 0.0)) + 1e-9):
-            return path, ck, True
-        # Train until the budget less the reserve, counted from solve()'s start (torch import
-        # included), so the anytime points are seconds since the solve started.
-        res = train(inst, cfg, seed=seed, time_limit_s=max(budget - reserve_s(budget), 0.1),
-                    t0=t0, demo=self.demonstration(inst, cfg))
-        res.stats["budget_s"] = budget
-        save_checkpoint(path, inst, res)
-        return path, load_checkpoint(path, inst, cfg), False
+        return train(inst, cfg, seed=seed, time_limit_s=time_limit_s, t0=t0,
+                     demo=self.demonstration(inst, cfg))
+
+    def greedy_plan(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        from aoibench.drl.dqn import greedy_plan, load_net
+
+        return greedy_plan(inst, load_net(inst, cfg, state_dict), cfg)
+
+    def extra_meta(self, cfg: Any) -> dict[str, Any]:
+        return {"head": cfg.head, "obs": cfg.obs}

@@ -1,0 +1,162 @@
+"""The one base of the DRL solvers (`dqn`, `dqn-demo`, `ppo`): the same share of the same time
+limit, one checkpoint cache rule, one anytime trace, one device check and the same meta fields.
+
+A solve, for every learner:
+1. The clock starts; torch and what the first Adam step pulls in (torch._dynamo: seconds on a
+   loaded machine) are imported at once, so their time counts against the budget.
+2. The options resolve into the algorithm's config for this instance; its device is checked.
+3. The checkpoint: `checkpoint=PATH` when the solver takes that option and it is given, else
+   the cache file `<tag><instance>-<hash>-<config identity hash>-s<seed>.pt` in
+   `aoibench.drl.checkpoint.cache_dir()`. A cached checkpoint is reused when it is complete
+   (all its `total_steps` trained) or was trained for at least this budget; otherwise (none,
+   or cut short by a smaller budget) the solver trains afresh and overwrites it. One of another
+   instance or config is refused with an `InputError` (`load_model_checkpoint`).
+4. Training runs until `train_limit_s(budget)` seconds after the clock started (or until
+   `total_steps`): the budget (the time limit, `DEFAULT_BUDGET_S` without one) less
+   `reserve_s(budget)` = 0.5 s + 10 %, kept for the last evaluation, saving and reloading the
+   checkpoint, the greedy rollout and the harness's re-simulation.
+5. The plan is the greedy rollout of the checkpoint's weights. The anytime trace is the one
+   stored with the checkpoint: `[s since the training solve started, score of the plan held
+   then]` per evaluation. A cache hit returns the same trace (meta `cached: true`; the wall
+   times are those of the run that trained it), so a report does not depend on the cache.
+
+The algorithm itself stays in its own module of `aoibench.drl`, imported lazily by the hooks
+(`make_config`, `train_model`, `greedy_plan`): listing solvers never loads torch.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar
+
+import numpy as np
+
+from aoibench.problem import Instance, make_plan
+from aoibench.solvers.base import Solver, SolveResult
+
+DEFAULT_BUDGET_S = 60.0  # training budget when the harness gives no time limit
+RESERVE_FIXED_S = 0.5  # seconds every solve keeps back from training ...
+RESERVE_SHARE = 0.10  # ... plus this share of its budget
+
+
+def reserve_s(budget_s: float) -> float:
+    """Seconds of a budget kept back from training, the same for every DRL solver: 0.5 s plus
+    10 % (the last evaluation, saving and reloading, the rollout, the harness's scoring)."""
+    return RESERVE_FIXED_S + RESERVE_SHARE * budget_s
+
+
+def train_limit_s(budget_s: float) -> float:
+    """Seconds from the solve's start that training may run: the budget less `reserve_s`
+    (at least 0.1 s, so a tiny budget still yields a trained-for-a-moment plan)."""
+    return max(budget_s - reserve_s(budget_s), 0.1)
+
+
+def warm_torch() -> None:
+    """Import torch and what the first Adam constructor pulls in, so their time is spent
+    inside the solve's clock rather than inside the training limit's first step."""
+    import torch
+
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])
+
+
+class DrlSolver(Solver):
+    """Base of the solvers that train a network per instance and seed (see the module doc).
+
+    Subclasses set `name`, `summary`, `cache_tag`, `checkpoint_format`, `checkpoint_kind` and
+    implement `make_config`, `train_model` and `greedy_plan` (and may add `extra_meta`). The config
+    they resolve has `identity()` (what a checkpoint must match), `device` and `schedule`.
+    """
+
+    uses_seed: ClassVar[bool] = True
+    family: ClassVar[str] = "drl"
+    #: Prefix of this solver's cache files (e.g. "ppo-"; a hybrid keeps its checkpoints apart).
+    cache_tag: ClassVar[str] = ""
+    #: The checkpoint format tag ("aoibench-dqn/1"); a file of another format is refused.
+    checkpoint_format: ClassVar[str] = ""
+    #: The algorithm's name in checkpoint errors, with a trailing space ("DQN ").
+    checkpoint_kind: ClassVar[str] = ""
+
+    # -- the algorithm's hooks ---------------------------------------------------------------
+
+    def make_config(self, inst: Instance) -> Any:
+        """The resolved config of this solver's options (all but `checkpoint`) for `inst`."""
+        raise NotImplementedError
+
+    def train_model(self, inst: Instance, cfg: Any, *, seed: int, time_limit_s: float,
+                    t0: float) -> Any:
+        """Train until `time_limit_s` seconds after `t0` (or `total_steps`); return the
+        algorithm's `aoibench.drl.training.TrainResult` with `stats["anytime"]` filled."""
+        raise NotImplementedError
+
+    def greedy_plan(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """(moves [T, U], schedule [T, U]) of the greedy rollout of these weights."""
+        raise NotImplementedError
+
+    def extra_meta(self, cfg: Any) -> dict[str, Any]:
+        """Algorithm-specific meta fields (head, observation, ...)."""
+        return {}
+
+    # -- the shared solve ------------------------------------------------------------------
+
+    def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
+              ) -> SolveResult:
+        t0 = time.perf_counter()
+        warm_torch()
+        from aoibench.drl.checkpoint import load_model_checkpoint
+        from aoibench.drl.training import check_device
+
+        cfg = self.make_config(inst)
+        check_device(cfg.device)
+        budget = float(time_limit_s) if time_limit_s else DEFAULT_BUDGET_S
+        explicit = self.options.get("checkpoint")
+        if explicit is not None:
+            path, cached = str(explicit), True
+            ck = load_model_checkpoint(path, fmt=self.checkpoint_format, inst=inst,
+                                       identity=cfg.identity(), kind=self.checkpoint_kind)
+        else:
+            path, ck, cached = self._cached_or_trained(inst, cfg, seed, budget, t0)
+        moves, sched = self.greedy_plan(inst, cfg, ck["state_dict"])
+        st = ck.get("stats", {})
+        meta = {
+            "checkpoint": str(path), "cached": cached, "schedule": cfg.schedule,
+            "learned": "moves" if cfg.schedule == "rule" else "moves and schedule",
+            **self.extra_meta(cfg),
+            "train_env_steps": st.get("env_steps"), "train_updates": st.get("updates"),
+            "train_wall_s": st.get("wall_s"), "train_complete": st.get("complete"),
+            "train_stopped_by": st.get("stopped_by"), "train_budget_s": st.get("budget_s"),
+            "env_steps_per_s": st.get("env_steps_per_s"),
+            "updates_per_s": st.get("updates_per_s"),
+        }
+        anytime = tuple((float(w), float(s)) for w, s in st.get("anytime", ()))
+        return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
+                           meta=meta, anytime=anytime)
+
+    def cache_file(self, inst: Instance, cfg: Any, seed: int) -> Any:
+        """The cache path of this solver's checkpoint for (instance, config identity, seed)."""
+        from aoibench.drl.checkpoint import cache_path, identity_hash
+
+        return cache_path(self.cache_tag, inst, identity_hash(cfg.identity()), seed)
+
+    def _cached_or_trained(self, inst: Instance, cfg: Any, seed: int, budget: float,
+                           t0: float) -> tuple[Any, dict[str, Any], bool]:
+        """(path, checkpoint dict, cached): a reusable cached checkpoint, else a fresh one."""
+        from aoibench.drl.checkpoint import load_model_checkpoint, save_model_checkpoint
+
+        fmt, kind, identity = self.checkpoint_format, self.checkpoint_kind, cfg.identity()
+        path = self.cache_file(inst, cfg, seed)
+        ck = (load_model_checkpoint(path, fmt=fmt, inst=inst, identity=identity, kind=kind)
+              if path.exists() else None)
+        if ck is not None:
+            st = ck.get("stats", {})
+            # Complete, or cut short by a budget at least this large: more time now could not
+            # be used (complete) or was not given (the same or a smaller budget).
+            if st.get("complete", False) or budget <= float(st.get("budget_s", 0.0)) + 1e-9:
+                return path, ck, True
+        res = self.train_model(inst, cfg, seed=seed, time_limit_s=train_limit_s(budget), t0=t0)
+        res.stats["budget_s"] = budget
+        save_model_checkpoint(path, inst, fmt=fmt, state_dict=res.state_dict,
+                              identity=identity, seed=seed, stats=res.stats)
+        # Read back what was written, so a fresh solve and a cache hit return the same thing.
+        return path, load_model_checkpoint(path, fmt=fmt, inst=inst, identity=identity,
+                                           kind=kind), False
