@@ -1,14 +1,17 @@
 """Deep reinforcement learning for P1: the paper's MDP as Gymnasium / PettingZoo environments
-over the core simulator, and the paper's DQN.
+over the core simulator, and the learners (the paper's DQN, a PPO).
 
 - `aoibench.drl.env`: `UAVAoIEnv` (registered as ``aoibench/UAVAoI-v0``), the batched
   `VecUAVEnv`, `JointDiscreteAction` (for libraries that need a Discrete action space).
 - `aoibench.drl.pettingzoo_env`: `UAVAoIParallelEnv`, one agent per UAV.
-- `aoibench.drl.dqn`: `DqnConfig`, `train`, greedy rollouts.
-- `aoibench.drl.checkpoint`: saving / loading / refusing checkpoints, the solver's cache.
+- `aoibench.drl.dqn`, `aoibench.drl.ppo`: one algorithm each, top to bottom (config, trainer,
+  greedy rollout); `aoibench.drl.nets` (their networks), `aoibench.drl.buffers` (replay,
+  n-step, rollout), `aoibench.drl.training` (what both trainers share), `aoibench.drl.features`
+  (observations).
+- `aoibench.drl.checkpoint`: saving / loading / refusing checkpoints, the solvers' cache.
 
 ``import aoibench.drl`` registers ``aoibench/UAVAoI-v0`` with Gymnasium by entry-point string,
-so the environment module (and torch, which only the DQN needs) loads at `gym.make` time.
+so the environment module loads at `gym.make` time (and torch only with a learner).
 """
 
 from __future__ import annotations
