@@ -64,7 +64,8 @@ class DrlSolver(Solver):
 
     Subclasses set `name`, `summary`, `cache_tag`, `checkpoint_format`, `checkpoint_kind` and
     implement `make_config`, `train_model` and `greedy_plan` (and may add `extra_meta`). The config
-    they resolve has `identity()` (what a checkpoint must match), `device` and `schedule`.
+    they resolve has `identity()` (what a checkpoint must match), `device`, `threads` and
+    `schedule`.
     """
 
     uses_seed: ClassVar[bool] = True
@@ -104,7 +105,7 @@ class DrlSolver(Solver):
         t0 = time.perf_counter()
         warm_torch()
         from aoibench.drl.checkpoint import load_model_checkpoint
-        from aoibench.drl.training import check_device
+        from aoibench.drl.training import check_device, torch_threads
 
         cfg = self.make_config(inst)
         check_device(cfg.device)
@@ -116,7 +117,11 @@ class DrlSolver(Solver):
                                        identity=cfg.identity(), kind=self.checkpoint_kind)
         else:
             path, ck, cached = self._cached_or_trained(inst, cfg, seed, budget, t0)
-        moves, sched = self.greedy_plan(inst, cfg, ck["state_dict"])
+        # The rollout under the trainer's thread setting: as fast as its evaluations were (the
+        # default thread count makes these tiny nets many times slower on a busy machine), and
+        # the same arithmetic, so the plan scores what the last stored evaluation said.
+        with torch_threads(cfg.threads):
+            moves, sched = self.greedy_plan(inst, cfg, ck["state_dict"])
         st = ck.get("stats", {})
         meta = {
             "checkpoint": str(path), "cached": cached, "schedule": cfg.schedule,
