@@ -323,7 +323,10 @@ def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
     field = None
     if cfg.head == "field":
         u, d = inst.n_uav, inst.n_devices
-        cov = 5 * u + d + 1  # after encode's 5U + D + 1 features (the slot is the last)
+        # Where its inputs sit in the observation (the layout of `make_observer`): encode's
+        # 5U + D + 1 features (ages from 5U, the slot last), then U x D cover flags, U x D x 2
+        # offsets, U fuel ratios and U x M x D distances.
+        cov = 5 * u + d + 1
         w = np.asarray(inst.weights) / max(max(inst.weights), 1e-9)
         field = FieldLayout(n_uav=u, n_devices=d, directions=inst.directions,
                             ages=slice(5 * u, 5 * u + d), cover_at=cov, fuel_at=cov + 3 * u * d,
