@@ -1,4 +1,5 @@
-"""DQN checkpoints: weights, the resolved config, the instance hash and library versions.
+"""DRL checkpoints: weights, the resolved config, the instance hash and library versions
+(the DQN's `save_checkpoint` / `load_checkpoint`, any algorithm's `*_model_checkpoint`).
 
 A checkpoint is one `torch.save` file of plain data (a dict of tensors, str, numbers, lists),
 read back with `weights_only=True`. It is bound to one instance (by `Instance.hash`) and one
@@ -58,12 +59,12 @@ def library_versions() -> dict[str, str]:
 
 def config_hash(cfg: DqnConfig) -> str:
     """Short stable hash of a resolved config's identity (for cache file names)."""
-    blob = json.dumps(cfg.identity(), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(blob.encode()).hexdigest()[:12]
+    return identity_hash(cfg.identity())
 
 
 def cache_dir() -> Path:
-    """Where the `dqn` solver caches checkpoints: $AOIBENCH_CACHE, else ~/.cache/aoibench/dqn."""
+    """Where the DRL solvers cache checkpoints: $AOIBENCH_CACHE, else ~/.cache/aoibench/dqn
+    (the name predates the other learners; changing it would orphan every cached model)."""
     env = os.environ.get(CACHE_ENV)
     return Path(env) if env else Path.home() / ".cache" / "aoibench" / "dqn"
 
