@@ -77,3 +77,18 @@ def test_actor_critic_state_dict_keys_are_the_checkpoint_keys(head: str) -> None
     if head == "field":
         want |= {f"urgency.{k}.{p}" for k in (0, 2) for p in ("weight", "bias")}
     assert set(sd) == want
+
+
+@pytest.mark.parametrize(("name", "options"), [
+    ("dqn", {"total_steps": 96, "num_envs": 8, "learning_starts": 32, "hidden": [8]}),
+    ("ppo", {"total_steps": 96, "num_envs": 8, "hidden": [8]}),
+])
+def test_dqn_and_ppo_train_for_the_same_share_of_the_limit(
+        name: str, options: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("AOIBENCH_CACHE", str(tmp_path / "cache"))
+    res = get_solver(name)(**options).solve(inst(), seed=0, time_limit_s=10.0)
+    assert res.meta["train_budget_s"] == 10.0
+    assert res.meta["train_limit_s"] == pytest.approx(train_limit_s(10.0)) == 8.5
+    assert res.meta["cached"] is False and res.meta["train_complete"] is True
+    again = get_solver(name)(**options).solve(inst(), seed=0, time_limit_s=10.0)
+    assert again.meta["cached"] is True and again.anytime == res.anytime

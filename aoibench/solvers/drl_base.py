@@ -27,6 +27,7 @@ The algorithm itself stays in its own module of `aoibench.drl`, imported lazily 
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -130,6 +131,7 @@ class DrlSolver(Solver):
             "train_env_steps": st.get("env_steps"), "train_updates": st.get("updates"),
             "train_wall_s": st.get("wall_s"), "train_complete": st.get("complete"),
             "train_stopped_by": st.get("stopped_by"), "train_budget_s": st.get("budget_s"),
+            "train_limit_s": st.get("limit_s"),
             "env_steps_per_s": st.get("env_steps_per_s"),
             "updates_per_s": st.get("updates_per_s"),
         }
@@ -137,14 +139,14 @@ class DrlSolver(Solver):
         return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
                            meta=meta, anytime=anytime)
 
-    def cache_file(self, inst: Instance, cfg: Any, seed: int) -> Any:
+    def cache_file(self, inst: Instance, cfg: Any, seed: int) -> Path:
         """The cache path of this solver's checkpoint for (instance, config identity, seed)."""
         from aoibench.drl.checkpoint import cache_path, identity_hash
 
         return cache_path(self.cache_tag, inst, identity_hash(cfg.identity()), seed)
 
     def _cached_or_trained(self, inst: Instance, cfg: Any, seed: int, budget: float,
-                           t0: float) -> tuple[Any, dict[str, Any], bool]:
+                           t0: float) -> tuple[Path, dict[str, Any], bool]:
         """(path, checkpoint dict, cached): a reusable cached checkpoint, else a fresh one."""
         from aoibench.drl.checkpoint import load_model_checkpoint, save_model_checkpoint
 
@@ -158,8 +160,9 @@ class DrlSolver(Solver):
             # be used (complete) or was not given (the same or a smaller budget).
             if st.get("complete", False) or budget <= float(st.get("budget_s", 0.0)) + 1e-9:
                 return path, ck, True
-        res = self.train_model(inst, cfg, seed=seed, time_limit_s=train_limit_s(budget), t0=t0)
-        res.stats["budget_s"] = budget
+        limit = train_limit_s(budget)
+        res = self.train_model(inst, cfg, seed=seed, time_limit_s=limit, t0=t0)
+        res.stats["budget_s"], res.stats["limit_s"] = budget, round(limit, 4)
         save_model_checkpoint(path, inst, fmt=fmt, state_dict=res.state_dict,
                               identity=identity, seed=seed, stats=res.stats)
         # Read back what was written, so a fresh solve and a cache hit return the same thing.
