@@ -102,8 +102,12 @@ def solve(
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     row.pop("traceback", None)
-    result = {k: v for k, v in row.items() if k != "plan"}
+    # the plans of the anytime points stay in the cell (`aoibench run` keeps them for verify)
+    result = {k: v for k, v in row.items() if k not in ("plan", "anytime_plans",
+                                                        "anytime_plan")}
     result.update(result.pop("meta", {}))
+    for w in row.get("warnings", ()):  # e.g. anytime points without plans, dropped
+        err.print(f"warning: {w}", highlight=False, soft_wrap=True)
     if as_json:
         _print_json(result)
     elif "weighted_aoi" in row:
@@ -296,9 +300,20 @@ def report_cmd(
     _write_report(results, out_dir or results / "report", names)
 
 
+def greedy_max_age_score(inst: Any) -> float:
+    """The generalising PPO's validation yardstick: greedy-max-age's re-simulated weighted AoI."""
+    from aoibench.solvers.greedy import GreedyMaxAge
+
+    return float(evaluate(inst, GreedyMaxAge().solve(inst).plan).weighted_aoi)
+
+
 @app.command()
 def train(
-    instance: Annotated[Path, typer.Argument(help="instance YAML")],
+    instance: Annotated[Path | None, typer.Argument(
+        help="instance YAML (omit with --distribution)")] = None,
+    distribution: Annotated[Path | None, typer.Option(
+        help="train the generalising policy over this distribution file (or a shipped name: "
+             "uav-mixed)")] = None,
     steps: Annotated[
         int | None, typer.Option(help="environment transitions to train for (> 0)")
     ] = None,
@@ -315,13 +330,25 @@ def train(
         str | None, typer.Option(help="Q head: shared, auto, joint or factored (default: shared)")
     ] = None,
 ) -> None:
-    """Train the DQN on one instance; write a checkpoint and a learning-curve CSV.
+    """Train the DQN on one instance, or with --distribution the generalising PPO over a
+    distribution's train split (resuming from --out when it holds that run's checkpoint);
+    write a checkpoint and a learning-curve CSV.
 
     Bad input (steps or time limit <= 0, an unknown device) exits 2 before anything is written.
     """
-    from aoibench.drl.command import train_command
+    from aoibench.drl.command import train_command, train_general_command
 
     try:
+        if distribution is not None:
+            if instance is not None:
+                raise InputError("give an instance or --distribution, not both",
+                                 field="--distribution")
+            train_general_command(distribution, steps=steps, seed=seed, out=out_path,
+                                  device=device, time_limit_s=time_limit, console=err,
+                                  reference=greedy_max_age_score)
+            return
+        if instance is None:
+            raise InputError("missing INSTANCE (or --distribution FILE)", field="INSTANCE")
         train_command(instance, steps=steps, seed=seed, out=out_path, device=device,
                       time_limit_s=time_limit, options={"head": head} if head else {},
                       console=err)
@@ -334,7 +361,8 @@ def bound_cmd(
     instance: Annotated[Path, typer.Argument(help="instance YAML")],
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     time_limit: Annotated[float, typer.Option(
-        "--time-limit", help="wall-time budget in seconds of the fleet bound")] = 60.0,
+        "--time-limit", help="wall-time budget in seconds of the fleet bound (default: the "
+        "budget of `aoibench run`)")] = 20.0,  # = harness.lowerbound.RUN_BOUND.seconds
 ) -> None:
     """Print lower bounds on weighted_aoi (relaxation R, the fleet bound) and the best."""
     from aoibench.problem.bounds import lower_bound
@@ -377,15 +405,38 @@ def generate(
         str, typer.Option(help="device weights: a number or 'random' (1..5) (comma list)")
     ] = "1",
     seeds: Annotated[int, typer.Option(help="device placements per combination: s0..sN-1")] = 1,
+    distribution: Annotated[Path | None, typer.Option(
+        help="write instances of this distribution file (or shipped name) instead")] = None,
+    split: Annotated[str, typer.Option(help="with --distribution: train, validation or test")
+                     ] = "test",
+    count: Annotated[int | None, typer.Option(
+        help="with --distribution: how many (default: the split's count)")] = None,
+    start: Annotated[int, typer.Option(help="with --distribution: index of the first")] = 0,
 ) -> None:
-    """Write the Cartesian product of the option lists as instance YAML files."""
+    """Write the Cartesian product of the option lists as instance YAML files, or with
+    --distribution instances start..start+count-1 of one split of a distribution."""
     from aoibench.problem.generate import parse_specs, write_instances
 
     try:
-        specs = parse_specs(grid=grid, uavs=uavs, devices=devices, radius=radius,
-                            horizon=horizon, directions=directions, battery=battery,
-                            weights=weights, seeds=seeds)
-        paths = write_instances(specs, out_dir)
+        if distribution is not None:
+            from aoibench.problem.distribution import SPLITS, load_distribution, write_split
+
+            dist = load_distribution(distribution)
+            if split not in SPLITS:
+                raise InputError(f"unknown split {split!r}; expected one of "
+                                 f"{', '.join(SPLITS)}", field="--split")
+            n = count if count is not None else dist.split_count(split)
+            if n is None:
+                raise InputError(f"the {split} split has no count; give --count",
+                                 field="--count")
+            if start < 0:
+                raise InputError(f"must be >= 0, got {start}", field="--start")
+            paths = write_split(dist, split, n, out_dir, start=start)
+        else:
+            specs = parse_specs(grid=grid, uavs=uavs, devices=devices, radius=radius,
+                                horizon=horizon, directions=directions, battery=battery,
+                                weights=weights, seeds=seeds)
+            paths = write_instances(specs, out_dir)
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     out.print(f"{len(paths)} instances -> {out_dir}", highlight=False)

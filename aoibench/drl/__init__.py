@@ -9,6 +9,8 @@ over the core simulator, and the learners (the paper's DQN, a PPO).
   n-step, rollout), `aoibench.drl.training` (what both trainers share), `aoibench.drl.features`
   (observations).
 - `aoibench.drl.checkpoint`: saving / loading / refusing checkpoints, the solvers' cache.
+- `aoibench.drl.ppo_general` (with `aoibench.drl.tokens`, `aoibench.drl.attention`): the PPO
+  trained once over an instance distribution.
 
 ``import aoibench.drl`` registers ``aoibench/UAVAoI-v0`` with Gymnasium by entry-point string,
 so the environment module loads at `gym.make` time (and torch only with a learner).

@@ -62,6 +62,7 @@ from aoibench.drl.buffers import NStep, Replay
 from aoibench.drl.env import Layout, encode, join_actions
 from aoibench.drl.features import learned_mask, uav_feature_dim, uav_features
 from aoibench.drl.training import (
+    CurvePlans,
     TrainResult,
     anytime_of,
     check_device,
@@ -443,8 +444,11 @@ def train(
     reading, default now) or `cfg.total_steps` transitions, whichever comes first; without
     either it refuses (an unbounded run is never what was meant).
 
-    `on_log` receives a dict of progress figures after every evaluation (and at the end); the
-    same rows form `TrainResult.curve` (the learning curve, `solve_wall_s` counted from `t0`).
+    `on_log` receives a dict of progress figures after every evaluation (and at the end), with
+    the best greedy plan so far as `best_moves` / `best_schedule` ([T, U] arrays); the same rows,
+    less those, form `TrainResult.curve` (the learning curve, `solve_wall_s` counted from `t0`).
+    `stats` holds the anytime trace (`anytime`) and the plan of each of its points
+    (`anytime_plans`, `anytime_plan`: `aoibench.drl.training.CurvePlans`).
     `demo` (learned components per slot, [T, K]; only the hybrid `dqn-demo` solver passes one)
     seeds the replay with episodes that follow it, perturbed (`_Trainer.add_demonstrations`).
     """
@@ -491,6 +495,10 @@ class _Trainer:
         self.ep_return = np.zeros(cfg.num_envs)
         self.best: tuple[float, dict[str, Any] | None] = (math.inf, None)
         self.curve: list[dict[str, Any]] = []
+        # The plan of every anytime point (the kept plan at each evaluation: the best so far
+        # with keep_best, else the current greedy plan), distinct plans stored once, so the
+        # harness can re-simulate the learning curve (`aoibench.problem.anytime`).
+        self.plans = CurvePlans(cfg.keep_best)
         self.started = time.perf_counter()
         self.time_limit_s: float | None = None
 
@@ -598,7 +606,9 @@ class _Trainer:
     def evaluate(self, on_log: Callable[[dict[str, Any]], None] | None,
                  time_limit_s: float | None) -> dict[str, Any]:
         """Score the greedy plan by re-simulation; keep the best weights; log a curve row."""
-        score = greedy_score(self.inst, self.online, self.cfg)
+        moves, sched = greedy_plan(self.inst, self.online, self.cfg)
+        score = plan_score(self.inst, "dqn", moves, sched)
+        self.plans.add(moves, sched, score)
         if score < self.best[0]:
             self.best = (score, {k: v.detach().cpu().clone()
                                  for k, v in self.online.state_dict().items()})
@@ -610,9 +620,11 @@ class _Trainer:
             "loss": self.loss, "episode_return": self.last_return, "greedy_weighted_aoi": score,
         }
         self.curve.append(row)
-        if on_log is not None:
+        if on_log is not None:  # with the best plan so far, as PPO's `on_eval` rows
+            best_moves, best_schedule = self.plans.best()
             on_log(dict(row, best_weighted_aoi=self.best[0], total_steps=self.cfg.total_steps,
-                        time_limit_s=time_limit_s))
+                        time_limit_s=time_limit_s, best_moves=best_moves,
+                        best_schedule=best_schedule))
         return row
 
     def _stop_reason(self, time_limit_s: float | None) -> str | None:
@@ -654,6 +666,9 @@ class _Trainer:
             # The kept plan's score against time since the solve started (keep_best: running
             # minimum), i.e. the anytime trace of the solver.
             "anytime": anytime_of(self.curve, self.cfg.keep_best),
+            # ... and the plan of each of those points: [moves, schedule] per distinct plan,
+            # one index per point (what the harness re-simulates).
+            **self.plans.stats(),
         }
         return TrainResult(weights, self.cfg, stats, self.curve)
 

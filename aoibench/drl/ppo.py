@@ -65,6 +65,7 @@ from aoibench.drl.buffers import Rollout
 from aoibench.drl.env import VecUAVEnv, encode, join_actions
 from aoibench.drl.features import learned_mask
 from aoibench.drl.training import (
+    CurvePlans,
     TrainResult,
     anytime_of,
     check_device,
@@ -525,7 +526,10 @@ def train(
 ) -> TrainResult[PpoConfig]:
     """Train until `time_limit_s` (seconds from `t0`, a `time.perf_counter()` reading, default
     now) or `cfg.total_steps` transitions, whichever comes first (at least one of them must be
-    set). `on_eval` gets each curve row (`solve_wall_s` counted from `t0`)."""
+    set). `on_eval` gets each curve row (`solve_wall_s` counted from `t0`), with the best greedy
+    plan so far as `best_moves` / `best_schedule` ([T, U] arrays). `stats` holds the anytime
+    trace (`anytime`) and the plan of each of its points (`anytime_plans`, `anytime_plan`:
+    `aoibench.drl.training.CurvePlans`)."""
     cfg = (cfg or PpoConfig()).resolve(inst)
     if time_limit_s is None and cfg.total_steps is None:
         raise InputError("PPO needs a time limit or total_steps", field="total_steps")
@@ -561,9 +565,13 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     stopped_by = "steps"
     last_iter_s = 0.0  # how long the last iteration took: the next one is about as long
 
+    plans = CurvePlans(cfg.keep_best)  # the plan of every anytime point
+
     def evaluate_now() -> None:
         nonlocal best
-        score = greedy_score(inst, agent, cfg)
+        moves, sched = greedy_plan(inst, agent, cfg)
+        score = plan_score(inst, "ppo", moves, sched)
+        plans.add(moves, sched, score)
         if score < best[0]:
             best = (score, {k: v.detach().clone() for k, v in agent.state_dict().items()})
         now = time.perf_counter()
@@ -573,8 +581,9 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
                "entropy": info["entropy"], "approx_kl": info["approx_kl"],
                "greedy_weighted_aoi": score, "best_weighted_aoi": best[0]}
         curve.append(row)
-        if on_eval is not None:
-            on_eval(dict(row))
+        if on_eval is not None:  # with the best plan so far
+            best_moves, best_schedule = plans.best()
+            on_eval(dict(row, best_moves=best_moves, best_schedule=best_schedule))
 
     evaluate_now()  # the untrained policy: the trace starts with a plan in hand
     while cfg.total_steps is None or env_steps + per_iter <= cfg.total_steps:
@@ -601,6 +610,7 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     stats = _stats(cfg, curve[-1], wall, stopped_by, seed)
     # The kept plan's score against seconds since the solve started: the solver's anytime trace.
     stats["anytime"] = anytime_of(curve, cfg.keep_best)
+    stats.update(plans.stats())  # ... and the plan of each point, for the harness
     return TrainResult(weights, cfg, stats, curve)
 
 

@@ -1,5 +1,6 @@
 """What every DRL trainer shares: the result record, the device check, the torch thread and
-seed scopes, the greedy rollout to a plan, the anytime trace of a learning curve, the curve CSV.
+seed scopes, the greedy rollout to a plan, the anytime trace of a learning curve and the plans
+of its points, the curve CSV.
 
 Each algorithm (`aoibench.drl.dqn`, `aoibench.drl.ppo`) still reads top to bottom in its own
 file; only what is the same in both lives here. torch is imported inside the functions, so this
@@ -95,6 +96,38 @@ def anytime_of(curve: Sequence[dict[str, Any]], keep_best: bool) -> list[list[fl
     return [[float(r["solve_wall_s"]), float(s)] for r, s in zip(curve, held, strict=True)]
 
 
+class CurvePlans:
+    """The plan of every anytime point of a learning curve, so the harness can re-simulate it
+    (`aoibench.problem.anytime`): `add` one evaluation's greedy plan and score; the point's plan
+    is the held one (the best so far with `keep_best`, else this one), as in `anytime_of`.
+    Distinct plans are stored once. `stats()` gives the checkpoint's `anytime_plans`
+    ([moves, schedule] lists per distinct plan) and `anytime_plan` (one index per point)."""
+
+    def __init__(self, keep_best: bool) -> None:
+        self.keep_best = keep_best
+        self.plans: list[list[list[list[int]]]] = []
+        self.plan_of: list[int] = []
+        self._index: dict[bytes, int] = {}
+        self._best: tuple[float, int] = (float("inf"), -1)
+
+    def add(self, moves: np.ndarray, sched: np.ndarray, score: float) -> None:
+        key = moves.astype(np.int64).tobytes() + b"|" + sched.astype(np.int64).tobytes()
+        if key not in self._index:
+            self._index[key] = len(self.plans)
+            self.plans.append([moves.astype(int).tolist(), sched.astype(int).tolist()])
+        idx = self._index[key]
+        if score < self._best[0]:
+            self._best = (float(score), idx)
+        self.plan_of.append(self._best[1] if self.keep_best else idx)
+
+    def best(self) -> tuple[np.ndarray, np.ndarray]:
+        """(moves, schedule) of the best plan so far (an `on_eval` row's `best_moves` /
+        `best_schedule`)."""
+        moves, sched = self.plans[self._best[1]]
+        return np.asarray(moves, dtype=np.int64), np.asarray(sched, dtype=np.int64)
+
+    def stats(self) -> dict[str, Any]:
+        return {"anytime_plans": self.plans, "anytime_plan": self.plan_of}
 
 
 def write_curve(path: str | Path, curve: list[dict[str, Any]], fields: Sequence[str]) -> None:

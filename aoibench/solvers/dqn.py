@@ -20,10 +20,11 @@ class Dqn(DrlSolver):
     Budget-true and cached as every DRL solver (`aoibench.solvers.drl_base`): without
     `checkpoint` it trains until the time limit (default 60 s) less 0.5 s + 10 % (the torch
     import counted), or until `total_steps` when that is set, and caches the result
-    ($AOIBENCH_CACHE, default ~/.cache/aoibench/dqn) under this instance hash, config and seed.
-    Every evaluation of the greedy plan during training is an anytime point `[s since solve()
-    started, re-simulated weighted_aoi]`; a cache hit returns the stored trace (`cached: true`).
-    A checkpoint of another instance or config is refused with an `InputError`.
+    ($AOIBENCH_CACHE, default ~/.cache/aoibench/dqn) under this instance hash, config, code
+    fingerprint and seed. Every evaluation during training is an anytime point: the kept greedy
+    plan (seconds since solve() started, its re-simulated weighted_aoi), re-simulated again by
+    the harness; a cache hit returns the stored trace (`cached: true`). A checkpoint of another
+    instance, config or code is refused with an `InputError`.
     """
 
     name: ClassVar[str] = "dqn"

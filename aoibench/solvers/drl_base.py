@@ -5,20 +5,25 @@ A solve, for every learner:
 1. The clock starts; torch and what the first Adam step pulls in (torch._dynamo: seconds on a
    loaded machine) are imported at once, so their time counts against the budget.
 2. The options resolve into the algorithm's config for this instance; its device is checked.
-3. The checkpoint: `checkpoint=PATH` when the solver takes that option and it is given, else
-   the cache file `<tag><instance>-<hash>-<config identity hash>-s<seed>.pt` in
-   `aoibench.drl.checkpoint.cache_dir()`. A cached checkpoint is reused when it is complete
-   (all its `total_steps` trained) or was trained for at least this budget; otherwise (none,
-   or cut short by a smaller budget) the solver trains afresh and overwrites it. One of another
-   instance or config is refused with an `InputError` (`load_model_checkpoint`).
+3. The checkpoint: `checkpoint=PATH` when the solver takes that option and it is given (an
+   input file of the cell key, `input_files`), else the cache file
+   `<tag><instance>-<hash>-<config identity hash>-<code>-s<seed>.pt` in
+   `aoibench.drl.checkpoint.cache_dir()`, `<code>` being the solver's code fingerprint
+   (`aoibench.drl.checkpoint.solver_code`: its import closure, library versions and input
+   files), also stored in the file. A cached checkpoint is reused when it is complete (all its
+   `total_steps` trained) or was trained for at least this budget; otherwise (none, or cut
+   short by a smaller budget) the solver trains afresh and overwrites it. One of another
+   instance, config or code is refused with an `InputError` (`load_model_checkpoint`).
 4. Training runs until `train_limit_s(budget)` seconds after the clock started (or until
    `total_steps`): the budget (the time limit, `DEFAULT_BUDGET_S` without one) less
    `reserve_s(budget)` = 0.5 s + 10 %, kept for the last evaluation, saving and reloading the
    checkpoint, the greedy rollout and the harness's re-simulation.
 5. The plan is the greedy rollout of the checkpoint's weights. The anytime trace is the one
-   stored with the checkpoint: `[s since the training solve started, score of the plan held
-   then]` per evaluation. A cache hit returns the same trace (meta `cached: true`; the wall
-   times are those of the run that trained it), so a report does not depend on the cache.
+   stored with the checkpoint, one plan per evaluation (`AnytimeTrace.record_plan`: seconds
+   since the training solve started, the plan held then, i.e. the best so far with
+   `keep_best`, and its score), so the harness re-simulates every point. A cache hit returns
+   the same trace (meta `cached: true`; the wall times are those of the run that trained it),
+   so a report does not depend on the cache.
 
 The algorithm itself stays in its own module of `aoibench.drl`, imported lazily by the hooks
 (`make_config`, `train_model`, `greedy_plan`): listing solvers never loads torch.
@@ -99,6 +104,12 @@ class DrlSolver(Solver):
         """Algorithm-specific meta fields (head, observation, ...)."""
         return {}
 
+    @classmethod
+    def input_files(cls, options: dict[str, Any]) -> list[Path]:
+        """A given `checkpoint` is an input: its bytes enter the cell key."""
+        ck = options.get("checkpoint")
+        return [Path(ck)] if ck else []
+
     # -- the shared solve ------------------------------------------------------------------
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
@@ -135,24 +146,48 @@ class DrlSolver(Solver):
             "env_steps_per_s": st.get("env_steps_per_s"),
             "updates_per_s": st.get("updates_per_s"),
         }
-        anytime = tuple((float(w), float(s)) for w, s in st.get("anytime", ()))
         return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
-                           meta=meta, anytime=anytime)
+                           meta=meta, anytime=self.anytime_points(inst, st))
 
-    def cache_file(self, inst: Instance, cfg: Any, seed: int) -> Path:
-        """The cache path of this solver's checkpoint for (instance, config identity, seed)."""
+    def anytime_points(self, inst: Instance, stats: dict[str, Any]) -> tuple[Any, ...]:
+        """The stored trace as plans: each evaluation's time, kept plan and the score training
+        gave it (which the harness checks against the plan's re-simulation). A checkpoint
+        without plans (an older release) gives bare scores, which the harness drops with a
+        warning."""
+        from aoibench.problem.anytime import AnytimeTrace
+
+        trace = AnytimeTrace(inst, self.name)
+        pairs = stats.get("anytime", ())
+        plans, plan_of = stats.get("anytime_plans"), stats.get("anytime_plan")
+        if plans is None or plan_of is None:
+            for w, s in pairs:
+                trace.record_score(float(s), wall_s=float(w))
+        else:
+            for (w, s), i in zip(pairs, plan_of, strict=True):
+                trace.record_plan(plans[i][0], plans[i][1], float(s), wall_s=float(w))
+        return trace.points()
+
+    def cache_file(self, inst: Instance, cfg: Any, seed: int, code: str) -> Path:
+        """The cache path of this solver's checkpoint for (instance, config identity, code
+        fingerprint, seed)."""
         from aoibench.drl.checkpoint import cache_path, identity_hash
 
-        return cache_path(self.cache_tag, inst, identity_hash(cfg.identity()), seed)
+        return cache_path(self.cache_tag, inst, identity_hash(cfg.identity()), seed, code)
 
     def _cached_or_trained(self, inst: Instance, cfg: Any, seed: int, budget: float,
                            t0: float) -> tuple[Path, dict[str, Any], bool]:
         """(path, checkpoint dict, cached): a reusable cached checkpoint, else a fresh one."""
-        from aoibench.drl.checkpoint import load_model_checkpoint, save_model_checkpoint
+        from aoibench.drl.checkpoint import (
+            load_model_checkpoint,
+            save_model_checkpoint,
+            solver_code,
+        )
 
         fmt, kind, identity = self.checkpoint_format, self.checkpoint_kind, cfg.identity()
-        path = self.cache_file(inst, cfg, seed)
-        ck = (load_model_checkpoint(path, fmt=fmt, inst=inst, identity=identity, kind=kind)
+        code = solver_code(self)  # a checkpoint of other code is never found, and refused
+        path = self.cache_file(inst, cfg, seed, code)
+        ck = (load_model_checkpoint(path, fmt=fmt, inst=inst, identity=identity, kind=kind,
+                                    code=code)
               if path.exists() else None)
         if ck is not None:
             st = ck.get("stats", {})
@@ -164,7 +199,7 @@ class DrlSolver(Solver):
         res = self.train_model(inst, cfg, seed=seed, time_limit_s=limit, t0=t0)
         res.stats["budget_s"], res.stats["limit_s"] = budget, round(limit, 4)
         save_model_checkpoint(path, inst, fmt=fmt, state_dict=res.state_dict,
-                              identity=identity, seed=seed, stats=res.stats)
+                              identity=identity, seed=seed, stats=res.stats, code=code)
         # Read back what was written, so a fresh solve and a cache hit return the same thing.
         return path, load_model_checkpoint(path, fmt=fmt, inst=inst, identity=identity,
-                                           kind=kind), False
+                                           kind=kind, code=code), False

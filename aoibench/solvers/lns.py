@@ -87,6 +87,12 @@ class Lns(Solver):
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
         "window": int, "sub_time_s": float, "starts": str, "patience": int}
 
+    @classmethod
+    def uses_solvers(cls, options: dict[str, Any]) -> list[str]:
+        """The start heuristics (`starts`): LNS begins from the best of their plans."""
+        starts = options.get("starts", ",".join(STARTS))
+        return [s.strip() for s in str(starts).split(",") if s.strip()]
+
     def __init__(self, window: int = 12, sub_time_s: float = 2.0,
                  starts: str = ",".join(STARTS), patience: int = 60) -> None:
         super().__init__(window=window, sub_time_s=sub_time_s, starts=starts,
@@ -107,7 +113,7 @@ class Lns(Solver):
         trace = AnytimeTrace(inst, self.name)
         rng = np.random.default_rng(seed)
         plan, start_name, best = _start_plan(inst, self.starts)
-        trace.record_score(best)
+        trace.record_plan(plan.moves, plan.schedule, best)
         start_score = best
         moves, sched = _canonical(inst, plan)
         net, dist = build_network(inst), _dist(inst)
@@ -128,7 +134,7 @@ class Lns(Solver):
                 if score < best - 1e-9:
                     best, improved, stale = score, improved + 1, 0
                     moves, sched = _canonical(inst, make_plan(inst, self.name, *cand))
-                    trace.record_score(score)
+                    trace.record_plan(moves, sched, score)
             # CP-SAT stops at sub_s; the rest of an iteration is what the next must leave room for
             overhead = max(overhead, trace.elapsed() - t_iter - sub_s)
             if stale >= self.patience:
