@@ -300,6 +300,13 @@ def report_cmd(
     _write_report(results, out_dir or results / "report", names)
 
 
+def greedy_max_age_score(inst: Any) -> float:
+    """The generalising PPO's validation yardstick: greedy-max-age's re-simulated weighted AoI."""
+    from aoibench.solvers.greedy import GreedyMaxAge
+
+    return float(evaluate(inst, GreedyMaxAge().solve(inst).plan).weighted_aoi)
+
+
 @app.command()
 def train(
     instance: Annotated[Path | None, typer.Argument(
@@ -337,7 +344,8 @@ def train(
                 raise InputError("give an instance or --distribution, not both",
                                  field="--distribution")
             train_general_command(distribution, steps=steps, seed=seed, out=out_path,
-                                  device=device, time_limit_s=time_limit, console=err)
+                                  device=device, time_limit_s=time_limit, console=err,
+                                  reference=greedy_max_age_score)
             return
         if instance is None:
             raise InputError("missing INSTANCE (or --distribution FILE)", field="INSTANCE")

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
+from aoibench.drl.buffers import Rollout
 from aoibench.drl.checkpoint import load_model_checkpoint
 from aoibench.drl.env import VecUAVEnv, move_masks
 from aoibench.drl.ppo import (
     OPTION_TYPES,
     PpoConfig,
-    Rollout,
     build_agent,
     collect,
     component_sizes,
@@ -175,7 +175,7 @@ def test_checkpoint_is_reused_and_refused_elsewhere(_cache: Path) -> None:
     again = Ppo(**TINY).solve(inst, seed=0, time_limit_s=60)
     assert first.meta["cached"] is False and again.meta["cached"] is True
     assert np.array_equal(first.plan.moves, again.plan.moves)
-    assert len(again.anytime) == 1
+    assert again.anytime == first.anytime and len(again.anytime) >= 2  # the stored trace
     path = first.meta["checkpoint"]
     assert Path(path).parent == _cache
     cfg = PpoConfig.from_options(TINY).resolve(inst)

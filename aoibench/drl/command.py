@@ -4,6 +4,7 @@ the learning curve (the CLI function in `aoibench.cli` only parses arguments and
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,8 @@ def train_command(
     """Train, save `<out>` (checkpoint) and `<out>.curve.csv`; return the training stats."""
     check_train_args(steps, time_limit_s, device)  # before torch loads: bad input is quick
     from aoibench.drl.checkpoint import save_checkpoint
-    from aoibench.drl.dqn import DqnConfig, check_device, train, write_curve
+    from aoibench.drl.dqn import CURVE_FIELDS, DqnConfig, train
+    from aoibench.drl.training import check_device, write_curve
 
     con = console or Console(stderr=True)
     inst = load_instance(instance)
@@ -92,7 +94,7 @@ def train_command(
         result = train(inst, cfg, seed=seed, time_limit_s=time_limit_s, on_log=on_log)
     result.stats["budget_s"] = time_limit_s or 0.0
     save_checkpoint(path, inst, result)
-    write_curve(curve_path, result.curve)
+    write_curve(curve_path, result.curve, CURVE_FIELDS)
     s = result.stats
     con.print(f"{s['env_steps']} env steps, {s['updates']} updates in {s['wall_s']:.1f}s "
               f"({s['env_steps_per_s']:,.0f} env steps/s, {s['updates_per_s']:,.0f} updates/s); "
@@ -104,14 +106,6 @@ def train_command(
 DEFAULT_GENERAL_S = 7200.0  # `make train-general`: two hours on the 2-core machine
 
 
-def greedy_max_age_score(inst: Any) -> float:
-    """The validation curve's yardstick: greedy-max-age's re-simulated weighted AoI."""
-    from aoibench.problem import evaluate
-    from aoibench.solvers.greedy import GreedyMaxAge
-
-    return float(evaluate(inst, GreedyMaxAge().solve(inst).plan).weighted_aoi)
-
-
 def train_general_command(
     distribution: Path,
     *,
@@ -121,10 +115,13 @@ def train_general_command(
     device: str = "cpu",
     time_limit_s: float | None = None,
     console: Console | None = None,
+    reference: Callable[[Any], float] | None = None,
 ) -> dict[str, Any]:
     """Train the generalising PPO over a distribution's train split with a progress bar;
     resume from `out` when it holds a checkpoint of this run. Writes `out`, its
-    `.curve.csv` and `.curve.png` (validation score over training time)."""
+    `.curve.csv` and `.curve.png` (validation score over training time). `reference(inst)` is
+    the validation curve's yardstick (the CLI passes greedy-max-age's weighted AoI; drl/ does
+    not import solvers/)."""
     check_train_args(steps, time_limit_s, device)
     if device != "cpu":
         raise InputError("the generalising PPO trains on cpu only", field="--device")
@@ -160,7 +157,7 @@ def train_general_command(
                        stats=stats)
 
         res = train(dist, path, cfg, seed=seed, time_limit_s=time_limit_s,
-                    on_progress=on_progress, reference=greedy_max_age_score)
+                    on_progress=on_progress, reference=reference)
     png = path.with_suffix(".curve.png")
     plot_curve(res.curve, png)
     s = res.stats

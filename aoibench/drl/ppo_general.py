@@ -50,7 +50,7 @@ from aoibench.drl.tokens import MOVES, Tokens, observe, stack
 from aoibench.fileio import atomic_write_text, atomic_write_with
 from aoibench.problem import InputError, Instance, SimState, initial_state, step
 from aoibench.problem.distribution import Distribution, content_hash
-from aoibench.solvers.common import schedule_by_index, weighted_age
+from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 FORMAT = "aoibench-ppo-general/1"
 
