@@ -141,7 +141,8 @@ def run_parts(parts: Iterable[str], sets: dict[str, list[Instance]], rows: Rows,
             for inst in insts:
                 for label, solver, opts, limit in GENERAL_RUNS:
                     solve(rows, name, inst, label, solver, opts, limit)
-            for inst in insts[:subset] if name in ("test", "ood") else insts:
+            # 10 s runs on the fixed test subset and instances/hard only: an hour in all.
+            for inst in {"test": insts[:subset], "hard": insts}.get(name, []):
                 solve(rows, name, inst, *SUBSET_RUNS[0])
         if "lns" in parts:
             for inst in insts[:subset] if name == "test" else ():
@@ -294,7 +295,9 @@ def training_note() -> str:
     if not SHIPPED.exists():
         return ""
     blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
-    st = blob["stats"]
+    st = dict(blob["stats"])
+    for k, v in (("env_steps_per_s", "env_steps"), ("updates_per_s", "updates")):
+        st.setdefault(k, st[v] / max(st["train_s"], 1e-9))  # a checkpoint saved mid-run
     plot_curve(blob["curve"], OUT / "curve.png")
     test = load_distribution("uav-mixed")
     hashes = {content_hash(test.instance("test", i)) for i in range(test.split_count("test"))}
