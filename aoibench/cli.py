@@ -76,27 +76,71 @@ def evaluate_cmd(
     )
 
 
+SolverFiles = Annotated[
+    list[Path] | None,
+    typer.Option("--solver-file", help="a Python file defining one Solver subclass, used "
+                                       "without packaging (repeatable)"),
+]
+
+
+def _load_solver_files(files: list[Path] | None) -> list[str]:
+    """Register the solver of each `--solver-file`; their ids, in order."""
+    from aoibench.solvers.registry import load_solver_file
+
+    return [load_solver_file(f).name for f in files or []]
+
+
 @app.command()
 def solve(
     instance: Annotated[Path, typer.Argument(help="instance YAML")],
-    solver: Annotated[str, typer.Option("--solver", "-s", help="solver id (see `solvers`)")],
+    solver: Annotated[
+        str | None, typer.Option("--solver", "-s", help="solver id (see `solvers`); may be "
+                                                        "left out with one --solver-file")
+    ] = None,
     seed: Annotated[int, typer.Option(help="seed handed to the solver")] = 0,
     time_limit: Annotated[
-        float | None, typer.Option("--time-limit", help="time budget in seconds")
+        float | None, typer.Option("--time-limit", help="time budget in seconds; a solver "
+                                                        "still running at the limit plus "
+                                                        "--grace is stopped (timeout)")
     ] = None,
     plan_path: Annotated[
         Path | None, typer.Option("--plan", help="where to write the plan")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    solver_file: SolverFiles = None,
+    option: Annotated[
+        list[str] | None,
+        typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
+    ] = None,
+    memory_limit: Annotated[
+        int, typer.Option("--memory-limit", help="address-space limit in MB (0: none)")
+    ] = D.DEFAULT_MEMORY_MB,
+    grace: Annotated[
+        float, typer.Option(help="seconds past the time limit before the solver is stopped")
+    ] = D.DEFAULT_GRACE_S,
 ) -> None:
-    """Run one solver, write its plan and print the score of the re-simulated plan."""
-    from aoibench.harness.cell import solve_cell
-    from aoibench.solvers.registry import get_solver
+    """Run one solver as a run cell (own process, time and memory limit), write its plan and
+    print the score of the re-simulated plan. Exit 1 when it gives no plan (error, timeout,
+    killed)."""
+    from dataclasses import replace
+
+    from aoibench.harness.cell import check_row
+    from aoibench.harness.cells import load_sources, plan_cells
+    from aoibench.harness.isolate import run_isolated
+    from aoibench.harness.options import parse_options
+    from aoibench.solvers.base import PLAN_STATUSES
 
     try:
-        inst = load_instance(instance)
-        get_solver(solver)
-        row = solve_cell(inst, solver, seed=seed, time_limit_s=time_limit)
+        solver = _one_solver(solver, _load_solver_files(solver_file), "--solver")
+        if time_limit is not None and not time_limit > 0:
+            raise InputError(f"must be > 0, not {time_limit}", field="--time-limit")
+        sources = load_sources([instance])
+        inst = sources[0][0]
+        (cell,) = plan_cells(sources, [solver], seeds=1, time_limit_s=time_limit,
+                             options=parse_options(option or [], [solver]))
+        row = run_isolated(replace(cell, seed=seed).to_json(), memory_mb=memory_limit,
+                           grace_s=grace)
+        row = check_row(inst, {"instance": inst.name, "time_limit_s": time_limit, **row})
         if "plan" in row and plan_path is not None:
             write_plan(plan_path, validate_plan(inst, row["plan"]))
     except Exception as exc:  # noqa: BLE001
@@ -114,30 +158,105 @@ def solve(
             highlight=False,
         )
     else:
-        out.print(f"{inst.name} / {solver}: status={row['status']} {row['message']}",
-                  highlight=False)
-    if row["status"] == "error":
+        out.print(f"{inst.name} / {solver}: status={row['status']} {row.get('message', '')}",
+                  highlight=False, soft_wrap=True)
+    if row["status"] not in PLAN_STATUSES or "plan" not in row:
         raise typer.Exit(1)
 
 
+def _one_solver(name: str | None, from_files: list[str], field: str) -> str:
+    """The solver a command runs: `name`, or the one solver of the --solver-file given."""
+    if name:
+        return name
+    if len(from_files) == 1:
+        return from_files[0]
+    raise InputError("name the solver, or give exactly one --solver-file", field=field)
+
+
+@app.command("check")
+def check_cmd(
+    args: Annotated[
+        list[str] | None,
+        typer.Argument(help="SOLVER [INSTANCE...]: a solver id and instance YAML files (small "
+                            "built-in instances when none); with --solver-file the id may be "
+                            "left out", show_default=False),
+    ] = None,
+    solver_file: SolverFiles = None,
+    seed: Annotated[int, typer.Option(help="seed handed to the solver")] = 0,
+    time_limit: Annotated[
+        float, typer.Option("--time-limit", help="seconds per solve; enforced")
+    ] = D.DEFAULT_CHECK_TIME_LIMIT_S,
+    option: Annotated[
+        list[str] | None,
+        typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
+    ] = None,
+    memory_limit: Annotated[
+        int, typer.Option("--memory-limit", help="address-space limit in MB (0: none)")
+    ] = D.DEFAULT_MEMORY_MB,
+) -> None:
+    """Check that a solver follows the interface: id, summary and family; on each instance,
+    in its own process, a valid plan of the right shape within the time limit, no score of its
+    own in meta, a valid anytime trace, and the same plan again for the same seed when it says
+    it is deterministic. Exit 0 when every check passes, 1 listing the failures, 2 bad input."""
+    from aoibench.harness.cells import load_sources
+    from aoibench.harness.check import conformance, default_instances
+    from aoibench.harness.options import parse_options
+
+    args = list(args or [])
+    try:
+        from_files = _load_solver_files(solver_file)
+        if from_files and (not args or args[0] not in from_files):
+            name = _one_solver(None, from_files, "SOLVER")
+        elif args:
+            name = args.pop(0)
+        else:
+            raise InputError("name the solver to check, or give --solver-file", field="SOLVER")
+        if not time_limit > 0:
+            raise InputError(f"must be > 0, not {time_limit}", field="--time-limit")
+        insts = load_sources([Path(a) for a in args]) if args else default_instances()
+        rep = conformance(name, insts, seed=seed, time_limit_s=time_limit,
+                          options=parse_options(option or [], [name]).get(name, {}),
+                          memory_mb=memory_limit,
+                          on_line=lambda line: out.print(escape(line), highlight=False,
+                                                         soft_wrap=True))
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
+    if rep.failures:
+        err.print(f"[bold red]{name}: {len(rep.failures)} check(s) failed[/]", highlight=False)
+        for f in rep.failures:
+            err.print(f"  - {escape(f)}", highlight=False, soft_wrap=True)
+        raise typer.Exit(1)
+    out.print(f"{name}: every check passed on {rep.checked} instance(s)", highlight=False)
+
+
 @app.command("solvers")
-def solvers_cmd() -> None:
-    """List the registered solvers, one line each: id, summary, module."""
+def solvers_cmd(solver_file: SolverFiles = None) -> None:
+    """List the registered solvers, one line each: id, family, summary, module. A solver that
+    leaves `family` unset is listed as "unset" (the report never counts it as classical)."""
+    from aoibench.solvers.base import family_of_solver
     from aoibench.solvers.registry import get_solver, id_problem, solver_targets
 
+    try:
+        _load_solver_files(solver_file)
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
     targets = solver_targets()
     width = max(len(n) for n in targets if id_problem(n) is None) + 2
     for name, target in targets.items():
         problem = id_problem(name)
+        family = ""
         try:
             if problem is not None:  # shown as repr: a refused id may hold anything
                 name, summary = repr(name[:80]), f"refused, cannot run: {problem}"
             else:
-                summary = get_solver(name).summary
+                cls = get_solver(name)
+                summary, family = cls.summary, family_of_solver(cls)
         except Exception as exc:  # noqa: BLE001 - a broken plugin is listed, not fatal
             summary = f"cannot load: {exc}"
-        out.print(f"{escape(f'{name:<{width}}')}{escape(summary)}  "
-                  f"[dim]({escape(target.split(':')[0])})[/]", highlight=False, soft_wrap=True)
+        family = family or "unknown"
+        out.print(f"{escape(f'{name:<{width}}')}{escape(f'{family:<11}')}{escape(summary)}  "
+                  f"[dim]({escape(target.rsplit(':', 1)[0])})[/]", highlight=False,
+                  soft_wrap=True)
 
 
 @app.command()
@@ -182,22 +301,32 @@ def run(
     wait: Annotated[
         bool, typer.Option("--wait", help="wait for another run on OUT to finish (else exit 2)")
     ] = False,
+    fail_on: Annotated[
+        str | None, typer.Option("--fail-on", help="comma-separated cell statuses (error, "
+                                                   "timeout, killed, n/a, ...): exit 1 when "
+                                                   "any cell of the run ends in one")
+    ] = None,
+    solver_file: SolverFiles = None,
 ) -> None:
     """Run every (instance, solver, budget, seed) cell, each in its own process; resumable.
 
     Finished cells are stored under OUT/cells/ and reused by the next run with the same
     arguments once they check out against their plans (only missing or stale cells run); the
-    table is OUT/results.parquet and .csv.
+    table is OUT/results.parquet and .csv. The solver of each --solver-file runs too (it is
+    added to --solvers).
     """
     from aoibench.harness.cells import load_sources
-    from aoibench.harness.options import parse_options
+    from aoibench.harness.options import parse_fail_on, parse_options
     from aoibench.harness.runner import RunOptions, prepare, run_campaign
     from aoibench.solvers.registry import solver_names
 
     try:
+        fail_statuses = parse_fail_on(fail_on)
+        from_files = _load_solver_files(solver_file)
         names = solver_names() if solvers == D.ALL_SOLVERS else [
             s.strip() for s in solvers.split(",") if s.strip()
         ]
+        names += [n for n in from_files if n not in names]
         opts = RunOptions(seeds=seeds, time_limits_s=D.parse_time_limits(time_limit),
                           executor=executor, jobs=jobs, address=address, force=force,
                           memory_mb=memory_limit, grace_s=grace,
@@ -232,6 +361,15 @@ def run(
     )
     if report:
         _write_report(out_dir, out_dir / "report")
+    failed = df[df["status"].isin(fail_statuses)]
+    if len(failed):
+        for _, r in failed.iterrows():
+            err.print(f"[bold red]{escape(str(r['status']))}[/] {escape(str(r['instance']))} / "
+                      f"{escape(str(r['solver']))} / seed {r['seed']}: "
+                      f"{escape(str(r.get('message', '')))}", highlight=False, soft_wrap=True)
+        err.print(f"[bold red]--fail-on {','.join(fail_statuses)}:[/] {len(failed)} of "
+                  f"{len(df)} cells ended so", highlight=False)
+        raise typer.Exit(1)
 
 
 def _print_dry_run(plan: Any) -> None:

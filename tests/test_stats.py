@@ -108,7 +108,7 @@ def test_drl_solvers_are_recognised() -> None:
     assert S.is_drl("dqn") and S.is_drl("ppo") and S.is_drl("dqn @ 5 s")
     assert not S.is_drl("tour") and not S.is_drl("random-walk") and not S.is_drl("milp")
     assert not S.is_drl("dqn-demo") and solver_family("dqn-demo") == "hybrid"
-    assert solver_family("random-walk") == "baseline" and solver_family("no-such") == "classical"
+    assert solver_family("random-walk") == "baseline" and solver_family("no-such") == "unknown"
 
 
 class SeededUnderDrlId(RandomWalk):

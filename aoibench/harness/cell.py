@@ -12,7 +12,7 @@ from aoibench.problem import Instance, evaluate, extra_metrics, validate_plan
 from aoibench.problem.anytime import check_trace
 from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.base import NotApplicable
-from aoibench.solvers.registry import make_solver
+from aoibench.solvers.registry import make_solver, register_solver_source
 
 #: Wall-time budget of the per-instance bound the cell checks plans against (any budget gives a
 #: valid bound; a longer one a tighter one). Computed once per instance and process.
@@ -65,6 +65,7 @@ def solve_cell(
     time_limit_s: float | None = None,
     options: dict[str, Any] | None = None,
     bound_check: bool = True,
+    solver_file: dict[str, str] | None = None,
 ) -> dict[str, Any]:
     """Run and score one cell; never raises for a solver's failure (status `error`, `n/a`).
 
@@ -75,6 +76,8 @@ def solve_cell(
     final plan's score). With `bound_check` the row is checked against the instance's best
     bound (`check_row`); the harness's isolated children skip it and the parent checks the
     row it receives, so the bound's time is never charged to the solver's deadline.
+    `solver_file` ({"path", "source"}, from `CellSpec.solver_file`) first registers a solver
+    loaded from a file.
     """
     row: dict[str, Any] = {
         "instance": inst.name,
@@ -91,6 +94,8 @@ def solve_cell(
     }
     t0 = time.perf_counter()
     try:
+        if solver_file is not None:
+            register_solver_source(solver_file["path"], solver_file["source"])
         solver = make_solver(solver_name, **(options or {}))
         row["config"] = solver.config()
         reason = solver.applicable(inst)

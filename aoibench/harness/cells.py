@@ -57,20 +57,26 @@ class CellSpec:
     seed: int
     time_limit_s: float | None
     key: str = field(default="")
+    #: {"path", "source"} of a solver loaded with `--solver-file`: the text travels with the
+    #: cell, so the cell process (or a Ray worker on another node) registers the same class.
+    solver_file: dict[str, str] | None = None
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        d = {
             "instance": self.instance.to_json(), "instance_name": self.instance_name,
             "family": self.family, "solver": self.solver, "config": self.config,
             "seed": self.seed, "time_limit_s": self.time_limit_s, "key": self.key,
         }
+        if self.solver_file is not None:
+            d["solver_file"] = dict(self.solver_file)
+        return d
 
     @staticmethod
     def from_json(d: dict[str, Any]) -> CellSpec:
         return CellSpec(
             instance=InstanceSource(**d["instance"]), instance_name=d["instance_name"],
             family=d["family"], solver=d["solver"], config=d["config"], seed=d["seed"],
-            time_limit_s=d["time_limit_s"], key=d["key"],
+            time_limit_s=d["time_limit_s"], key=d["key"], solver_file=d.get("solver_file"),
         )
 
     @property
@@ -164,7 +170,7 @@ def plan_cells(
     InputError for an unknown solver or one that cannot be built with its options (an unknown or
     ill-typed option names `--option SOLVER.KEY`).
     """
-    from aoibench.solvers.registry import get_solver
+    from aoibench.solvers.registry import get_solver, solver_file_of
 
     budgets = _budgets(time_limit_s)
     built: dict[str, tuple[type, dict[str, Any], str]] = {}
@@ -188,5 +194,5 @@ def plan_cells(
                 for seed in range(seeds if cls.uses_seed else 1):
                     key = cell_key(inst.hash, name, config, seed, budget, code)
                     cells.append(CellSpec(src, inst.name, family_of(inst), name, config, seed,
-                                          budget, key))
+                                          budget, key, solver_file_of(name)))
     return cells

@@ -158,7 +158,8 @@ def _child(spec_path: str, out_path: str) -> int:
     cell = CellSpec.from_json({k: v for k, v in spec.items() if k != "memory_mb"})
     inst = cell.instance.load()
     row = solve_cell(inst, cell.solver, seed=cell.seed, time_limit_s=cell.time_limit_s,
-                     options=cell.config, bound_check=False)  # the parent checks the bound
+                     options=cell.config, bound_check=False,  # the parent checks the bound
+                     solver_file=cell.solver_file)
     if row["status"] == "killed" and memory_mb > 0:
         row["message"] = f"out of memory (limit {memory_mb} MB): {row['message']}"
     atomic_write_text(out_path, json.dumps(row, default=str) + "\n")

@@ -30,6 +30,24 @@ def parse_options(items: list[str], solvers: list[str]) -> dict[str, dict[str, A
     return out
 
 
+def parse_fail_on(text: str | None) -> tuple[str, ...]:
+    """`--fail-on error,timeout` -> ("error", "timeout"): the cell statuses that make
+    `aoibench run` exit 1. An unknown status is an InputError naming the known ones."""
+    from aoibench.solvers.base import STATUSES
+
+    if text is None:
+        return ()
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise InputError(f"expected statuses ({', '.join(STATUSES)}), got {text!r}",
+                         field="--fail-on")
+    for item in items:
+        if item not in STATUSES:
+            raise InputError(f"unknown status {item!r}; known: {', '.join(STATUSES)}",
+                             field="--fail-on")
+    return tuple(dict.fromkeys(items))
+
+
 # ---------------------------------------------------------------------------------------------
 # The defaults of `aoibench run`, in one place (RunOptions and the command line both read them).
 # They are chosen so that `aoibench run instances/*.yaml` with no flag runs every applicable
@@ -52,6 +70,12 @@ DEFAULT_GRACE_S = 10.0
 #: What `--solvers all` means: every registered solver (one that does not apply to an instance
 #: is recorded as `n/a` by the parent, without starting a process, so it costs nothing).
 ALL_SOLVERS = "all"
+#: Seconds per solve of `aoibench check` when `--time-limit` is not given: long enough for a
+#: planner, short enough that a DRL solver's two solves per instance stay under a minute.
+DEFAULT_CHECK_TIME_LIMIT_S = 5.0
+#: Seconds past the time limit (plus 10% of it) before `aoibench check` stops a solve; smaller
+#: than a run's grace, since the check is about keeping to the limit.
+DEFAULT_CHECK_GRACE_S = 2.0
 
 
 def default_jobs() -> int:

@@ -26,15 +26,17 @@ RANDOM_WALKS = ("random-walk", "random-walk-uniform")
 
 
 def solver_family(solver: str) -> str:
-    """The report group of a solver id (`Solver.family`: drl, hybrid, baseline, classical); a
-    budget suffix (`dqn @ 5 s`) is ignored, and an id the registry cannot load counts as
-    classical (a broken plugin never breaks a report)."""
+    """The report group of a solver id (`Solver.family`: drl, hybrid, baseline, classical, or
+    "unset" for a solver that leaves it unset); a budget suffix (`dqn @ 5 s`) is ignored, and an
+    id the registry cannot load counts as "unknown", never as classical (a broken plugin never
+    breaks a report, nor becomes the best classical planner)."""
+    from aoibench.solvers.base import family_of_solver
     from aoibench.solvers.registry import get_solver
 
     try:
-        return str(get_solver(solver.split(" @ ")[0]).family)
+        return family_of_solver(get_solver(solver.split(" @ ")[0]))
     except Exception:  # noqa: BLE001
-        return "baseline" if solver in RANDOM_WALKS else "classical"
+        return "baseline" if solver in RANDOM_WALKS else "unknown"
 
 
 def is_drl(solver: str) -> bool:

@@ -23,6 +23,14 @@ FAILED_STATUSES = ("error", "timeout", "killed")
 NO_PLAN_STATUSES = (*FAILED_STATUSES, "n/a")
 STATUSES = (*PLAN_STATUSES, "error", "n/a", "killed")
 
+#: How reports group solvers: "classical" (planners and exact methods), "baseline" (the random
+#: walks), "drl" (pure reinforcement learning) and "hybrid" (learning with a planner in the
+#: loop, reported apart). There is no default: the headline section compares "drl" with
+#: "classical", so a DRL plugin that forgot to say what it is must not pass as a planner.
+FAMILIES = ("classical", "baseline", "drl", "hybrid")
+#: The group of a solver whose `family` is not one of FAMILIES (left unset, or misspelt).
+UNSET_FAMILY = "unset"
+
 
 def check_option_types(solver: str, options: dict[str, Any],
                        types: dict[str, type | tuple[type, ...]]) -> None:
@@ -46,6 +54,13 @@ def check_option_types(solver: str, options: dict[str, Any],
         if not ok:
             names = " or ".join(t.__name__ for t in want)
             raise InputError(f"expected {names}, got {value!r}", field=where)
+
+
+def family_of_solver(cls: type[Solver]) -> str:
+    """The report group of a solver class: its `family` when it is one of FAMILIES, else
+    UNSET_FAMILY."""
+    fam = getattr(cls, "family", UNSET_FAMILY)
+    return fam if fam in FAMILIES else UNSET_FAMILY
 
 
 class NotApplicable(Exception):
@@ -84,9 +99,9 @@ class Solver:
     deterministic: ClassVar[bool] = True
     #: True for solvers whose result depends on the seed (the harness runs several seeds).
     uses_seed: ClassVar[bool] = False
-    #: How reports group it: "drl" (pure reinforcement learning), "hybrid" (learning with a
-    #: planner in the loop, reported apart), "baseline" (the random walks) or "classical".
-    family: ClassVar[str] = "classical"
+    #: How reports group it: one of FAMILIES. Every solver sets it; one that does not is
+    #: listed and reported as "unset", never as classical (see `family_of_solver`).
+    family: ClassVar[str] = UNSET_FAMILY
 
     #: The options this solver takes and their types (`{"max_vars": int}`), checked by
     #: `check_options`; None accepts any keyword (a plugin that declares nothing).

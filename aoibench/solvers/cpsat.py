@@ -98,6 +98,7 @@ class CpSat(TimeExpandedSolver):
 
     name: ClassVar[str] = "cpsat"
     summary: ClassVar[str] = "the time-expanded integer program of P1 in OR-Tools CP-SAT, exact"
+    family: ClassVar[str] = "classical"
 
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
         "max_vars": int, "workers": int, "warm_start": (str, type(None)), "root_bound": bool}

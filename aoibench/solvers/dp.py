@@ -146,6 +146,7 @@ class DynamicProgramming(Solver):
 
     name: ClassVar[str] = "dp"
     summary: ClassVar[str] = "exact finite-horizon dynamic programming over the full state"
+    family: ClassVar[str] = "classical"
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
         "max_states": int, "max_bound": float, "max_edges": int, "chunk_rows": int}
 

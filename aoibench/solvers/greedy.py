@@ -180,6 +180,7 @@ class GreedyMaxAge(Solver):
 
     name: ClassVar[str] = "greedy-max-age"
     summary: ClassVar[str] = "chase the device of max weighted age; fly, don't hover; plan return"
+    family: ClassVar[str] = "classical"
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {}  # takes no options
 
     def index(self, weights: np.ndarray, age: np.ndarray) -> np.ndarray:
@@ -213,6 +214,7 @@ class MaxWeight(GreedyMaxAge):
 
     name: ClassVar[str] = "max-weight"
     summary: ClassVar[str] = "greedy with Kadota's max-weight index theta*A*(A+2)"
+    family: ClassVar[str] = "classical"
 
     def index(self, weights: np.ndarray, age: np.ndarray) -> np.ndarray:
         return weights * age * (age + 2)
@@ -224,6 +226,7 @@ class Whittle(GreedyMaxAge):
 
     name: ClassVar[str] = "whittle"
     summary: ClassVar[str] = "greedy with Whittle's index (theta/2)*A*(A+1)"
+    family: ClassVar[str] = "classical"
 
     def index(self, weights: np.ndarray, age: np.ndarray) -> np.ndarray:
         return weights / 2 * age * (age + 1)

@@ -82,6 +82,7 @@ class Lns(Solver):
 
     name: ClassVar[str] = "lns"
     summary: ClassVar[str] = "large-neighbourhood search: CP-SAT re-optimises one UAV's window"
+    family: ClassVar[str] = "classical"
     uses_seed: ClassVar[bool] = True
     deterministic: ClassVar[bool] = False  # CP-SAT windows stop on wall time
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {

@@ -88,6 +88,7 @@ class Milp(TimeExpandedSolver):
 
     name: ClassVar[str] = "milp"
     summary: ClassVar[str] = "time-expanded integer program of P1 (Pyomo + HiGHS), exact"
+    family: ClassVar[str] = "classical"
 
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
         "max_vars": int, "mip_gap": float, "threads": int, "warm_start": (str, type(None)),

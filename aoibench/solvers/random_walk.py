@@ -50,6 +50,7 @@ class RandomWalkUniform(RandomWalk):
 
     name: ClassVar[str] = "random-walk-uniform"
     summary: ClassVar[str] = "uniform random moves; schedules a uniformly drawn device"
+    family: ClassVar[str] = "baseline"
 
     def _schedule(self, inst: Instance, state: SimState, rng: np.random.Generator) -> np.ndarray:
         if inst.n_devices == 0:

@@ -173,6 +173,7 @@ class Tour(Solver):
 
     name: ClassVar[str] = "tour"
     summary: ClassVar[str] = "OR-Tools routing tour through cover cells, max-age scheduling"
+    family: ClassVar[str] = "classical"
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
         "search_s": float, "metaheuristic": str, "span_cost": int, "skip_fresh": float}
 
