@@ -1,5 +1,6 @@
 """`import aoibench.drl` registers the Gymnasium id without torch; the module-qualified id works
-from a bare interpreter; the README's "Use the environments" lines run as written."""
+from a bare interpreter; the README's "Use the environments" lines run as written (SB3's PPO,
+sb3-contrib's MaskablePPO on `action_masks()`, PettingZoo)."""
 
 from __future__ import annotations
 
@@ -25,6 +26,26 @@ obs, info = env.reset(seed=0)
 done, total = False, 0.0
 while not done:
     action, _ = model.predict(obs, deterministic=True)
+    obs, reward, terminated, truncated, info = env.step(action)
+    total += reward
+    done = terminated or truncated
+print("episode return", total)
+"""
+
+README_MASKABLE_PPO = """\
+import gymnasium as gym
+import aoibench.drl  # registers aoibench/UAVAoI-v0
+from sb3_contrib import MaskablePPO
+
+env = gym.make("aoibench/UAVAoI-v0", instance="instances/paper/fig2-5dir-u2-d5.yaml")
+model = MaskablePPO("MlpPolicy", env, seed=0, verbose=0)  # reads env.action_masks()
+model.learn(total_timesteps=50_000)
+
+obs, info = env.reset(seed=0)
+done, total = False, 0.0
+while not done:
+    masks = env.unwrapped.action_masks()
+    action, _ = model.predict(obs, action_masks=masks, deterministic=True)
     obs, reward, terminated, truncated, info = env.step(action)
     total += reward
     done = terminated or truncated
@@ -100,6 +121,36 @@ def test_readme_ppo_lines_run() -> None:
     assert ret < 0  # the reward is minus the weighted age: never positive over an episode
 
 
+def test_readme_maskable_ppo_lines_run() -> None:
+    pytest.importorskip("sb3_contrib")
+    code = README_MASKABLE_PPO.replace("total_timesteps=50_000", "total_timesteps=64").replace(
+        'seed=0, verbose=0', 'seed=0, verbose=0, n_steps=32, batch_size=32, n_epochs=1')
+    # The rollout must never take a masked action: a move off the grid is flown as a hover and
+    # counted as `clipped`, so check the masks the loop used against the actions it took.
+    code = code.replace("    obs, reward, terminated, truncated, info = env.step(action)\n",
+                        "    assert masks.dtype == bool and masks.shape == (sum(env.action_space"
+                        ".nvec),)\n    start = 0\n    for k, n in enumerate(env.action_space.nvec):"
+                        "\n        assert masks[start + action[k]]\n        start += n\n"
+                        "    obs, reward, terminated, truncated, info = env.step(action)\n")
+    assert "assert masks[" in code
+    proc = _python(code)
+    assert proc.returncode == 0, proc.stderr
+    assert float(proc.stdout.split("episode return")[1]) < 0
+
+
+def test_action_masks_is_the_flat_info_mask() -> None:
+    import numpy as np
+
+    from aoibench.drl.env import UAVAoIEnv
+
+    env = UAVAoIEnv(ROOT / "instances/paper/fig2-5dir-u2-d5.yaml")
+    _, info = env.reset(seed=0)
+    flat = env.action_masks()
+    assert flat.dtype == bool and flat.shape == (int(env.action_space.nvec.sum()),)
+    assert np.array_equal(flat, np.concatenate(info["action_mask"]).astype(bool))
+    assert not flat.all()  # a corner depot: some moves leave the grid
+
+
 def test_readme_pettingzoo_lines_run() -> None:
     proc = _python(README_PETTINGZOO + "print(len(env.possible_agents))\n", timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -110,3 +161,4 @@ def test_the_snippets_tested_here_are_the_readme_ones() -> None:
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
     assert README_PPO in readme
     assert README_PETTINGZOO in readme
+    assert README_MASKABLE_PPO in readme

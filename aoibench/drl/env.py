@@ -16,11 +16,12 @@ as in SPEC section 2. Reward: the paper's Eq. (7) summed over UAVs,
 `weighted_age` and `out_of_coverage`. An episode is the instance horizon: after T slots it
 terminates (the slot fraction is part of the state, so this is a true terminal).
 
-Masks (`info["action_mask"]`): a move that would leave the grid is masked (it would be flown as a
-hover, so it is never useful; with 5 directions the diagonals are not in the action space at
-all). Every schedule is a legal action (a schedule outside coverage is what the penalty z is
-for), so schedule masks are all ones; `info["covered"]` tells which devices each UAV covers for
-users who also want to mask those.
+Masks (`info["action_mask"]`, one int8 array per action component; `UAVAoIEnv.action_masks()`,
+the same as one flat bool array, for sb3-contrib's `MaskablePPO`): a move that would leave the
+grid is masked (it would be flown as a hover, so it is never useful; with 5 directions the
+diagonals are not in the action space at all). Every schedule is a legal action (a schedule
+outside coverage is what the penalty z is for), so schedule masks are all ones; `info["covered"]`
+tells which devices each UAV covers for users who also want to mask those.
 """
 
 from __future__ import annotations
@@ -168,6 +169,13 @@ class UAVAoIEnv(gym.Env):
             info["weighted_age"] = float(step_info.weighted_age[0])
             info["out_of_coverage"] = int(step_info.out_of_coverage[0].sum())
         return info
+
+    def action_masks(self) -> np.ndarray:
+        """The mask of the current state as one flat bool array over sum(nvec) (each
+        component's mask in the action layout): sb3-contrib's convention, so `MaskablePPO`
+        trains on this env as it is. `info["action_mask"]` holds the same, split per
+        component."""
+        return action_masks(self.inst, self.state)[0]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
