@@ -59,7 +59,7 @@ def evaluate_cmd(
     plan: Annotated[Path, typer.Argument(help="plan JSON (aoibench-plan/1)")],
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
 ) -> None:
-    """Re-simulate a plan and print its scores (SPEC section 5)."""
+    """Re-simulate a plan and print its scores (docs/problem.md §5)."""
     try:
         inst = load_instance(instance)
         score = evaluate(inst, read_plan(plan, inst))

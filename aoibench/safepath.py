@@ -1,7 +1,7 @@
 """The one place where strings from user data become paths.
 
 Instance names, solver ids, seeds and figure names come from files and plugins that anyone may
-have written. `check_name` is the rule for an instance name (SPEC section 6); `safe_join` builds
+have written. `check_name` is the rule for an instance name (docs/problem.md §6); `safe_join` builds
 a path below an output folder from such strings and checks, after resolving symbolic links,
 that the result is still inside that folder. Nothing else in the package joins user strings
 into paths.

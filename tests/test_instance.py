@@ -1,4 +1,4 @@
-"""The instance schema of SPEC section 6 and the placement of SPEC section 1."""
+"""The instance schema of docs/problem.md §6 and the placement of docs/problem.md §1."""
 
 import numpy as np
 import pytest

@@ -1,6 +1,6 @@
 """Untrusted names never lead a path out of its output folder (issue 12).
 
-The instance name rule (SPEC section 6), `aoibench.safepath`, and `aoibench run` on
+The instance name rule (docs/problem.md §6), `aoibench.safepath`, and `aoibench run` on
 hypothesis-generated names: a bad name exits 2 naming `name` with nothing written; a good one
 runs; either way no file outside OUT appears, changes or vanishes.
 """

@@ -1,4 +1,4 @@
-"""Conformance of the physics with values computed by hand from SPEC section 3."""
+"""Conformance of the physics with values computed by hand from docs/problem.md §3."""
 
 import math
 

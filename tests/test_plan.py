@@ -1,4 +1,4 @@
-"""Plan files of SPEC section 6: read, validate, write; never repaired."""
+"""Plan files of docs/problem.md §6: read, validate, write; never repaired."""
 
 import json
 

@@ -1,6 +1,6 @@
-"""An independent oracle for the simulator: SPEC sections 4 and 5 as plain, scalar Python.
+"""An independent oracle for the simulator: docs/problem.md §4 and 5 as plain, scalar Python.
 
-`reference_scores` below is written from the SPEC text alone (one loop per slot, one per UAV,
+`reference_scores` below is written from docs/problem.md alone (one loop per slot, one per UAV,
 no numpy, no `inst.tables`); it reuses only the physics formulas of `aoibench.problem.physics`
 (rotor power, relay energy). Everything else — costs, `home`, `c_fly`, `reserve`, coverage,
 return moves, landing, clipping, delivery, AoI and the scores — is recomputed here and compared
@@ -28,17 +28,17 @@ from aoibench.problem import (
 from aoibench.problem.physics import relay_energy_j, rotor_power_w
 
 # ---------------------------------------------------------------------------------------------
-# The reference model (SPEC sections 1-5)
+# The reference model (docs/problem.md §1-5)
 
-# SPEC section 2: 0 hover, 1 N(+y), 2 S(-y), 3 E(+x), 4 W(-x), 5 NE, 6 NW, 7 SE, 8 SW; (di, dj)
+# docs/problem.md §2: 0 hover, 1 N(+y), 2 S(-y), 3 E(+x), 4 W(-x), 5 NE, 6 NW, 7 SE, 8 SW; (di, dj)
 REF_DELTAS = [(0, 0), (0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (-1, 1), (1, -1), (-1, -1)]
-TOL = 1e-9  # SPEC section 3: ceil tolerance and coverage tolerance
+TOL = 1e-9  # docs/problem.md §3: ceil tolerance and coverage tolerance
 
 FLY, RET, LAND = "flying", "returning", "landed"
 
 
 def ref_ceil(x: float) -> int:
-    """ceil with a tolerance of 1e-9 below the integer (SPEC section 3)."""
+    """ceil with a tolerance of 1e-9 below the integer (docs/problem.md §3)."""
     return int(math.ceil(x - TOL))
 
 
@@ -113,7 +113,7 @@ def ref_return_move(inst, cell) -> int:
 
 
 def reference_scores(inst, moves, schedule) -> dict:
-    """Simulate SPEC section 4 slot by slot and return the SPEC section 5 scores."""
+    """Simulate docs/problem.md §4 slot by slot and return the docs/problem.md §5 scores."""
     T, U, D = inst.horizon, inst.n_uav, inst.n_devices
     c_fly = ref_c_fly(inst)
 
@@ -351,7 +351,7 @@ def test_positions_and_modes_match_reference(case):
 
 
 # ---------------------------------------------------------------------------------------------
-# Hand-written scenarios (expected values derived by hand from the SPEC)
+# Hand-written scenarios (expected values derived by hand from docs/problem.md)
 
 
 def _inst(**data):

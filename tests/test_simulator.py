@@ -1,4 +1,4 @@
-"""The rules of SPEC section 4 on hand-computed cases."""
+"""The rules of docs/problem.md §4 on hand-computed cases."""
 
 import numpy as np
 import pytest

@@ -11,7 +11,7 @@ State (paper Sec. III-A, normalised to [-1, 1]), one float32 vector per copy, in
   per device d: 1 - exp(-(A_d - 1) / tau), tau = D / U (see `age_features`)   (D)
   slot fraction (t - 1) / T (beyond the paper: the horizon is finite, so Q depends on it) (1)
 Action: `MultiDiscrete([directions, D + 1] * U)` laid out (move_1, sched_1, move_2, sched_2, ...)
-as in SPEC section 2. Reward: the paper's Eq. (7) summed over UAVs,
+as in docs/problem.md §2. Reward: the paper's Eq. (7) summed over UAVs,
 ``-sum_d theta_d A_d(t) - z * (number of schedules outside coverage)``, i.e. `StepInfo`'s
 `weighted_age` and `out_of_coverage`. An episode is the instance horizon: after T slots it
 terminates (the slot fraction is part of the state, so this is a true terminal).
@@ -51,7 +51,7 @@ ENV_ID = "aoibench/UAVAoI-v0"
 
 
 def resolve_instance(instance: Instance | str | Path | None) -> Instance:
-    """An `Instance`, a path to an instance YAML, or None for SPEC section 6's defaults."""
+    """An `Instance`, a path to an instance YAML, or None for docs/problem.md §6's defaults."""
     if instance is None:
         return parse_instance({}, default_name="default")
     if isinstance(instance, Instance):
@@ -145,7 +145,8 @@ def _spaces(inst: Instance) -> tuple[spaces.Box, spaces.MultiDiscrete]:
 
 
 class UAVAoIEnv(gym.Env):
-    """One copy of the paper's MDP on an instance (SPEC defaults when `instance` is None)."""
+    """One copy of the paper's MDP on an instance (the defaults of docs/problem.md §6 when
+    `instance` is None)."""
 
     metadata = {"render_modes": ["ansi"], "render_fps": 1}
 

@@ -71,7 +71,7 @@ def solve_cell(
 
     A MemoryError is recorded as status `killed` (out of memory), any other exception as `error`.
     Returns a JSON-ready dict: `solver`, `seed`, `status`, `message`, `wall_s`, `time_limit_s`,
-    `meta`, `config`, and when a plan exists, `plan` plus every SPEC section 5 score, the
+    `meta`, `config`, and when a plan exists, `plan` plus every docs/problem.md §5 score, the
     extra metrics and `anytime` (the solver's `[wall_s, weighted_aoi]` trace, ending with the
     final plan's score). With `bound_check` the row is checked against the instance's best
     bound (`check_row`); the harness's isolated children skip it and the parent checks the

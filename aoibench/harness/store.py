@@ -83,7 +83,7 @@ def load_stored_instances(out: Path) -> dict[str, Instance]:
 # ---------------------------------------------------------------------------------------------
 # Trust nothing stored: every cell read back is re-validated and re-simulated.
 
-#: Stored fields compared with the plan's re-simulation (the SPEC scores and the extra metrics
+#: Stored fields compared with the plan's re-simulation (problem.md's scores and the extra metrics
 #: that go into the table).
 CHECKED_FIELDS = ("weighted_aoi", "mean_aoi", "mean_final_energy", "final_energy", "overrides",
                   "out_of_coverage", "clipped", "peak_aoi", "never_delivered", "stale_share")

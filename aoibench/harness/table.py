@@ -11,7 +11,7 @@ from aoibench.fileio import atomic_write_text, atomic_write_with
 from aoibench.harness.store import read_checked_cell
 from aoibench.problem import Instance
 
-#: Columns of the tidy table, in order (the SPEC scores, the extra metrics, the budget).
+#: Columns of the tidy table, in order (the docs/problem.md scores, the extra metrics, the budget).
 TABLE_COLUMNS = [
     "instance", "solver", "seed", "status", "weighted_aoi", "mean_aoi", "mean_final_energy",
     "wall_s", "time_limit_s", "instance_hash", "peak_aoi", "never_delivered", "stale_share",

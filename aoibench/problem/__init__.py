@@ -1,4 +1,4 @@
-"""The one definition of P1: instances, the simulator, plans and scores (SPEC.md)."""
+"""The one definition of P1: instances, the simulator, plans and scores (docs/problem.md)."""
 
 from aoibench.problem.errors import InputError
 from aoibench.problem.instance import MOVE_NAMES, Instance, Tables, load_instance, parse_instance

@@ -68,7 +68,7 @@ class GenSpec:
         return [float(w) for w in rng.integers(lo, hi + 1, size=self.devices)]
 
     def document(self) -> dict[str, Any]:
-        """The instance as a YAML mapping (SPEC section 6)."""
+        """The instance as a YAML mapping (docs/problem.md §6)."""
         return {
             "name": self.name,
             "grid": {"size": self.grid, "cell_m": 100},

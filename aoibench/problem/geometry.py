@@ -1,6 +1,6 @@
 """Grid geometry without all-pairs tables: the move metric and the distance to cover sets.
 
-On this grid every move changes a UAV's column and row by at most one (SPEC section 2) and
+On this grid every move changes a UAV's column and row by at most one (docs/problem.md §2) and
 there are no obstacles, so the fewest moves between two cells has a closed form:
 Chebyshev `max(|di|, |dj|)` with 9 directions and Manhattan `|di| + |dj|` with 5. That is
 `move_metric`, the one place the metric is written.
@@ -32,7 +32,7 @@ from aoibench.problem.instance import Instance
 
 def move_metric(directions: int, di: np.ndarray, dj: np.ndarray) -> np.ndarray:
     """Fewest moves for column and row gaps (di, dj): Chebyshev with 9 directions, Manhattan
-    with 5 (SPEC section 2; the same metric as `Tables.home`)."""
+    with 5 (docs/problem.md §2; the same metric as `Tables.home`)."""
     di, dj = np.abs(di), np.abs(dj)
     return np.maximum(di, dj) if directions == 9 else di + dj
 

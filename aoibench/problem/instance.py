@@ -1,7 +1,7 @@
 """The problem instance: a frozen value built once from YAML, with its derived tables.
 
 `load_instance(path)` reads a YAML file safely (size limit, no aliases, `yaml.safe_load`),
-validates it against `schema.InstanceFile`, applies SPEC section 1's defaults and generated
+validates it against `schema.InstanceFile`, applies docs/problem.md §1's defaults and generated
 placement, and returns an `Instance`. `Instance.tables` holds the constants every solver and
 the simulator share (per-slot costs, reserve, return moves, coverage), computed once.
 """
@@ -30,7 +30,7 @@ Cell = tuple[int, int]
 MAX_FILE_BYTES = 1 << 20  # an instance is a few hundred bytes; refuse anything over 1 MiB
 MAX_YAML_EVENTS = 200_000  # bounds the parse of a hostile file before any object is built
 
-# Moves of SPEC section 2 as (di, dj): i = column (x), j = row (y).
+# Moves of docs/problem.md §2 as (di, dj): i = column (x), j = row (y).
 MOVE_NAMES = ("hover", "N", "S", "E", "W", "NE", "NW", "SE", "SW")
 MOVE_DELTAS = ((0, 0), (0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (-1, 1), (1, -1), (-1, -1))
 
@@ -60,7 +60,7 @@ class Tables:
 
 @dataclass(frozen=True, eq=False)
 class Instance:
-    """One fully resolved P1 instance (SPEC sections 1-3 and 6); every default applied."""
+    """One fully resolved P1 instance (docs/problem.md §1-3 and 6); every default applied."""
 
     name: str
     n: int

@@ -1,4 +1,4 @@
-"""Physics of P1 (SPEC section 3): rotor power, energy quanta, relay energy, coverage radius.
+"""Physics of P1 (docs/problem.md §3): rotor power, energy quanta, relay energy, coverage radius.
 
 Pure functions of plain numbers; the instance model calls them once per instance to build its
 per-slot cost and coverage tables, so nothing here is on the simulator's hot path.
@@ -9,10 +9,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-# ceil() is taken with this tolerance below the integer (SPEC section 3), so that a cost that is
+# ceil() is taken with this tolerance below the integer (docs/problem.md §3), so that a cost that is
 # an integer up to rounding noise is not charged one quantum more.
 CEIL_TOL = 1e-9
-# A device is covered when the horizontal distance is <= R_d + COVER_TOL (SPEC section 3).
+# A device is covered when the horizontal distance is <= R_d + COVER_TOL (docs/problem.md §3).
 COVER_TOL = 1e-9
 
 
@@ -34,7 +34,7 @@ class Rotor:
 class Radio:
     """Radio model of Eqs. (2), (3) and (6)."""
 
-    beta0_db: float = -30.0  # channel gain at 1 m; -30 dB, see SPEC section 3
+    beta0_db: float = -30.0  # channel gain at 1 m; -30 dB, see docs/problem.md §3
     bandwidth_hz: float = 1.0e6  # BW
     packet_bits: float = 5.0e6  # M
     noise_dbm: float = -100.0  # sigma^2
@@ -45,8 +45,9 @@ def rotor_power_w(speed_mps: float, rotor: Rotor) -> float:
     """Propulsion power P(V) of Eq. (1), evaluated literally in float64.
 
     With mu0 = 0.002 m/s the induced term sqrt(sqrt(1 + V^4/(4 mu0^4)) - V^2/(2 mu0^2)) cancels
-    to exactly 0.0 in float64 at V = 25 (its true value is about 8e-5), which is how the SPEC's
-    P(25) = 112.866 W arises. The per-slot quanta do not depend on it (3 either way).
+    to exactly 0.0 in float64 at V = 25 (its true value is about 8e-5), which is how
+    docs/problem.md's P(25) = 112.866 W arises. The per-slot quanta do not depend on it (3
+    either way).
     """
     v = float(speed_mps)
     r = rotor
@@ -92,5 +93,5 @@ def tx_power_for_radius(radius_m: float, altitude_m: float, radio: Radio) -> flo
 
 
 def ceil_quanta(x: float) -> int:
-    """ceil() with the SPEC's tolerance of 1e-9 below the integer."""
+    """ceil() with the tolerance of docs/problem.md of 1e-9 below the integer."""
     return int(math.ceil(x - CEIL_TOL))

@@ -1,4 +1,4 @@
-"""Plan files of SPEC section 6: `{"format": "aoibench-plan/1", "instance", "solver", "moves",
+"""Plan files of docs/problem.md §6: `{"format": "aoibench-plan/1", "instance", "solver", "moves",
 "schedule"}` with exactly T rows of U integers each. Read, validate, write; never repaired."""
 
 from __future__ import annotations

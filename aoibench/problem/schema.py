@@ -1,4 +1,4 @@
-"""The instance file schema of SPEC section 6 (the YAML boundary; pydantic lives only here).
+"""The instance file schema of docs/problem.md §6 (the YAML boundary; pydantic lives only here).
 
 Every key is optional and an unknown key is an error. Cross-field rules (devices fit in the
 grid, no duplicate cells, start depots in range) are checked in `aoibench.problem.instance`,

@@ -1,4 +1,4 @@
-"""Scores of SPEC section 5, always computed by re-simulating a plan."""
+"""Scores of docs/problem.md §5, always computed by re-simulating a plan."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ AGE_THRESHOLD_SHARE = 0.5  # "stale" means A_d(t) > this share of A_max, for `st
 
 @dataclass(frozen=True)
 class Score:
-    """The SPEC section 5 scores of one plan, under exactly the SPEC's names."""
+    """The docs/problem.md §5 scores of one plan, under exactly the names of docs/problem.md."""
 
     weighted_aoi: float
     mean_aoi: float
@@ -69,9 +69,9 @@ def evaluate(inst: Instance, plan: Plan) -> Score:
 
 
 def extra_metrics(inst: Instance, traj: Trajectory, b: int = 0) -> dict[str, Any]:
-    """Metrics beside the SPEC scores, for the harness: peak AoI, devices never delivered,
-    the share of (slot, device) pairs whose age is over AGE_THRESHOLD_SHARE * A_max, and the
-    slot at which each UAV landed (None if it never did)."""
+    """Metrics beside the scores of docs/problem.md §5, for the harness: peak AoI, devices never
+    delivered, the share of (slot, device) pairs whose age is over AGE_THRESHOLD_SHARE * A_max,
+    and the slot at which each UAV landed (None if it never did)."""
     ages = traj.age[b, : inst.horizon]
     thresh = AGE_THRESHOLD_SHARE * inst.aoi_max
     landed_at = []

@@ -1,4 +1,4 @@
-"""The simulator of SPEC section 4, batched over copies with numpy.
+"""The simulator of docs/problem.md §4, batched over copies with numpy.
 
 Every path goes through `step`: a plan is simulated as a batch of one copy, the DQN steps
 thousands of copies at once, and the exact DP expands a whole layer of states in one call. There
@@ -66,7 +66,7 @@ def initial_state(inst: Instance, batch: int = 1) -> SimState:
 def step(
     inst: Instance, state: SimState, moves: np.ndarray, schedule: np.ndarray
 ) -> tuple[SimState, StepInfo]:
-    """Advance B copies by one slot (SPEC section 4, in its order).
+    """Advance B copies by one slot (docs/problem.md §4, in its order).
 
     `moves[b, u]` and `schedule[b, u]` are the chosen actions; they must be valid for the
     model (0..directions-1 and 0..D), which `plan.validate_plan` checks at the boundary.

@@ -32,7 +32,7 @@ from aoibench.report.data import (  # noqa: E402
     traces,
 )
 
-DEFAULT_RADIUS_M = 978.64  # SPEC section 3: the radio model's radius at 3 mW
+DEFAULT_RADIUS_M = 978.64  # docs/problem.md §3: the radio model's radius at 3 mW
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""The paper's baseline: a random walk (SPEC section 7 gives both scheduling readings)."""
+"""The paper's baseline: a random walk (docs/problem.md §7 gives both scheduling readings)."""
 
 from __future__ import annotations
 
