@@ -21,6 +21,7 @@ class ChaseOldest(Solver):
 
     name: ClassVar[str] = "chase-oldest"
     summary: ClassVar[str] = "fly to the stalest unclaimed device; schedule the stalest covered"
+    family: ClassVar[str] = "classical"  # a planner (no default: see docs/plugins.md)
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
