@@ -186,6 +186,11 @@ def check_cmd(
     time_limit: Annotated[
         float, typer.Option("--time-limit", help="seconds per solve; enforced")
     ] = D.DEFAULT_CHECK_TIME_LIMIT_S,
+    grace: Annotated[
+        float, typer.Option(help="seconds past the time limit (plus 10%) before a solve is "
+                                 "stopped; a solve that returns more than 10% + 1 s late "
+                                 "fails either way")
+    ] = D.DEFAULT_CHECK_GRACE_S,
     option: Annotated[
         list[str] | None,
         typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
@@ -216,7 +221,7 @@ def check_cmd(
         insts = load_sources([Path(a) for a in args]) if args else default_instances()
         rep = conformance(name, insts, seed=seed, time_limit_s=time_limit,
                           options=parse_options(option or [], [name]).get(name, {}),
-                          memory_mb=memory_limit,
+                          memory_mb=memory_limit, grace_s=grace,
                           on_line=lambda line: out.print(escape(line), highlight=False,
                                                          soft_wrap=True))
     except Exception as exc:  # noqa: BLE001
