@@ -14,6 +14,11 @@ pytest.importorskip("ray")
 
 
 def test_local_and_ray_executors_give_equal_tables(tmp_path):
+    # A solver from a file that is not installed anywhere: Ray tasks get its text in the cell.
+    from tests.test_plugin_path import GOOD
+
+    solver_file = tmp_path / "good.py"
+    solver_file.write_text(GOOD, encoding="utf-8")
     files = [
         str(write_instance(tmp_path, {"grid": {"size": 5}, "horizon": 12,
                                       "devices": {"count": 3}}, "ex-a")),
@@ -24,12 +29,13 @@ def test_local_and_ray_executors_give_equal_tables(tmp_path):
         proc = subprocess.run(
             [sys.executable, "-m", "aoibench", "run", *files, "--solvers",
              "random-walk,random-walk-uniform", "--seeds", "2", "--jobs", "2", "--executor",
-             executor, "--out", str(out), "--no-report"],
+             executor, "--out", str(out), "--no-report", "--solver-file", str(solver_file)],
             capture_output=True, text=True, timeout=300,
         )
         assert proc.returncode == 0, proc.stderr
         tables[executor] = pd.read_parquet(out / "results.parquet").drop(columns=["wall_s"])
-    assert len(tables["local"]) == 2 * 2
+    assert len(tables["local"]) == 2 * 2 + 1  # the file's solver is deterministic: seed 0
+    assert "file-hover" in set(tables["local"]["solver"])
     assert (tables["local"]["status"] == "feasible").all()
     pd.testing.assert_frame_equal(tables["local"], tables["ray"])
 
