@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import trim_mean
 
-from aoibench.report.data import is_drl
+from aoibench.report.data import is_drl, solver_family
 
 MIN_SEEDS = 3
 CONFIDENCE = 0.95
@@ -157,8 +157,11 @@ def iqm_table(sets: dict[str, dict[str, np.ndarray]], n_instances: int,
     rows = []
     for label, by_inst in sets.items():
         est = iqm_interval(list(by_inst.values()), reps=reps)
-        rows.append({"solver": label, "kind": "DRL" if is_drl(label.split(" @ ")[0]) else
-                     "classical", "iqm": est.point, "lo": est.lo, "hi": est.hi,
+        # The solver's family (classical, baseline, hybrid, or unset / unknown for a plugin
+        # that does not say), never "classical" by default.
+        fam = solver_family(label.split(" @ ")[0])
+        rows.append({"solver": label, "kind": "DRL" if fam == "drl" else fam,
+                     "iqm": est.point, "lo": est.lo, "hi": est.hi,
                      "runs": sum(len(v) for v in by_inst.values()),
                      "instances": len(by_inst), "of": n_instances})
     return pd.DataFrame(rows, columns=["solver", "kind", "iqm", "lo", "hi", "runs",
