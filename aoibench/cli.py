@@ -179,7 +179,7 @@ def check_cmd(
         list[str] | None,
         typer.Argument(help="SOLVER [INSTANCE...]: a solver id and instance YAML files (small "
                             "built-in instances when none); with --solver-file the id may be "
-                            "left out", show_default=False),
+                            "left out", show_default=False, metavar="SOLVER [INSTANCE...]"),
     ] = None,
     solver_file: SolverFiles = None,
     seed: Annotated[int, typer.Option(help="seed handed to the solver")] = 0,
