@@ -433,8 +433,15 @@ def report_cmd(
     maps: Annotated[
         str | None, typer.Option(help="comma-separated instances to draw trajectory maps of")
     ] = None,
+    solver_file: SolverFiles = None,
 ) -> None:
-    """Write the Markdown, HTML and PDF comparison report of a results folder."""
+    """Write the Markdown, HTML and PDF comparison report of a results folder. The report
+    groups solvers by their `family`; give the --solver-file of a run's file solvers so that
+    theirs is known (else they are grouped as "unknown")."""
+    try:
+        _load_solver_files(solver_file)
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc)
     names = [m.strip() for m in maps.split(",") if m.strip()] if maps else None
     _write_report(results, out_dir or results / "report", names)
 
