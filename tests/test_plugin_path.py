@@ -86,7 +86,7 @@ def test_check_passes_a_good_solver_file(tmp_path: Path) -> None:
 
 def test_check_fails_a_solver_that_sleeps_past_its_limit(tmp_path: Path) -> None:
     # test-sleeps never returns: it is stopped at the deadline and fails.
-    proc = aoibench("check", "test-sleeps", TINY, "--time-limit", "0.5")
+    proc = aoibench("check", "test-sleeps", TINY, "--time-limit", "0.5", "--grace", "1")
     assert proc.returncode == 1
     assert "timeout" in proc.stderr and "1 check(s) failed" in proc.stderr
     # file-late returns a plan, 2.5 s into a 0.5 s limit (inside the kill deadline): late.

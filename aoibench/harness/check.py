@@ -22,11 +22,15 @@ from aoibench.harness.options import DEFAULT_CHECK_GRACE_S, DEFAULT_CHECK_TIME_L
 from aoibench.problem import Instance, parse_instance
 from aoibench.solvers.base import PLAN_STATUSES
 from aoibench.solvers.registry import get_solver
-from aoibench.solvers.testing import class_problems, result_problems
+from aoibench.solvers.testing import class_problems, late_problem, result_problems
 
-#: The instances checked when none is given: small, one with 9 directions and one UAV, one with
-#: 5 directions, two UAVs, unequal weights and a battery short enough for the safety return.
+#: The instances checked when none is given: small, one tiny enough for the exact solvers, one
+#: with 9 directions and one UAV, one with 5 directions, two UAVs, unequal weights and a battery
+#: short enough for the safety return.
 DEFAULT_INSTANCES: dict[str, dict[str, Any]] = {
+    "check-3x3-u1-d2-5dir": {"grid": {"size": 3}, "horizon": 8, "directions": 5,
+                             "devices": {"cells": [[1, 2], [2, 0]], "coverage_radius_m": 150.0},
+                             "energy": {"battery_j": 1000, "quanta": 20}},
     "check-5x5-u1-d3-9dir": {"grid": {"size": 5}, "horizon": 20, "directions": 9,
                              "devices": {"count": 3, "seed": 1}},
     "check-6x6-u2-d4-5dir": {"grid": {"size": 6}, "horizon": 30, "directions": 5,
@@ -105,6 +109,9 @@ def conformance(
         if status == "n/a":
             ok = bool(str(row.get("message", "")).strip())
             say(ok, f"{where}: not applicable ({row.get('message') or 'no reason given'})")
+            late = late_problem(row.get("wall_s"), time_limit_s)
+            if late is not None:  # deciding it does not apply is part of the budget too
+                say(False, f"{where}: {late}")
             continue
         if status not in PLAN_STATUSES or "plan" not in row:
             say(False, f"{where}: {status} after {row.get('wall_s', 0.0):.1f} s: "

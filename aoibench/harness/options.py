@@ -73,9 +73,10 @@ ALL_SOLVERS = "all"
 #: Seconds per solve of `aoibench check` when `--time-limit` is not given: long enough for a
 #: planner, short enough that a DRL solver's two solves per instance stay under a minute.
 DEFAULT_CHECK_TIME_LIMIT_S = 5.0
-#: Seconds past the time limit (plus 10% of it) before `aoibench check` stops a solve; smaller
-#: than a run's grace, since the check is about keeping to the limit.
-DEFAULT_CHECK_GRACE_S = 2.0
+#: Seconds past the time limit (plus 10% of it) before `aoibench check` stops a solve: smaller
+#: than a run's grace, but longer than the lateness it reports (10% + 1 s past the limit) plus
+#: the process's start-up, so that a solver that answers late is told by how much.
+DEFAULT_CHECK_GRACE_S = 5.0
 
 
 def default_jobs() -> int:

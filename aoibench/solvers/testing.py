@@ -36,6 +36,15 @@ def allowed_wall_s(time_limit_s: float | None) -> float | None:
     return time_limit_s * (1.0 + TIME_SLACK_FRACTION) + TIME_SLACK_S
 
 
+def late_problem(wall_s: float | None, time_limit_s: float | None) -> str | None:
+    """Why a solve of `wall_s` seconds is late under `time_limit_s`, or None when it is not."""
+    limit = allowed_wall_s(time_limit_s)
+    if limit is None or wall_s is None or wall_s <= limit:
+        return None
+    return (f"took {wall_s:.1f} s under a time limit of {time_limit_s:g} s (at most "
+            f"{limit:.1f} s allowed): a solver stops at its limit")
+
+
 def class_problems(cls: type[Solver]) -> list[str]:
     """What is wrong with a solver class before it runs (id, summary, family, flags)."""
     out = []
@@ -85,10 +94,9 @@ def result_problems(cls: type[Solver], inst: Instance, *, status: str, plan: Any
         check_trace(anytime)
     except (TypeError, ValueError) as exc:
         out.append(f"invalid anytime trace: {exc}")
-    limit = allowed_wall_s(time_limit_s)
-    if limit is not None and wall_s is not None and wall_s > limit:
-        out.append(f"took {wall_s:.1f} s under a time limit of {time_limit_s:g} s (at most "
-                   f"{limit:.1f} s allowed): a solver stops at its limit")
+    late = late_problem(wall_s, time_limit_s)
+    if late is not None:
+        out.append(late)
     return out
 
 
