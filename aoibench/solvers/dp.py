@@ -241,12 +241,15 @@ class DynamicProgramming(Solver):
         layers = [codec.encode(initial_state(inst, 1))]
         n_edges = 0
         edges: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        for t in range(1, horizon):
+        def check_time(t: int) -> None:
             if time_limit_s is not None and time.perf_counter() - t0 > time_limit_s:
                 raise NotApplicable(
-                    f"dp: stopped at its time limit of {time_limit_s:g} s before expanding "
+                    f"dp: stopped at its time limit of {time_limit_s:g} s while expanding "
                     f"slot {t} of {horizon} ({len(layers[-1])} states); no plan"
                 )
+
+        for t in range(1, horizon):
+            check_time(t)
             states = codec.decode(layers[-1], t)
             rep, ncls = self._effect_classes(inst, states)  # lowest action of each class
             per_state = ncls.prod(axis=1)  # joint combinations of classes of each state
@@ -254,6 +257,7 @@ class DynamicProgramming(Solver):
             parents, keys, acts = [], [], []
             lo = 0
             while lo < states.batch:
+                check_time(t)  # one slot's layer can take seconds: stop inside it too
                 done = int(cum[lo - 1]) if lo else 0
                 hi = max(lo + 1, int(np.searchsorted(cum, done + self.chunk_rows, "right")))
                 cnt = per_state[lo:hi]
