@@ -211,3 +211,15 @@ def test_family_has_no_silent_default(tmp_path: Path, file_registry: None) -> No
     assert line.split()[1] == "unset"
     (line,) = [ln for ln in proc.stdout.splitlines() if ln.startswith("greedy-max-age ")]
     assert line.split()[1] == "classical"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["random-walk", "random-walk-uniform", "greedy-max-age",
+                                  "max-weight", "whittle", "tour", "dp", "milp", "cpsat", "lns",
+                                  "dqn", "ppo", "dqn-demo"])
+def test_every_builtin_passes_aoibench_check(name: str) -> None:
+    # The command-line check at its defaults (3 small instances, 5 s, isolated): what a plugin
+    # author is held to, the built-ins are too (dp failed it before it checked the time inside
+    # a slot's expansion).
+    proc = aoibench("check", name)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
