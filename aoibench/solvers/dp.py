@@ -242,7 +242,9 @@ class DynamicProgramming(Solver):
         n_edges = 0
         edges: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         def check_time(t: int) -> None:
-            if time_limit_s is not None and time.perf_counter() - t0 > time_limit_s:
+            # Stop at 90% of the limit: the chunk in hand, the layer's merge and the answer
+            # still take time, and a solver must be done by its limit.
+            if time_limit_s is not None and time.perf_counter() - t0 > 0.9 * time_limit_s:
                 raise NotApplicable(
                     f"dp: stopped at its time limit of {time_limit_s:g} s while expanding "
                     f"slot {t} of {horizon} ({len(layers[-1])} states); no plan"
