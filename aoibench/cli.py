@@ -120,8 +120,8 @@ def solve(
     ] = D.DEFAULT_GRACE_S,
 ) -> None:
     """Run one solver as a run cell (own process, time and memory limit), write its plan and
-    print the score of the re-simulated plan. Exit 1 when it gives no plan (error, timeout,
-    killed)."""
+    print the score of the re-simulated plan. Exit 1 when it fails (error, timeout, killed;
+    not for n/a)."""
     from dataclasses import replace
 
     from aoibench.harness.cell import check_row
@@ -160,7 +160,8 @@ def solve(
     else:
         out.print(f"{inst.name} / {solver}: status={row['status']} {row.get('message', '')}",
                   highlight=False, soft_wrap=True)
-    if row["status"] not in PLAN_STATUSES or "plan" not in row:
+    # error, timeout (stopped at the deadline), killed; `n/a` is an answer, not a failure.
+    if row["status"] != "n/a" and (row["status"] not in PLAN_STATUSES or "plan" not in row):
         raise typer.Exit(1)
 
 
