@@ -11,16 +11,17 @@ State (paper Sec. III-A, normalised to [-1, 1]), one float32 vector per copy, in
   per device d: 1 - exp(-(A_d - 1) / tau), tau = D / U (see `age_features`)   (D)
   slot fraction (t - 1) / T (beyond the paper: the horizon is finite, so Q depends on it) (1)
 Action: `MultiDiscrete([directions, D + 1] * U)` laid out (move_1, sched_1, move_2, sched_2, ...)
-as in SPEC section 2. Reward: the paper's Eq. (7) summed over UAVs,
+as in docs/problem.md §2. Reward: the paper's Eq. (7) summed over UAVs,
 ``-sum_d theta_d A_d(t) - z * (number of schedules outside coverage)``, i.e. `StepInfo`'s
 `weighted_age` and `out_of_coverage`. An episode is the instance horizon: after T slots it
 terminates (the slot fraction is part of the state, so this is a true terminal).
 
-Masks (`info["action_mask"]`): a move that would leave the grid is masked (it would be flown as a
-hover, so it is never useful; with 5 directions the diagonals are not in the action space at
-all). Every schedule is a legal action (a schedule outside coverage is what the penalty z is
-for), so schedule masks are all ones; `info["covered"]` tells which devices each UAV covers for
-users who also want to mask those.
+Masks (`info["action_mask"]`, one int8 array per action component; `UAVAoIEnv.action_masks()`,
+the same as one flat bool array, for sb3-contrib's `MaskablePPO`): a move that would leave the
+grid is masked (it would be flown as a hover, so it is never useful; with 5 directions the
+diagonals are not in the action space at all). Every schedule is a legal action (a schedule
+outside coverage is what the penalty z is for), so schedule masks are all ones; `info["covered"]`
+tells which devices each UAV covers for users who also want to mask those.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ ENV_ID = "aoibench/UAVAoI-v0"
 
 
 def resolve_instance(instance: Instance | str | Path | None) -> Instance:
-    """An `Instance`, a path to an instance YAML, or None for SPEC section 6's defaults."""
+    """An `Instance`, a path to an instance YAML, or None for docs/problem.md §6's defaults."""
     if instance is None:
         return parse_instance({}, default_name="default")
     if isinstance(instance, Instance):
@@ -144,7 +145,8 @@ def _spaces(inst: Instance) -> tuple[spaces.Box, spaces.MultiDiscrete]:
 
 
 class UAVAoIEnv(gym.Env):
-    """One copy of the paper's MDP on an instance (SPEC defaults when `instance` is None)."""
+    """One copy of the paper's MDP on an instance (the defaults of docs/problem.md §6 when
+    `instance` is None)."""
 
     metadata = {"render_modes": ["ansi"], "render_fps": 1}
 
@@ -168,6 +170,13 @@ class UAVAoIEnv(gym.Env):
             info["weighted_age"] = float(step_info.weighted_age[0])
             info["out_of_coverage"] = int(step_info.out_of_coverage[0].sum())
         return info
+
+    def action_masks(self) -> np.ndarray:
+        """The mask of the current state as one flat bool array over sum(nvec) (each
+        component's mask in the action layout): sb3-contrib's convention, so `MaskablePPO`
+        trains on this env as it is. `info["action_mask"]` holds the same, split per
+        component."""
+        return action_masks(self.inst, self.state)[0]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:

@@ -15,7 +15,7 @@ from aoibench.problem import Instance, evaluate, extra_metrics, validate_plan
 from aoibench.problem.anytime import TraceError, resimulate
 from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.base import NotApplicable
-from aoibench.solvers.registry import make_solver
+from aoibench.solvers.registry import make_solver, register_solver_source
 
 #: The bounds of this process when no run stores them (`aoibench solve`): one per instance,
 #: under the run's budget (`harness.lowerbound.RUN_BOUND`), so every command shows one bound.
@@ -69,21 +69,26 @@ def run_cell(
     time_limit_s: float | None = None,
     options: dict[str, Any] | None = None,
     bound_check: bool = True,
+    solver_file: dict[str, str] | None = None,
 ) -> CellRow:
     """Run and score one cell; never raises for a solver's failure (status `error`, `n/a`).
 
     A MemoryError is recorded as status `killed` (out of memory), any other exception as
-    `error`. With a plan the row holds the plan, every SPEC section 5 score, the extra metrics
+    `error`. With a plan the row holds the plan, every docs/problem.md §5 score, the extra metrics
     and the re-simulated anytime trace (`aoibench.problem.anytime.resimulate`: a point whose
     claimed score is not its plan's makes the cell an `error` naming the point; bare-score
     points are dropped with a warning). With `bound_check` the row is checked against the
     instance's bound (`check_row`); the harness's isolated children skip it and the parent
     checks the row it receives, so the bound's time is never charged to the solver's deadline.
+    `solver_file` ({"path", "source"}, from `CellSpec.solver_file`) first registers a solver
+    loaded from a file.
     """
     base = CellRow(status="error", solver=solver_name, seed=seed, time_limit_s=time_limit_s,
                    config=dict(options or {}), instance=inst.name, instance_hash=inst.hash)
     t0 = time.perf_counter()
     try:
+        if solver_file is not None:
+            register_solver_source(solver_file["path"], solver_file["source"])
         solver = make_solver(solver_name, **(options or {}))
         base = replace(base, config=solver.config())
         reason = solver.applicable(inst)

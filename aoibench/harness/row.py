@@ -26,7 +26,7 @@ from aoibench.solvers.base import (
     STATUSES,
 )
 
-#: Score fields of a cell with a plan (the SPEC section 5 scores and the extra metrics).
+#: Score fields of a cell with a plan (the docs/problem.md §5 scores and the extra metrics).
 SCORE_KEYS = ("weighted_aoi", "mean_aoi", "final_energy", "mean_final_energy", "aoi_trace",
               "energy_trace", "overrides", "out_of_coverage", "clipped", "peak_aoi",
               "never_delivered", "stale_share", "stale_threshold", "landed_at_slot")

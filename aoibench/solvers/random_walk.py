@@ -1,4 +1,4 @@
-"""The paper's baseline: a random walk (SPEC section 7 gives both scheduling readings)."""
+"""The paper's baseline: a random walk (docs/problem.md §7 gives both scheduling readings)."""
 
 from __future__ import annotations
 
@@ -51,6 +51,7 @@ class RandomWalkUniform(RandomWalk):
 
     name: ClassVar[str] = "random-walk-uniform"
     summary: ClassVar[str] = "uniform random moves; schedules a uniformly drawn device"
+    family: ClassVar[str] = "baseline"
 
     def _schedule(self, inst: Instance, state: SimState, rng: np.random.Generator) -> np.ndarray:
         if inst.n_devices == 0:
