@@ -128,6 +128,7 @@ def solve(
     from aoibench.harness.cells import load_sources, plan_cells
     from aoibench.harness.isolate import run_isolated
     from aoibench.harness.options import parse_options
+    from aoibench.harness.row import CellRow
     from aoibench.solvers.base import PLAN_STATUSES
 
     try:
@@ -138,9 +139,12 @@ def solve(
         inst = sources[0][0]
         (cell,) = plan_cells(sources, [solver], seeds=1, time_limit_s=time_limit,
                              options=parse_options(option or [], [solver]))
-        row = run_isolated(replace(cell, seed=seed).to_json(), memory_mb=memory_limit,
+        raw = run_isolated(replace(cell, seed=seed).to_json(), memory_mb=memory_limit,
                            grace_s=grace)
-        row = check_row(inst, {"instance": inst.name, "time_limit_s": time_limit, **row})
+        # The same reading of the child's answer as a run's (a deadline kill is `overtime`).
+        cell_row = CellRow.from_worker({"instance": inst.name, "instance_hash": inst.hash,
+                                        "time_limit_s": time_limit, **raw}, time_limit)
+        row = check_row(inst, cell_row).to_json()
         if "plan" in row and plan_path is not None:
             write_plan(plan_path, validate_plan(inst, row["plan"]))
     except Exception as exc:  # noqa: BLE001
@@ -164,7 +168,7 @@ def solve(
     else:
         out.print(f"{inst.name} / {solver}: status={row['status']} {row.get('message', '')}",
                   highlight=False, soft_wrap=True)
-    # error, timeout (stopped at the deadline), killed; `n/a` is an answer, not a failure.
+    # error, overtime (stopped at the deadline), killed; `n/a` is an answer, not a failure.
     if row["status"] != "n/a" and (row["status"] not in PLAN_STATUSES or "plan" not in row):
         raise typer.Exit(1)
 

@@ -88,7 +88,7 @@ def test_check_fails_a_solver_that_sleeps_past_its_limit(tmp_path: Path) -> None
     # test-sleeps never returns: it is stopped at the deadline and fails.
     proc = aoibench("check", "test-sleeps", TINY, "--time-limit", "0.5", "--grace", "1")
     assert proc.returncode == 1
-    assert "timeout" in proc.stderr and "1 check(s) failed" in proc.stderr
+    assert "overtime" in proc.stderr and "1 check(s) failed" in proc.stderr
     # file-late returns a plan, 2.5 s into a 0.5 s limit (inside the kill deadline): late.
     from aoibench.solvers.testing import allowed_wall_s
 
@@ -112,7 +112,7 @@ def test_solve_stops_a_late_solver() -> None:
                     "--grace", "0.5", "--json")
     assert proc.returncode == 1, proc.stderr
     row = json.loads(proc.stdout)
-    assert row["status"] == "timeout" and row["wall_s"] < 30
+    assert row["status"] == "overtime" and row["wall_s"] < 30
     assert "time limit of 0.5 s" in row["message"]
 
 

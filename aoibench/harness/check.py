@@ -19,6 +19,7 @@ import yaml
 from aoibench.harness.cells import InstanceSource, plan_cells
 from aoibench.harness.isolate import run_isolated
 from aoibench.harness.options import DEFAULT_CHECK_GRACE_S, DEFAULT_CHECK_TIME_LIMIT_S
+from aoibench.harness.row import CellRow
 from aoibench.problem import Instance, parse_instance
 from aoibench.solvers.base import PLAN_STATUSES
 from aoibench.solvers.registry import get_solver
@@ -104,7 +105,9 @@ def conformance(
                              options=opts)
         cell = replace(cell, seed=seed)
         where = f"{inst.name} (seed {seed}, limit {time_limit_s:g} s)"
-        row = run_isolated(cell.to_json(), memory_mb=memory_mb, grace_s=grace_s)
+        raw = run_isolated(cell.to_json(), memory_mb=memory_mb, grace_s=grace_s)
+        # Read as a run reads it: a deadline kill without a plan is `overtime`.
+        row = CellRow.from_worker(raw, time_limit_s).to_json()
         status = row.get("status")
         if status == "n/a":
             ok = bool(str(row.get("message", "")).strip())

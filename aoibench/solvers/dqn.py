@@ -28,6 +28,7 @@ class Dqn(DrlSolver):
     """
 
     name: ClassVar[str] = "dqn"
+    family: ClassVar[str] = "drl"
     summary: ClassVar[str] = ("DQN: learned moves, rule schedule, shared per-UAV network "
                               "(preset=paper: Table II); budget-true, cached")
     cache_tag: ClassVar[str] = ""

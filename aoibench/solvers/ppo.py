@@ -33,6 +33,7 @@ class Ppo(DrlSolver):
     """
 
     name: ClassVar[str] = "ppo"
+    family: ClassVar[str] = "drl"
     summary: ClassVar[str] = "PPO (masked factored policy) on the batched env; greedy rollout"
     cache_tag: ClassVar[str] = "ppo-"
     checkpoint_format: ClassVar[str] = FORMAT
