@@ -212,3 +212,98 @@ def test_certified_gaps_are_the_best_plan_over_the_best_bound(run_dir):
     md = _section((run_dir / "report" / "report.md").read_text(), "Certified gaps")
     for name, g in gaps.items():
         assert re.search(rf"{re.escape(name)}\s*\|.*\|\s*{g:.3f}\s*\|", md), name
+
+
+def _with_flaky(res, failing: list[str]):
+    """The results plus `flaky`: the max-age random walk's rows, failed (status error, no
+    plan) on the instances `failing`."""
+    t = res.table
+    flaky = t[t["solver"] == "random-walk"].assign(solver="flaky")
+    bad = flaky["instance"].isin(failing)
+    flaky.loc[bad, ["status", "message"]] = ["error", "flaky: boom"]
+    flaky.loc[bad, ["mean_aoi", "weighted_aoi"]] = math.nan
+    flaky.loc[bad, "has_plan"] = False
+    return dataclasses.replace(res, table=pd.concat([t, flaky], ignore_index=True))
+
+
+def test_every_ranking_follows_one_rule_with_a_solver_that_fails_on_some_instances(run_dir):
+    from aoibench.report.anytime import budget_ranking
+    from aoibench.report.data import RANKING_RULE
+    from aoibench.report.render import Para, TableBlock
+
+    base = load_results(run_dir)
+    failing = sorted(PAPER)[:2]
+    res = _with_flaky(base, failing)
+    comp = comparison(res)
+    overall = ranking(comp).set_index("solver")
+    # Where it fails it ranks last: after the two random walks, which have plans there; where
+    # it has a plan it ties with the random walk whose plans it copies.
+    rw = comp[comp["solver"] != "dp"].pivot(index="instance", columns="solver",
+                                             values="mean_aoi")
+    ok = rw.drop(index=failing)
+    own = (ok["random-walk-uniform"] < ok["random-walk"]).astype(int) + 1
+    expected = (3 * len(failing) + own.sum()) / len(PAPER)
+    row = overall.loc["flaky"]
+    assert row["mean_rank"] == pytest.approx(expected)
+    assert (row["instances"], row["failed"]) == (len(PAPER), len(failing))
+
+    # The ranking per time limit (one limit here) gives every solver the same numbers.
+    per = budget_ranking(res).set_index("solver")
+    assert set(per.index) == set(overall[overall["applies"]].index)  # dp applies nowhere
+    for solver, r in per.iterrows():
+        o = overall.loc[solver]
+        assert r["mean_rank"] == pytest.approx(o["mean_rank"]), solver
+        assert (r["wins"], r["instances"], r["failed"]) == (o["wins"], o["instances"],
+                                                            o["failed"]), solver
+
+    # The profile: every instance where it applies counts, the failed ones are never reached.
+    fig = F.performance_profile(comp, res)
+    try:
+        lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines() if len(ln.get_xdata())}
+    finally:
+        plt.close(fig)
+    label = f"flaky ({len(failing)} of {len(PAPER)} without a plan)"
+    assert max(lines[label].get_ydata()) == pytest.approx(1 - len(failing) / len(PAPER))
+    assert max(lines["random-walk"].get_ydata()) == pytest.approx(1.0)
+
+    # The report states the rule above both ranking tables; both show the failures.
+    blocks = build_blocks(res)
+    rule = [i for i, b in enumerate(blocks) if isinstance(b, Para) and RANKING_RULE in b.text]
+    assert len(rule) == 2
+    for i in rule:
+        table = next(b.df for b in blocks[i:] if isinstance(b, TableBlock)).set_index("solver")
+        assert table.loc["flaky", "no plan"] == str(len(failing))
+        assert table.loc["flaky", "mean rank"] == f"{expected:.2f}"
+        assert table.loc["flaky", "ranked on"] == str(len(PAPER))
+
+
+def test_drl_against_classical_is_a_table_under_its_summary(run_dir):
+    from aoibench.report.anytime import report_blocks
+    from aoibench.report.render import Heading, Para, TableBlock
+
+    res = load_results(run_dir)
+    t = res.table
+    # Stand-ins: the random walks' rows as a DRL solver and as a classical planner.
+    drl = t[t["solver"] == "random-walk"].assign(solver="dqn", family="drl")
+    classical = t[t["solver"] == "random-walk-uniform"].assign(solver="greedy-max-age")
+    res = dataclasses.replace(res, table=pd.concat([t, drl, classical], ignore_index=True))
+    blocks = report_blocks(res)
+    assert isinstance(blocks[0], Heading) and blocks[0].text == "DRL against classical"
+    head, summary, table = blocks[1:4]
+    assert isinstance(head, Para) and head.text.startswith("**DRL against classical on these")
+    assert isinstance(summary, Para) and isinstance(table, TableBlock)
+    df = table.df
+    assert list(df.columns) == ["instance", "best DRL", "best classical", "ratio"]
+    assert sorted(df["instance"]) == sorted(PAPER)
+    w = t[t["solver"].isin(["random-walk", "random-walk-uniform"])].pivot_table(
+        index="instance", columns="solver", values="weighted_aoi", aggfunc="mean")
+    wins = 0
+    for r in df.itertuples(index=False):
+        d, c = w.loc[r.instance, "random-walk"], w.loc[r.instance, "random-walk-uniform"]
+        assert (r[1], r[2], r[3]) == (f"dqn {d:.2f}", f"greedy-max-age {c:.2f}",
+                                      f"{d / c:.2f}")
+        wins += bool(d < c)
+    # The sentence summarises; the instances are in the table only.
+    assert summary.bullets and len(summary.bullets) == 1
+    assert f"on {wins} of {len(PAPER)} instances" in summary.text
+    assert not any(name in head.text + summary.text for name in PAPER)

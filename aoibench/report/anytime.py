@@ -11,10 +11,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from aoibench.report.data import Results, is_drl, solver_family
+from aoibench.report.data import (
+    NOT_APPLICABLE,
+    RANKING_RULE,
+    Results,
+    is_drl,
+    rank_instances,
+    solver_family,
+)
 
 
-#: Solver ids of the deep-RL family (a plugin joins it with a `dqn-`/`ppo-` prefix).
 def best_known(res: Results) -> dict[str, float]:
     """Per instance, the lowest weighted AoI of any plan in the results (every budget)."""
     ok = res.ok()
@@ -28,19 +34,32 @@ def _per_budget(res: Results) -> pd.DataFrame:
     return ok.groupby(["budget", "instance", "solver"], as_index=False)["weighted_aoi"].mean()
 
 
+def _budget_cells(res: Results) -> pd.DataFrame:
+    """One row per (budget, instance, solver) of every cell: mean_aoi over its seeds with a
+    plan (NaN: none), seeds, na_cells and applies (not every cell `n/a`)."""
+    t = res.table.assign(budget=res.table["time_limit_s"].fillna(math.inf),
+                         na=res.table["status"] == NOT_APPLICABLE)
+    cells = t.groupby(["budget", "instance", "solver"], as_index=False, sort=False).agg(
+        mean_aoi=("mean_aoi", "mean"), seeds=("status", "size"), na_cells=("na", "sum"))
+    return cells.assign(applies=cells["na_cells"] < cells["seeds"])
+
+
 def budget_ranking(res: Results) -> pd.DataFrame:
-    """Per time limit: each solver's mean rank over the instances where it has a plan (1 = lowest
-    mean weighted AoI there), its wins and how many instances it ranked on; a solver with no
-    plan on an instance is not ranked there (it does not apply, or failed: see the cells)."""
-    per = _per_budget(res)
+    """Per time limit, `RANKING_RULE` (the overall ranking's rule) over the cells of that
+    limit: each solver's mean rank over the instances where it applies (a failure there ranks
+    last), its wins, how many instances it is ranked on and on how many of those it has no
+    plan. A solver that applies to no instance at a limit has no row for it."""
+    cols = ["budget", "solver", "mean_rank", "wins", "instances", "failed"]
     rows = []
-    for budget, g in per.groupby("budget"):
-        ranks = g.assign(rank=g.groupby("instance")["weighted_aoi"].rank(method="min"))
-        for solver, s in ranks.groupby("solver"):
+    for budget, g in _budget_cells(res).groupby("budget"):
+        ranks = rank_instances(g)
+        for solver, s in ranks.groupby("solver", sort=False):
             rows.append({"budget": budget, "solver": solver, "mean_rank": s["rank"].mean(),
-                         "wins": int((s["rank"] == 1).sum()), "instances": len(s)})
-    out = pd.DataFrame(rows, columns=["budget", "solver", "mean_rank", "wins", "instances"])
-    return out.sort_values(["budget", "mean_rank", "wins"], ascending=[True, True, False])
+                         "wins": int(s["win"].sum()), "instances": len(s),
+                         "failed": int(s["failed"].sum())})
+    out = pd.DataFrame(rows, columns=cols)
+    return out.sort_values(["budget", "mean_rank", "wins"], ascending=[True, True, False],
+                           kind="stable")
 
 
 def _budget_text(budget: float) -> str:
@@ -69,38 +88,56 @@ def _drl_budget(res: Results, solver: str, budget: float) -> str:
     return ", ".join(parts)
 
 
-def drl_vs_classical(res: Results) -> list[str]:
-    """The report's opening lines: at each time limit, how the best DRL solver's weighted AoI
-    compares with the best classical planner's (random walks excluded) on each instance."""
-    per = _per_budget(res)
-    drl = sorted({s for s in per["solver"] if is_drl(s)})
-    classical = sorted({s for s in per["solver"] if solver_family(s) == "classical"})
-    hybrids = sorted({s for s in per["solver"] if solver_family(s) == "hybrid"})
+def _families(res: Results) -> tuple[list[str], list[str], list[str]]:
+    """DRL, classical and hybrid solvers with a plan somewhere (random walks are none)."""
+    have = set(res.ok()["solver"])
+    return (sorted(s for s in have if is_drl(s)),
+            sorted(s for s in have if solver_family(s) == "classical"),
+            sorted(s for s in have if solver_family(s) == "hybrid"))
+
+
+def drl_vs_classical_table(res: Results) -> pd.DataFrame:
+    """Per time limit and instance where both have a plan: the best DRL solver and the best
+    classical planner (mean weighted AoI over seeds) and ratio = best DRL ÷ best classical.
+    Columns budget, instance, drl, drl_aoi, classical, classical_aoi, ratio (numbers)."""
+    cols = ["budget", "instance", "drl", "drl_aoi", "classical", "classical_aoi", "ratio"]
+    drl, classical, _ = _families(res)
+    rows = []
+    for (budget, inst), h in _per_budget(res).groupby(["budget", "instance"], sort=False):
+        d, c = h[h["solver"].isin(drl)], h[h["solver"].isin(classical)]
+        if d.empty or c.empty:
+            continue
+        bd, bc = d.loc[d["weighted_aoi"].idxmin()], c.loc[c["weighted_aoi"].idxmin()]
+        ratio = bd["weighted_aoi"] / bc["weighted_aoi"] if bc["weighted_aoi"] > 0 else math.nan
+        rows.append({"budget": budget, "instance": inst, "drl": bd["solver"],
+                     "drl_aoi": float(bd["weighted_aoi"]), "classical": bc["solver"],
+                     "classical_aoi": float(bc["weighted_aoi"]), "ratio": float(ratio)})
+    out = pd.DataFrame(rows, columns=cols)
+    return out.sort_values("budget", kind="stable").reset_index(drop=True)
+
+
+def drl_vs_classical(res: Results, table: pd.DataFrame | None = None) -> list[str]:
+    """The report's opening lines, summarising `drl_vs_classical_table`: which solvers count
+    as DRL and as classical, then per time limit on how many instances the best DRL solver
+    beats the best classical planner, the median ratio and what the DRL solvers trained for."""
+    drl, classical, hybrids = _families(res)
     if not drl or not classical:
         missing = "DRL solver" if not drl else "classical planner"
         return [f"**DRL against classical:** not answered — these results hold no {missing} "
                 "with a plan."]
+    table = drl_vs_classical_table(res) if table is None else table
     lines = [f"**DRL against classical on these instances** (DRL: {', '.join(drl)}; classical: "
              f"{', '.join(classical)}; weighted AoI, lower is better, mean over seeds; ratio = "
-             "best DRL ÷ best classical):"]
-    for budget, g in per.groupby("budget"):
-        wins, ratios, detail = 0, [], []
-        for inst, h in g.groupby("instance", sort=False):
-            d, c = h[h["solver"].isin(drl)], h[h["solver"].isin(classical)]
-            if d.empty or c.empty:
-                continue
-            bd, bc = d.loc[d["weighted_aoi"].idxmin()], c.loc[c["weighted_aoi"].idxmin()]
-            ratio = bd["weighted_aoi"] / bc["weighted_aoi"] if bc["weighted_aoi"] > 0 else math.nan
-            wins += bool(bd["weighted_aoi"] < bc["weighted_aoi"])
-            ratios.append(ratio)
-            detail.append(f"{inst}: {bd['solver']} {bd['weighted_aoi']:.2f} vs {bc['solver']} "
-                          f"{bc['weighted_aoi']:.2f} ({ratio:.2f})")
-        if not ratios:
-            continue
+             "best DRL ÷ best classical; per instance in the table below):"]
+    for budget, g in table.groupby("budget"):
+        wins = int((g["drl_aoi"] < g["classical_aoi"]).sum())
         trained = "; ".join(f"{s}: {_drl_budget(res, s, budget)}" for s in drl)
         lines.append(f"- At {_budget_text(budget)} per cell, DRL beats the best classical planner "
-                     f"on {wins} of {len(ratios)} instances (median ratio "
-                     f"{np.nanmedian(ratios):.2f}). {'; '.join(detail)}. Budgets — {trained}.")
+                     f"on {wins} of {len(g)} instances (median ratio "
+                     f"{np.nanmedian(g['ratio']):.2f}). Budgets — {trained}.")
+    if table.empty:
+        lines.append("- No instance has a plan of both a DRL solver and a classical planner at "
+                     "the same time limit.")
     if hybrids:
         lines.append("- Not counted as DRL, since a planner is in their loop: "
                      f"{', '.join(hybrids)} (their rows are in the tables below).")
@@ -178,11 +215,28 @@ def anytime_figure(res: Results):
 
 
 def report_blocks(res: Results) -> list:
-    """The report's first section: DRL against classical, the anytime figure, the ranking per
-    time limit (blocks of `aoibench.report.render`)."""
+    """The report's first section: DRL against classical (the summary, then the table per
+    instance), the anytime figure, the ranking per time limit (blocks of
+    `aoibench.report.render`)."""
     from aoibench.report.render import FigureBlock, Heading, Para, TableBlock
 
-    blocks: list = [Heading("DRL against classical"), Para("\n".join(drl_vs_classical(res)))]
+    table = drl_vs_classical_table(res)
+    lines = drl_vs_classical(res, table)
+    blocks: list = [Heading("DRL against classical"), Para(lines[0])]
+    if lines[1:]:
+        blocks.append(Para("\n".join(lines[1:])))
+    if len(table):
+        several = table["budget"].nunique() > 1
+        cols = {"time limit": [_budget_text(b) for b in table["budget"]]} if several else {}
+        blocks.append(TableBlock(pd.DataFrame({
+            **cols, "instance": table["instance"],
+            "best DRL": [f"{s} {x:.2f}" for s, x in zip(table["drl"], table["drl_aoi"],
+                                                        strict=True)],
+            "best classical": [f"{s} {x:.2f}" for s, x in zip(table["classical"],
+                                                              table["classical_aoi"],
+                                                              strict=True)],
+            "ratio": ["—" if math.isnan(x) else f"{x:.2f}" for x in table["ratio"]],
+        })))
     fig = anytime_figure(res)
     if fig is not None:
         blocks.append(FigureBlock(
@@ -193,23 +247,24 @@ def report_blocks(res: Results) -> list:
             "planners; every point is a re-simulated plan's score.", fig))
     rank = budget_ranking(res)
     if len(rank):
-        blocks.append(Para("Ranking per time limit: rank 1 = lowest mean weighted AoI on an "
-                           "instance; a solver is ranked only on the instances where it has a "
-                           "plan (`instances`)."))
+        blocks.append(Para("Ranking per time limit, by the rule of the overall ranking (section "
+                           "*Ranking*) applied to the cells of each time limit: "
+                           + RANKING_RULE))
         blocks.append(TableBlock(pd.DataFrame({
             "time limit": [_budget_text(b) for b in rank["budget"]],
             "solver": rank["solver"], "mean rank": [f"{x:.2f}" for x in rank["mean_rank"]],
-            "wins": rank["wins"].astype(str), "instances": rank["instances"].astype(str),
+            "wins": rank["wins"].astype(str), "ranked on": rank["instances"].astype(str),
+            "no plan": rank["failed"].astype(str),
         })))
         unranked = _unranked(res, rank)
         if unranked:
-            blocks.append(Para("Not ranked (no plan on any instance at that time limit): "
-                               + "; ".join(unranked) + "."))
+            blocks.append(Para("Not ranked at a time limit, since they apply to none of its "
+                               "instances: " + "; ".join(unranked) + "."))
     return blocks
 
 
 def _unranked(res: Results, rank: pd.DataFrame) -> list[str]:
-    """Solvers without a plan anywhere at a time limit, with their statuses."""
+    """Solvers that apply to no instance at a time limit, with their statuses."""
     t = res.table.assign(budget=res.table["time_limit_s"].fillna(math.inf))
     out = []
     for budget, g in t.groupby("budget"):

@@ -22,7 +22,14 @@ from aoibench import __version__
 from aoibench.fileio import atomic_write_bytes, atomic_write_text, atomic_write_with
 from aoibench.problem import InputError
 from aoibench.report import figures as F
-from aoibench.report.data import Results, certified_gaps, comparison, load_results, ranking
+from aoibench.report.data import (
+    RANKING_RULE,
+    Results,
+    certified_gaps,
+    comparison,
+    load_results,
+    ranking,
+)
 from aoibench.report.render import (
     Block,
     FigureBlock,
@@ -146,11 +153,9 @@ def ranking_section(ctx: ReportContext) -> list[Block]:
     rank = ctx.rank
     blocks: list[Block] = [
         Heading("Ranking"),
-        Para("A solver is ranked on the instances where it applies (not every cell `n/a`). "
-             "Rank 1 = lowest mean_aoi (mean over seeds) among the solvers that apply there; a "
-             "solver that applies but returned no plan (error, timeout, killed) ranks last "
-             "there (column *no plan*). Wins = instances where it ranks first (ties count for "
-             "each); *n/a cells* = its cells on instances it does not apply to."),
+        Para("**Ranking rule** (the same in every ranking of this report: this table, the "
+             "ranking per time limit and the performance profile): " + RANKING_RULE
+             + " *n/a cells* = its cells on instances it does not apply to."),
     ]
     table = ranking_table(rank)
     blocks.append(TableBlock(table) if len(table) else
@@ -166,10 +171,12 @@ def ranking_section(ctx: ReportContext) -> list[Block]:
     if prof is not None:
         blocks.append(FigureBlock(
             "performance_profile",
-            "Dolan–Moré performance profile of mean_aoi: the share of the instances where a "
-            "solver applies on which it is within a factor τ of the best solver there (higher "
-            "and further left is better; a failed cell never counts). The legend gives each "
-            "solver's instance count; a solver that applies nowhere is listed, not drawn.",
+            "Dolan–Moré performance profile of mean_aoi, by the ranking rule above: the share "
+            "of the instances where a solver applies on which its mean_aoi is within a factor "
+            "τ of the best solver's there (higher and further left is better); an instance "
+            "where it applies but has no plan stays in the share's denominator and is within "
+            "no factor τ, as it ranks last in the table. The legend gives each solver's "
+            "instance count and failures; a solver that applies nowhere is listed, not drawn.",
             prof))
     return blocks
 

@@ -181,9 +181,35 @@ def applies(comp: pd.DataFrame) -> pd.Series:
     return na < comp["seeds"]
 
 
+#: The one ranking rule of the report: the overall ranking, the ranking per time limit and the
+#: performance profile all follow it (`rank_instances`), and the report prints it.
+RANKING_RULE = (
+    "A solver is ranked on each instance where it applies (not every one of its cells there "
+    "is `n/a`). Rank 1 = the lowest mean AoI (mean over its seeds with a plan). A solver that "
+    "applies but has no plan on the instance (error, timeout, killed) ranks last there, tied "
+    "with any other such solver (its rank is 1 + the number of solvers with a plan); a "
+    "solver that does not apply is not ranked there. Mean rank = over the instances where "
+    "it is ranked (*ranked on*), *no plan* = how many of those it failed; wins = instances "
+    "where it ranks first with a plan (ties count for each).")
+
+
+def rank_instances(scores: pd.DataFrame) -> pd.DataFrame:
+    """`RANKING_RULE` on one row per (instance, solver): columns instance, solver, mean_aoi
+    (NaN where it has no plan) and applies. One row per (instance, solver) that applies, with
+    its rank there, win (rank 1 with a plan) and failed (no plan)."""
+    cols = ["instance", "solver", "rank", "win", "failed"]
+    ranks = []
+    for inst, g in scores[scores["applies"].astype(bool)].groupby("instance", sort=False):
+        # A failure is scored +inf, so it ranks after every plan and ties with the others.
+        r = g["mean_aoi"].astype(float).fillna(np.inf).rank(method="min")
+        ranks.append(pd.DataFrame({"instance": inst, "solver": g["solver"], "rank": r,
+                                   "win": (r == 1) & g["mean_aoi"].notna(),
+                                   "failed": g["mean_aoi"].isna()}))
+    return pd.concat(ranks, ignore_index=True) if ranks else pd.DataFrame(columns=cols)
+
+
 def ranking(comp: pd.DataFrame) -> pd.DataFrame:
-    """Rank per solver over the instances where it applies (rank 1 = best mean_aoi among the
-    solvers that apply there; a failure where it applies ranks last there).
+    """`RANKING_RULE` over every instance of the comparison.
 
     Columns: solver, mean_rank (NaN where it applies nowhere), wins, instances (where it
     applies), failed (of those, without a plan), na_cells (cells `n/a`), applies (anywhere),
@@ -196,14 +222,7 @@ def ranking(comp: pd.DataFrame) -> pd.DataFrame:
         return pd.DataFrame(columns=cols)
     comp = comp.assign(applies=applies(comp),
                        na_cells=comp.get("na_cells", pd.Series(0, index=comp.index)))
-    ranks = []
-    for _, g in comp[comp["applies"]].groupby("instance", sort=False):
-        r = g["mean_aoi"].fillna(np.inf).rank(method="min")
-        ranks.append(pd.DataFrame({"solver": g["solver"], "rank": r,
-                                   "win": (r == 1) & g["mean_aoi"].notna(),
-                                   "failed": g["mean_aoi"].isna()}))
-    allr = pd.concat(ranks) if ranks else pd.DataFrame(columns=["solver", "rank", "win",
-                                                               "failed"])
+    allr = rank_instances(comp)
     rows = []
     for solver, g in comp.groupby("solver", sort=False):
         mine = allr[allr["solver"] == solver]

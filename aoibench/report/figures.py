@@ -236,10 +236,11 @@ def paper_figures(res: Results) -> list[tuple[str, str, Figure | None]]:
 
 
 def performance_profile(comp, res: Results) -> Figure | None:
-    """Dolan–Moré profile over where each solver applies: the share of those instances on which
-    its mean_aoi is within a factor tau of the best solver's there (no plan = never). The
-    legend gives the instance count of a solver that does not apply everywhere; one that
-    applies nowhere is listed there but not drawn."""
+    """Dolan–Moré profile under `RANKING_RULE`: over the instances where each solver applies,
+    the share on which its mean_aoi is within a factor tau of the best solver's there; an
+    instance where it applies but has no plan stays in the share and is within no factor (the
+    rule ranks it last). The legend gives the instance count of a solver that does not apply
+    everywhere and its failures; one that applies nowhere is listed there but not drawn."""
     pivot = comp.pivot_table(index="instance", columns="solver", values="mean_aoi",
                              aggfunc="mean", dropna=False)
     if pivot.empty:
@@ -248,6 +249,7 @@ def performance_profile(comp, res: Results) -> Figure | None:
         index="instance", columns="solver", values="applies", aggfunc="any", fill_value=False)
     cols = [s for s in res.solvers if s in pivot.columns]
     pivot, where = pivot.reindex(columns=cols), where.reindex(index=pivot.index, columns=cols)
+    # A failure is +inf, as in the ranking: in the denominator, never within a factor tau.
     ratio = pivot.div(pivot.min(axis=1), axis=0).fillna(np.inf)
     finite = ratio.replace(np.inf, np.nan).max().max()
     top = max(1.05, float(finite) * 1.1 if not math.isnan(finite) else 2.0)
@@ -263,7 +265,10 @@ def performance_profile(comp, res: Results) -> Figure | None:
             continue
         r = ratio[solver].to_numpy()[mask]
         rho = [(r <= t + 1e-12).mean() for t in taus]
-        label = solver if k == n else f"{solver} ({k} of {n}; {n - k} n/a)"
+        failed = int(np.isinf(r).sum())
+        notes = ([f"{k} of {n}; {n - k} n/a"] if k < n else []) + (
+            [f"{failed} of {k} without a plan"] if failed else [])
+        label = solver + (f" ({'; '.join(notes)})" if notes else "")
         ax.step(taus, rho, where="post", label=label, **style(solver, others))
     ax.set_xscale("log", base=2)
     ax.set_xlabel("τ (mean_aoi within a factor τ of the best)")
