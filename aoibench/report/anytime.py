@@ -247,8 +247,8 @@ def report_blocks(res: Results) -> list:
             "planners; every point is a re-simulated plan's score.", fig))
     rank = budget_ranking(res)
     if len(rank):
-        blocks.append(Para("Ranking per time limit, by the rule of the overall ranking (section "
-                           "*Ranking*) applied to the cells of each time limit: "
+        blocks.append(Para("Ranking per time limit: the rule of the overall ranking (section "
+                           "*Ranking*), applied to the cells of each time limit. "
                            + RANKING_RULE))
         blocks.append(TableBlock(pd.DataFrame({
             "time limit": [_budget_text(b) for b in rank["budget"]],
