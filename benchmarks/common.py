@@ -2,14 +2,17 @@
 
 Timed figures are only comparable on a quiet machine, so a script refuses to start while the
 1-minute load average is above `MAX_LOAD` unless it is given `--allow-load`, and its report
-states the load under which its rows were measured.
+states the load under which its rows were measured. Scripts that append rows to a CSV record
+the load and whether `--allow-load` was given in each row (`append_csv`, `rows_load_line`).
 """
 
 from __future__ import annotations
 
+import csv
 import os
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from pathlib import Path
 
 MAX_LOAD = 1.5
 
@@ -27,14 +30,82 @@ def machine_load(allow: bool) -> float:
     return load
 
 
-def load_line(loads: Iterable[float] | None) -> str:
-    """One sentence on the load the rows were measured under."""
+def load_line(loads: Iterable[float] | None, allowed: bool | None = None) -> str:
+    """One sentence on the load the rows were measured under. `allowed`: whether the run was
+    given `--allow-load` (None: it is not known, and a load above `MAX_LOAD` is taken to be
+    allowed); False with a load above `MAX_LOAD` means the load rose after the check."""
     xs = [float(x) for x in (loads if loads is not None else []) if x == x]
     if not xs:
         return "Load average: not recorded."
     hi = max(xs)
+    how = ("the load rose above it after the check at the start" if allowed is False else
+           "run with --allow-load")
     note = ("" if hi <= MAX_LOAD else
-            f" Above {MAX_LOAD} (run with --allow-load): seconds, and what budget-limited "
+            f" Above {MAX_LOAD} ({how}): seconds, and what budget-limited "
             f"solvers reach in their budget, are lower bounds of what a quiet machine gives.")
     return (f"Load average (1 min) while the rows were measured: median "
             f"{sorted(xs)[len(xs) // 2]:.2f}, max {hi:.2f}.{note}")
+
+
+def rows_load_line(rows: Iterable[dict[str, str]], load: str = "load_1m",
+                   allow: str = "allow_load") -> str:
+    """`load_line` for rows read back from a CSV, told apart by whether they record `allow`:
+    rows written before the guard existed ran without it, so for them the sentence says so
+    instead of naming `--allow-load`; a row without a load counts as 'load not recorded'."""
+    rows = list(rows)
+    guarded = [r for r in rows if (r.get(allow) or "") != ""]
+    legacy = [r for r in rows if (r.get(allow) or "") == ""]
+    parts = []
+    if guarded:
+        allowed = any(r.get(allow) == "True" for r in guarded)
+        parts.append(load_line(_floats(r.get(load) for r in guarded), allowed))
+    if legacy:
+        xs = _floats(r.get(load) for r in legacy)
+        unknown = len(legacy) - len(xs)
+        if xs:
+            above = sum(x > MAX_LOAD for x in xs)
+            parts.append(
+                f"{len(xs)} row(s) measured before the benchmark scripts checked the load (no "
+                f"`{allow}` recorded): load average (1 min) median {sorted(xs)[len(xs) // 2]:.2f}, "
+                f"max {max(xs):.2f}"
+                + (f"; {above} above {MAX_LOAD}, whose seconds, and what budget-limited "
+                   "solvers reach in their budget, are lower bounds of what a quiet machine "
+                   "gives." if above else "."))
+        if unknown:
+            parts.append(f"{unknown} row(s): load not recorded.")
+    return " ".join(parts) if parts else "Load average: not recorded."
+
+
+def _floats(values: Iterable[object]) -> list[float]:
+    out = []
+    for v in values:
+        try:
+            x = float(v)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            continue
+        if x == x:
+            out.append(x)
+    return out
+
+
+def append_csv(path: Path, rows: list[dict[str, object]], fields: Sequence[str]) -> None:
+    """Append `rows` to the CSV at `path` under the header `fields`. A file written before a
+    column was added is rewritten first with the full header, its rows' new cells empty, so
+    one file never mixes two headers (empty reads back as 'not recorded')."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    old: list[dict[str, str]] = []
+    rewrite = not path.exists()
+    if path.exists():
+        with path.open(newline="") as f:
+            reader = csv.DictReader(f)
+            if list(reader.fieldnames or []) != list(fields):
+                rewrite, old = True, list(reader)
+                extra = set(reader.fieldnames or []) - set(fields)
+                if extra:
+                    raise SystemExit(f"{path}: columns {sorted(extra)} unknown to this script")
+    with path.open("w" if rewrite else "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(fields))
+        if rewrite:
+            w.writeheader()
+            w.writerows(old)
+        w.writerows(rows)

@@ -10,8 +10,10 @@ Modes (each appends rows to a CSV under reports/dqn/, `readme` rewrites README.m
 Every row states its budget (seconds of training wall time, budget-true), the DQN's greedy
 weighted AoI (re-simulated by `aoibench.problem.evaluate`), the best classical planner
 (greedy-max-age, max-weight, whittle, tour) and the random walk on the same instance, env
-steps/s and gradient steps/s during training, and the 1-minute load average of the machine
-(the figures scale with the CPU share the run got).
+steps/s and gradient steps/s during training, the 1-minute load average of the machine when
+the row was written (the figures scale with the CPU share the run got) and whether
+`--allow-load` was given: a training mode refuses to start above a load of 1.5 without it
+(benchmarks/common.py), and the README states the load of its rows.
 """
 
 from __future__ import annotations
@@ -20,18 +22,23 @@ import argparse
 import csv
 import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from aoibench.drl.dqn import DqnConfig, train
-from aoibench.drl.env import UAVAoIEnv
-from aoibench.problem import Instance, evaluate, load_instance, make_plan
-from aoibench.solvers.registry import make_solver, solver_names
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from common import MAX_LOAD, append_csv, machine_load, rows_load_line  # noqa: E402
+
+from aoibench.drl.dqn import DqnConfig, train  # noqa: E402
+from aoibench.drl.env import UAVAoIEnv  # noqa: E402
+from aoibench.problem import Instance, evaluate, load_instance, make_plan  # noqa: E402
+from aoibench.solvers.registry import make_solver, solver_names  # noqa: E402
+
 OUT = ROOT / "reports" / "dqn"
 CLASSICAL = ("greedy-max-age", "max-weight", "whittle", "tour")
 FAMILIES = {
@@ -56,7 +63,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
 FIELDS = ("mode", "family", "instance", "variant", "options", "budget_s", "seed", "dqn",
           "best_classical", "best_classical_name", "dqn_over_best", "random_walk",
           "below_random_walk", "env_steps", "updates", "env_steps_per_s", "updates_per_s",
-          "first_within_10pct_s", "load_1m")
+          "first_within_10pct_s", "load_1m", "allow_load")
 
 
 def planners(inst: Instance) -> dict[str, float]:
@@ -105,14 +112,10 @@ def run_one(mode: str, family: str, path: Path, variant: str, options: dict[str,
     return row
 
 
-def append_rows(path: Path, rows: list[dict[str, Any]]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    new = not path.exists()
-    with path.open("a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(FIELDS))
-        if new:
-            w.writeheader()
-        w.writerows(rows)
+def append_rows(path: Path, rows: list[dict[str, Any]], allow_load: bool) -> None:
+    """Append rows, each stamped with whether --allow-load was given (rows of an older file
+    keep an empty `allow_load`: measured before the load guard)."""
+    append_csv(path, [{**r, "allow_load": allow_load} for r in rows], FIELDS)
 
 
 def ablation(args: argparse.Namespace) -> None:
@@ -122,7 +125,7 @@ def ablation(args: argparse.Namespace) -> None:
         for variant in args.variants or list(VARIANTS):
             row = run_one("ablation", family, path, variant, VARIANTS[variant], args.budget,
                           args.seed, ref)
-            append_rows(args.out / "ablation.csv", [row])
+            append_rows(args.out / "ablation.csv", [row], args.allow_load)
 
 
 def targets(args: argparse.Namespace) -> None:
@@ -133,7 +136,7 @@ def targets(args: argparse.Namespace) -> None:
                                                                 else "default")
         row = run_one("targets", "targets", Path(f), name, opts, args.budget, args.seed, ref,
                       hybrid=args.hybrid)
-        append_rows(args.out / "targets.csv", [row])
+        append_rows(args.out / "targets.csv", [row], args.allow_load)
 
 
 def sb3_dqn(inst: Instance, seconds: float, seed: int = 0) -> dict[str, Any]:
@@ -225,7 +228,7 @@ def sb3(args: argparse.Namespace) -> None:
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
     else:
         print(f"SB3 DQN not run: {res}", flush=True)
-    append_rows(args.out / "sb3.csv", rows)
+    append_rows(args.out / "sb3.csv", rows, args.allow_load)
 
 
 def read_rows(path: Path) -> list[dict[str, str]]:
@@ -242,7 +245,7 @@ def fmt_row(r: dict[str, str]) -> str:
             f"{float(r['dqn']):.2f} | {r['best_classical_name']} {float(r['best_classical']):.2f}"
             f" | {float(r['dqn_over_best']):.3f} | {float(r['random_walk']):.2f} | "
             f"{100 * float(r['below_random_walk']):.1f}% | {within} | "
-            f"{float(r['env_steps_per_s']):,.0f} | {ups} | {r['load_1m']} |")
+            f"{float(r['env_steps_per_s']):,.0f} | {ups} | {r.get('load_1m') or '-'} |")
 
 
 INTRO = """# DQN benchmark (benchmarks/dqn.py)
@@ -255,12 +258,14 @@ classical = the best of greedy-max-age, max-weight, whittle and tour on the same
 random walk = `random-walk`, seed 0. "within 10% at s" = first anytime point within 10% of the
 best classical planner (seconds since training started).
 
-**Machine.** The 2-core development CPU, no GPU, shared with six other agents during these
-runs: the 1-minute load average (last column) was 2-10, so a run got roughly 15-60% of one
-core (updates/s column; the same code does ~150-250 updates/s on an idle core). A budget here
-is worth less than the same budget on a quiet machine, and runs under different loads are not
-strictly comparable; nothing is extrapolated from them. One seed per row: in the 60 s
-ablation, differences below ~15% are within run-to-run noise.
+**Machine.** The 2-core development CPU, no GPU. The last column (`load`) is the 1-minute
+load average when the row was written, at the end of its training run; each section below
+gives the load of its own rows. A budget is wall time, so under a higher load a run does fewer
+updates in it (updates/s column): rows measured under different loads are not strictly
+comparable, and nothing is extrapolated from them. One seed per row: in the 60 s ablation,
+differences below ~15% are within run-to-run noise.
+
+**Load, all rows.** @LOAD@
 
 **What the default `dqn` learns.** The UAV moves (one shared network applied per UAV, team Q =
 sum of per-UAV Q, double + dueling + 3-step targets, epsilon linear over 30% of the budget,
@@ -302,17 +307,21 @@ def pivot(rows: list[dict[str, str]]) -> str:
 
 def readme(args: argparse.Namespace) -> None:
     """reports/dqn/README.md from ablation.csv, targets.csv and sb3.csv."""
-    parts = [INTRO.rstrip(), ""]
-    for title, name in (("Ablation", "ablation.csv"), ("Targets (default dqn)", "targets.csv"),
-                        ("Stable-Baselines3 comparison", "sb3.csv")):
-        rows = read_rows(args.out / name)
+    sections = (("Ablation", "ablation.csv"), ("Targets (default dqn)", "targets.csv"),
+                ("Stable-Baselines3 comparison", "sb3.csv"))
+    tables = {name: read_rows(args.out / name) for _, name in sections}
+    # The load is stated as measured (the rows' own column), never explained by anything else.
+    every = [r for rows in tables.values() for r in rows]
+    parts = [INTRO.rstrip().replace("@LOAD@", rows_load_line(every)), ""]
+    for title, name in sections:
+        rows = tables[name]
         parts += [f"## {title} (`{name}`)", ""]
         if not rows:
             parts += ["(not run)", ""]
             continue
         if name == "ablation.csv":
             parts += [pivot(rows), ""]
-        parts += [HEADER, *(fmt_row(r) for r in rows), ""]
+        parts += [HEADER, *(fmt_row(r) for r in rows), "", rows_load_line(rows), ""]
     (args.out / "README.md").write_text("\n".join(parts) + "\n")
     print(f"-> {args.out / 'README.md'}")
 
@@ -325,6 +334,9 @@ def main() -> None:
         p.add_argument("--out", type=Path, default=OUT)
         p.add_argument("--budget", type=float, default=60.0, help="seconds of training a run")
         p.add_argument("--seed", type=int, default=0)
+        if name != "readme":
+            p.add_argument("--allow-load", action="store_true",
+                           help=f"run even above a load average of {MAX_LOAD} (rows say so)")
         if name == "ablation":
             p.add_argument("--family", nargs="+", default=list(FAMILIES), choices=FAMILIES)
             p.add_argument("--variants", nargs="+", choices=VARIANTS)
@@ -334,6 +346,8 @@ def main() -> None:
             p.add_argument("--hybrid", action="store_true",
                            help="train as the hybrid dqn-demo (greedy demonstrations)")
     args = ap.parse_args()
+    if args.mode != "readme":
+        machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
     {"ablation": ablation, "targets": targets, "sb3": sb3, "readme": readme}[args.mode](args)
 
 
