@@ -9,7 +9,9 @@ devices, and a 5-device copy of it) it
    10% of it, env steps/s and gradient steps (minibatch updates)/s,
 and appends to reports/ppo/results.csv, rewrites summary.md (the table of every row of
 results.csv), writes one anytime-trace CSV per run and the YAML of the derived 5-device instance
-(so `aoibench solve` can be pointed at it).
+(so `aoibench solve` can be pointed at it). Each row records the 1-minute load average when it
+was written and whether `--allow-load` was given: above a load of 1.5 the script refuses to
+start without it (benchmarks/common.py), and summary.md states the load of its rows.
 
     .venv/bin/python benchmarks/ppo.py                       # full run (3 x 300 s)
     .venv/bin/python benchmarks/ppo.py --budget 60 --only fig6-5dir-u1-d5-r0350
@@ -22,21 +24,27 @@ import argparse
 import csv
 import json
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from aoibench.problem import Instance, evaluate, load_instance
-from aoibench.solvers.registry import make_solver
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from common import MAX_LOAD, append_csv, machine_load, rows_load_line  # noqa: E402
+
+from aoibench.problem import Instance, evaluate, load_instance  # noqa: E402
+from aoibench.solvers.registry import make_solver  # noqa: E402
+
 CLASSICAL = ("greedy-max-age", "max-weight", "whittle", "tour")
 TARGET = 1.10  # within 10% of the best classical planner
 FIELDS = ("instance", "options", "seed", "budget_s", "ppo", "best_classical", "best_planner",
           "ratio", "first_within_10pct_s", "random_walk", "train_env_steps", "train_updates",
-          "train_wall_s", "env_steps_per_s", "updates_per_s", *CLASSICAL)
+          "train_wall_s", "env_steps_per_s", "updates_per_s", *CLASSICAL, "load_1m",
+          "allow_load")
 
 
 def instances(out: Path) -> list[Path]:
@@ -100,6 +108,7 @@ def bench_one(path: Path, options: dict[str, Any], seed: int, budget: float, out
         "train_env_steps": meta["train_env_steps"], "train_updates": meta["train_updates"],
         "train_wall_s": meta["train_wall_s"], "env_steps_per_s": meta["env_steps_per_s"],
         "updates_per_s": meta["updates_per_s"], **{s: round(ref[s], 3) for s in CLASSICAL},
+        "load_1m": round(os.getloadavg()[0], 2),
     }
 
 
@@ -109,10 +118,11 @@ def parse_option(text: str) -> tuple[str, Any]:
 
 
 def markdown(rows: list[dict[str, Any]]) -> str:
-    """The rows (as written to results.csv, numbers or their text) as a markdown table."""
+    """The rows (as written to results.csv, numbers or their text) as a markdown table, and
+    the load they were measured under (as recorded: 'not recorded' for older rows)."""
     head = ("| instance | options | seed | budget s | ppo | best classical | ratio | within 10% "
-            "after s | random walk | env steps/s | updates/s |")
-    lines = [head, "|" + "---|" * 11]
+            "after s | random walk | env steps/s | updates/s | load |")
+    lines = [head, "|" + "---|" * 12]
     for r in rows:
         first = r["first_within_10pct_s"]
         first = f"{float(first):.1f}" if first not in (None, "") else "-"
@@ -120,8 +130,10 @@ def markdown(rows: list[dict[str, Any]]) -> str:
                      f"{float(r['budget_s']):.0f} | {float(r['ppo']):.2f} | "
                      f"{float(r['best_classical']):.2f} ({r['best_planner']}) | "
                      f"{float(r['ratio']):.3f} | {first} | {float(r['random_walk']):.2f} | "
-                     f"{float(r['env_steps_per_s']):.0f} | {float(r['updates_per_s']):.1f} |")
-    return "\n".join(lines) + "\n"
+                     f"{float(r['env_steps_per_s']):.0f} | {float(r['updates_per_s']):.1f} | "
+                     f"{r.get('load_1m') or '-'} |")
+    text = [{k: "" if v is None else str(v) for k, v in r.items()} for r in rows]
+    return "\n".join(lines) + "\n\n" + rows_load_line(text) + "\n"
 
 
 def main() -> None:
@@ -131,7 +143,10 @@ def main() -> None:
     ap.add_argument("--option", action="append", default=[], help="KEY=VALUE for the solver")
     ap.add_argument("--only", nargs="+", default=None, help="instance names to run")
     ap.add_argument("--out", type=Path, default=ROOT / "reports" / "ppo")
+    ap.add_argument("--allow-load", action="store_true",
+                    help=f"run even above a load average of {MAX_LOAD} (the rows say so)")
     args = ap.parse_args()
+    machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
     options = dict(parse_option(o) for o in args.option)
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -140,15 +155,11 @@ def main() -> None:
         if args.only and path.stem not in args.only:
             continue
         for seed in args.seeds:
-            row = bench_one(path, options, seed, args.budget, args.out)
+            row = {**bench_one(path, options, seed, args.budget, args.out),
+                   "allow_load": args.allow_load}
             print(json.dumps(row), flush=True)
             rows.append(row)
-            new = not results.exists()
-            with results.open("a", newline="") as f:  # append: several runs build one table
-                w = csv.DictWriter(f, fieldnames=list(FIELDS))
-                if new:
-                    w.writeheader()
-                w.writerow(row)
+            append_csv(results, [row], FIELDS)  # append: several runs build one table
     print(markdown(rows))
     with results.open(newline="") as f:  # the table of every run so far
         (args.out / "summary.md").write_text(markdown(list(csv.DictReader(f))))
