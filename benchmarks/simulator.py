@@ -2,20 +2,28 @@
 
 Both paths are the same code (`aoibench.problem.simulator.step`): the single path steps one copy
 per call, the batched path thousands. Run: `.venv/bin/python benchmarks/simulator.py [--json]`.
+The output records the 1-minute load average at the start and at the end beside the rates;
+above a load of 1.5 the script refuses to run unless `--allow-load` is given (then it says so).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from aoibench.problem import load_instance, simulate_batch
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+
+from aoibench.problem import load_instance, simulate_batch  # noqa: E402
 
 
 def rate(inst, batch: int, min_seconds: float, rng: np.random.Generator) -> float:
@@ -37,11 +45,17 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=4096)
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--allow-load", action="store_true",
+                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
     args = ap.parse_args()
     inst = load_instance(args.instance)
     rng = np.random.default_rng(0)
+    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records the load).
+    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
+        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
     single = rate(inst, 1, args.seconds, rng)
     batched = rate(inst, args.batch, args.seconds, rng)
+    loads = [start, os.getloadavg()[0]]
     res = {
         "instance": inst.name,
         "uavs": inst.n_uav,
@@ -50,6 +64,9 @@ def main() -> None:
         "single_uav_slots_per_s": single,
         "batched_uav_slots_per_s": batched,
         "speedup": batched / single,
+        "load_1m_start": round(loads[0], 2),
+        "load_1m_end": round(loads[1], 2),
+        "allow_load": args.allow_load,
     }
     if args.json:
         print(json.dumps(res))
@@ -58,6 +75,7 @@ def main() -> None:
         print(f"single plan : {single:14,.0f} UAV-slots/s")
         print(f"batch {args.batch:5d}  : {batched:14,.0f} UAV-slots/s")
         print(f"speedup     : {batched / single:14.1f}x")
+        print(load_line(loads, args.allow_load))
 
 
 if __name__ == "__main__":
