@@ -155,7 +155,10 @@ def ranking_section(ctx: ReportContext) -> list[Block]:
         Heading("Ranking"),
         Para("**Ranking rule** (the same in every ranking of this report: this table, the "
              "ranking per time limit and the performance profile): " + RANKING_RULE
-             + " *n/a cells* = its cells on instances it does not apply to."),
+             + " *n/a cells* = its cells on instances it does not apply to."
+             + (" The time limits are pooled here (a solver's mean AoI over all its cells with "
+                "a plan); the ranking per time limit, in the first section, ranks each limit "
+                "apart." if ctx.res.table["time_limit_s"].nunique(dropna=False) > 1 else "")),
     ]
     table = ranking_table(rank)
     blocks.append(TableBlock(table) if len(table) else
