@@ -307,3 +307,36 @@ def test_drl_against_classical_is_a_table_under_its_summary(run_dir):
     assert summary.bullets and len(summary.bullets) == 1
     assert f"on {wins} of {len(PAPER)} instances" in summary.text
     assert not any(name in head.text + summary.text for name in PAPER)
+
+
+def test_the_ranking_per_time_limit_ranks_a_failure_last_at_its_own_limit():
+    from pathlib import Path
+
+    from aoibench.report.anytime import _unranked, budget_ranking
+    from aoibench.report.data import Results
+
+    nan = math.nan
+    cells = [
+        # time limit, instance, solver, mean_aoi, status
+        (5, "i1", "a", 1.0, "feasible"), (5, "i1", "milp", nan, "timeout"),
+        (5, "i1", "dp", nan, "n/a"), (5, "i1", "b", 2.0, "feasible"),
+        (5, "i2", "a", 2.0, "feasible"), (5, "i2", "milp", 1.0, "optimal"),
+        (5, "i2", "dp", nan, "n/a"), (5, "i2", "b", nan, "error"),
+        (10, "i1", "a", 1.0, "feasible"), (10, "i1", "milp", 0.5, "optimal"),
+        (10, "i1", "dp", nan, "n/a"), (10, "i1", "b", 2.0, "feasible"),
+    ]
+    t = pd.DataFrame(cells, columns=["time_limit_s", "instance", "solver", "mean_aoi",
+                                     "status"]).assign(seed=0)
+    t["weighted_aoi"] = t["mean_aoi"]
+    t["has_plan"] = t["mean_aoi"].notna()
+    res = Results(Path("."), t, {}, {}, {}, "")
+    r = budget_ranking(res).set_index(["budget", "solver"])
+    # At 5 s: i1 a=1, b=2, milp failed -> 3 (dp n/a, not ranked); i2 milp=1, a=2, b failed -> 3.
+    assert r.loc[(5, "milp"), ["mean_rank", "instances", "failed", "wins"]].tolist() == [
+        2.0, 2, 1, 1]
+    assert r.loc[(5, "b"), ["mean_rank", "instances", "failed", "wins"]].tolist() == [
+        2.5, 2, 1, 0]
+    assert r.loc[(5, "a"), "mean_rank"] == 1.5
+    assert r.loc[(10, "milp"), ["mean_rank", "failed", "wins"]].tolist() == [1.0, 0, 1]
+    assert "dp" not in r.index.get_level_values("solver")
+    assert _unranked(res, budget_ranking(res)) == ["dp at 5 s (n/a×2)", "dp at 10 s (n/a×1)"]
