@@ -121,7 +121,8 @@ def solve(rows: Rows, set_name: str, inst: Instance, label: str, solver: str,
     wall = time.perf_counter() - start
     score = float(evaluate(inst, res.plan).weighted_aoi)
     keep = {k: res.meta.get(k) for k in ("rounds", "plans_tried", "out_of_distribution",
-                                          "train_env_steps", "stopped_at_slot")
+                                          "train_env_steps", "checkpoint_env_steps",
+                                          "stopped_at_slot")
             if k in res.meta}
     rows.add({**row, "status": res.status, "weighted_aoi": score, "wall_s": round(wall, 4),
               **keep})

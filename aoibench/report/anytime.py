@@ -71,8 +71,12 @@ def _drl_budget(res: Results, solver: str, budget: float) -> str:
     t = res.ok()
     keys = t[(t["solver"] == solver) & (t["time_limit_s"].fillna(math.inf) == budget)]["key"]
     walls, steps, cached = [], [], 0
+    pretrained: set[tuple[Any, Any]] = set()
     for k in keys:
         meta = (res.cells.get(k) or {}).get("meta") or {}
+        if meta.get("pretrained"):  # trained once over a distribution, not on this instance
+            pretrained.add((meta.get("checkpoint_env_steps"), meta.get("checkpoint_train_s")))
+            continue
         if meta.get("train_wall_s") is not None:
             walls.append(float(meta["train_wall_s"]))
         if meta.get("train_env_steps") is not None:
@@ -85,6 +89,10 @@ def _drl_budget(res: Results, solver: str, budget: float) -> str:
         parts.append(f"{int(np.median(steps)):,} transitions (median per cell)")
     if cached:
         parts.append(f"{cached} cell(s) from the DQN cache")
+    for env_steps, train_s in sorted(pretrained, key=str):
+        parts.append(f"no training on the instance (one checkpoint trained over a distribution"
+                     f" for {float(train_s or 0) / 60:.0f} min, {int(env_steps or 0):,} "
+                     f"transitions)")
     return ", ".join(parts)
 
 

@@ -185,8 +185,9 @@ class PpoGeneral(Solver):
             "rounds": rounds, "plans_tried": plans_tried,
             "round_s": [round(x, 3) for x in round_s],
             "learned": "moves (schedule: covered device of max theta*A)",
-            "train_env_steps": blob["stats"].get("env_steps"),
-            "train_s": round(float(blob["stats"].get("train_s", 0.0)), 1),
+            "pretrained": True,  # reports: no training on this instance
+            "checkpoint_env_steps": blob["stats"].get("env_steps"),
+            "checkpoint_train_s": round(float(blob["stats"].get("train_s", 0.0)), 1),
             "distribution": blob.get("distribution"),
             "out_of_distribution": bool(msg),
         }
