@@ -6,7 +6,16 @@ import numpy as np
 import pytest
 
 from aoibench.problem import parse_instance
-from aoibench.problem.geometry import cover_geometry, move_metric
+from aoibench.problem.geometry import (
+    FAR,
+    cell_distance,
+    cover_geometry,
+    distance_transform,
+    fly_cost,
+    move_metric,
+    set_distance,
+    via_home,
+)
 
 
 def brute(inst):
@@ -42,3 +51,61 @@ def test_move_metric_matches_home_table() -> None:
         dep = ij[inst.tables.depot_cell]
         m = move_metric(dirs, ij[:, None, 0] - dep[None, :, 0], ij[:, None, 1] - dep[None, :, 1])
         assert np.array_equal(m.min(axis=1), inst.tables.home)
+
+
+def _random_instance(seed: int):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 13))
+    n_dep = int(rng.integers(1, 4))
+    cells = rng.choice(n * n, size=min(n_dep, n * n - 1), replace=False)
+    doc = {"name": "g", "grid": {"size": n}, "directions": int(rng.choice([5, 9])),
+           "depots": [[int(c % n), int(c // n)] for c in cells],
+           "devices": {"count": int(rng.integers(1, min(6, n * n - len(cells)) + 1)),
+                       "seed": seed, "coverage_radius_m": float(rng.uniform(0, 350))}}
+    return parse_instance(doc), rng
+
+
+def bfs_distance(inst, src: int) -> np.ndarray:
+    """Plain breadth-first search over the model's moves (`Tables.move_next`, borders clip)."""
+    nb = inst.tables.move_next[:, : inst.directions]
+    dist = np.full(inst.n_cells, -1)
+    dist[src], frontier = 0, [src]
+    while frontier:
+        nxt = []
+        for c in frontier:
+            for m in nb[c]:
+                if dist[m] < 0:
+                    dist[m] = dist[c] + 1
+                    nxt.append(int(m))
+        frontier = nxt
+    return dist
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_closed_forms_equal_bfs_and_brute_force(seed: int) -> None:
+    inst, rng = _random_instance(seed)
+    nc = inst.n_cells
+    bfs = np.stack([bfs_distance(inst, c) for c in range(nc)])  # [C, C]
+    assert np.array_equal(cell_distance(inst, np.arange(nc)[:, None], np.arange(nc)[None, :]),
+                          bfs)
+    # weighted sources, some columns with a single source, some with none
+    init = np.where(rng.random((nc, 4)) < 0.3, rng.integers(0, 20, (nc, 4)), FAR)
+    init[:, 0] = FAR
+    init[int(rng.integers(nc)), 0] = 7
+    step = int(rng.integers(1, 5))
+    want = (init[None, :, :] + step * bfs[:, :, None]).min(axis=1)
+    want = np.where(want >= FAR, -1, want)
+    got = distance_transform(inst, init, step)
+    assert np.array_equal(np.where(got >= FAR, -1, got), want)
+    assert np.array_equal(set_distance(inst, inst.tables.cover), cover_geometry(inst).dist)
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_via_home_equals_brute_force(seed: int) -> None:
+    inst, _ = _random_instance(seed)
+    tb, nc = inst.tables, inst.n_cells
+    bfs = np.stack([bfs_distance(inst, c) for c in range(nc)])
+    need = fly_cost(inst) * bfs + tb.reserve[None, :]  # [C, C'] fly there, keep the reserve
+    want = np.stack([need[:, tb.cover[:, d]].min(axis=1) for d in range(inst.n_devices)], 1)
+    assert np.array_equal(via_home(inst), want)
+    assert fly_cost(inst) == tb.c_fly

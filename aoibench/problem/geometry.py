@@ -18,6 +18,13 @@ O(C * sum_d rows(S_d)) time and O(C * D) memory. `nearest_cover_cell` returns th
 attains the minimum with the lowest cell index k = j * n + i among ties (the tie rule of an
 argmin over all cells), so a planner can steer to it. The tables are derived from
 `Instance.tables.cover`, so they follow whatever coverage the instance defines.
+
+Distances from weighted sources (`distance_transform`): `min_c' init[c'] + step * metric(c, c')`
+for any source values, by the two raster passes of a chamfer distance transform over the grid,
+O(C) per column of `init` and vectorised over columns. It gives the energy-aware tables:
+`via_home` [C, D], the quanta to reach a cell covering d and still hold the reserve the safety
+rule demands there (sources: the cover cells, weighted by their reserve), and
+`set_distance`, the fewest moves to any cell set (a tour stop's cells).
 """
 
 from __future__ import annotations
@@ -107,3 +114,81 @@ def cover_geometry(inst: Instance) -> CoverGeometry:
 def cover_distance(inst: Instance) -> np.ndarray:
     """[C, D] fewest moves from each cell to the nearest cell covering each device."""
     return cover_geometry(inst).dist
+
+
+# ---------------------------------------------------------------------------------------------
+# Distances from weighted sources
+
+#: "Not a source" in `distance_transform`'s input: far above any reachable value, and far
+#: enough below the int64 limit that adding step * (moves across the grid) cannot overflow.
+FAR = np.int64(1) << 50
+
+
+def cell_distance(inst: Instance, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Fewest moves between cells a and b (cell indices, broadcast against each other)."""
+    n = inst.n
+    a, b = np.asarray(a), np.asarray(b)
+    return move_metric(inst.directions, a % n - b % n, a // n - b // n)
+
+
+def distance_transform(inst: Instance, init: np.ndarray, step: int = 1) -> np.ndarray:
+    """[C, K] `min over c' of init[c', k] + step * moves(c, c')` for source values `init`
+    [C, K] (int; `FAR` where c' is no source of column k).
+
+    Two raster passes, each min-plus linear so that sources combine by a minimum: the forward
+    pass (rows j ascending) carries values to the next row (straight, and with 9 directions
+    also diagonally) and then rightwards along the row; the backward pass does the mirror
+    image (rows descending, then leftwards). From any source s to any cell p there is a
+    shortest path made of forward moves followed by backward ones (e.g. below-left with
+    |di| > dj: the diagonals down-left, then the leftward moves in p's row), so the two passes
+    are exact for both move models. Each row costs O(n K) numpy work: O(C K) in all.
+    """
+    n, nine = inst.n, inst.directions == 9
+    k = init.shape[1]
+    out = np.array(init, dtype=np.int64).reshape(n, n, k)  # [row j, column i, K]
+    ramp = (step * np.arange(n, dtype=np.int64))[:, None]  # [n, 1]
+
+    def carry(row: np.ndarray, src: np.ndarray) -> None:
+        """row = min(row, src + step), with the diagonal neighbours of src too (9 dirs)."""
+        np.minimum(row, src + step, out=row)
+        if nine:
+            np.minimum(row[1:], src[:-1] + step, out=row[1:])
+            np.minimum(row[:-1], src[1:] + step, out=row[:-1])
+
+    for j in range(n):  # forward: down, then rightwards (a running minimum of v - step*i)
+        if j:
+            carry(out[j], out[j - 1])
+        out[j] = np.minimum.accumulate(out[j] - ramp, axis=0) + ramp
+    for j in range(n - 1, -1, -1):  # backward: up, then leftwards
+        if j < n - 1:
+            carry(out[j], out[j + 1])
+        out[j] = (np.minimum.accumulate((out[j] + ramp)[::-1], axis=0)[::-1]) - ramp
+    return out.reshape(n * n, k)
+
+
+def set_distance(inst: Instance, cells: np.ndarray) -> np.ndarray:
+    """[C, K] fewest moves from every cell to the cell set `cells[:, k]` ([C, K] bool, each
+    column non-empty), in O(C) per set."""
+    return distance_transform(inst, np.where(cells, 0, FAR))
+
+
+def fly_cost(inst: Instance) -> int:
+    """Worst quanta of one flying slot, schedule included (the price of a move in
+    `via_home`; it equals `Tables.c_fly`)."""
+    return int(inst.tables.cost[:, 1, :].max())
+
+
+@lru_cache(maxsize=16)
+def _via_home(inst: Instance) -> np.ndarray:
+    tb = inst.tables
+    src = np.where(tb.cover, tb.reserve[:, None], FAR)  # arrive at a cover cell with its reserve
+    out = distance_transform(inst, src, fly_cost(inst))
+    out.setflags(write=False)
+    return out
+
+
+def via_home(inst: Instance) -> np.ndarray:
+    """[C, D] (cached) quanta a UAV at c needs to fly to a cell c' covering d and still hold
+    the reserve there: `min over c' covering d of fly_cost * moves(c, c') + reserve(c')`.
+    A device with `via_home[c, d] <= energy` can be served without tripping the safety rule."""
+    return _via_home(inst)
