@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from aoibench.problem import initial_state, load_instance
+from aoibench.problem.geometry import cell_distance
 from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.greedy import GreedyMaxAge, MaxWeight, Whittle, grid_tables, pick_targets
 from aoibench.solvers.testing import check_solver
@@ -25,7 +26,7 @@ def test_grid_distances_follow_the_move_model(make_instance):
         inst = make_instance(name=f"d{dirs}", grid={"size": 5}, directions=dirs,
                              devices={"cells": [[2, 2]], "coverage_radius_m": 100.0})
         gt = grid_tables(inst)
-        assert gt.dist[0, 24] == far
+        assert cell_distance(inst, 0, 24) == far
         # the cover set of (2, 2) at 100 m is the plus shape: (1, 2) is one move from (0, 2)
         assert gt.to_cover[inst.cell_index((0, 2)), 0] == 1
         assert gt.to_cover[inst.cell_index((2, 2)), 0] == 0

@@ -1,10 +1,23 @@
-"""Small pieces several planners share: in-grid move masks and max-index scheduling."""
+"""Small pieces several planners share: in-grid move masks, max-index scheduling, and a
+closed-loop rollout that keeps to the solver's time limit."""
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass, field
+
 import numpy as np
 
-from aoibench.problem import Instance, SimState
+from aoibench.problem import Instance, SimState, initial_state, make_plan, step
+from aoibench.problem.simulator import Policy
+from aoibench.solvers.base import SolveResult
+
+#: Share of the time limit after which `timed_rollout` drops the planner's policy for
+#: `hold_policy`, and after which it stops simulating and fills the remaining slots with
+#: "hover, schedule nothing" (valid and feasible: the simulator's safety rule still applies).
+#: The gaps leave room for the cheaper rules and for building and checking the plan.
+POLICY_SHARE = 0.7
+HOLD_SHARE = 0.85
 
 
 def valid_moves(inst: Instance) -> np.ndarray:
@@ -38,3 +51,55 @@ def schedule_by_index(inst: Instance, state: SimState, index: np.ndarray) -> np.
 def weighted_age(inst: Instance, state: SimState) -> np.ndarray:
     """theta_d * A_d(t) for every copy, [B, D]."""
     return state.age * inst.tables.weights[None, :]
+
+
+@dataclass(frozen=True)
+class Deadline:
+    """A solve's time limit (None: none), measured from when the object is made."""
+
+    limit_s: float | None
+    start: float = field(default_factory=time.perf_counter)
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.start
+
+    def passed(self, share: float = 1.0) -> bool:
+        """True once `share` of the limit has elapsed (never without a limit)."""
+        return self.limit_s is not None and self.elapsed() > share * self.limit_s
+
+
+def hold_policy(inst: Instance, state: SimState) -> tuple[np.ndarray, np.ndarray]:
+    """The cheap rule a planner out of time finishes with: hover, and schedule the covered
+    device of largest weighted age (O(U D) a slot; the safety rule sends a UAV home)."""
+    sched = schedule_by_index(inst, state, weighted_age(inst, state))
+    return np.zeros_like(sched), sched
+
+
+def timed_rollout(inst: Instance, solver: str, policy: Policy, clock: Deadline,
+                  meta: dict | None = None) -> SolveResult:
+    """`simulator.rollout` of one copy under a time limit: `policy` while less than
+    `POLICY_SHARE` of the limit has passed, then `hold_policy`, and past `HOLD_SHARE` no
+    simulation at all (the remaining slots hover and schedule nothing). Status `feasible`
+    when the policy planned every slot, else `timeout` with `meta["stopped_at_slot"]` (the
+    first slot it did not plan) and `meta["hold_until_slot"]` (the first slot left idle, or
+    None)."""
+    meta = dict(meta or {})
+    state = initial_state(inst, 1)
+    moves = np.zeros((inst.horizon, inst.n_uav), dtype=np.int64)
+    sched = np.zeros_like(moves)
+    stopped: int | None = None
+    idle: int | None = None
+    for t in range(inst.horizon):
+        if stopped is None and clock.passed(POLICY_SHARE):
+            stopped = state.t
+        if stopped is not None and clock.passed(HOLD_SHARE):
+            idle = state.t
+            break  # the rest stays zeros: hover, no schedule
+        m, w = policy(state) if stopped is None else hold_policy(inst, state)
+        moves[t], sched[t] = m[0], w[0]
+        state, _ = step(inst, state, m, w)
+    status = "feasible"
+    if stopped is not None:
+        status = "timeout"
+        meta.update(stopped_at_slot=stopped, hold_until_slot=idle, time_limit_s=clock.limit_s)
+    return SolveResult(make_plan(inst, solver, moves, sched), status=status, meta=meta)

@@ -6,7 +6,9 @@ Wireless Networks" (2018), for reliable channels: `MaxWeight` by theta_d * A_d *
 `Whittle` by Whittle's index (theta_d / 2) * A_d * (A_d + 1).
 
 The grid tables (`grid_tables`) and the move chooser (`choose_moves`) are shared with the tour
-planner in `aoibench.solvers.tour`.
+planner in `aoibench.solvers.tour`. A slot costs O(U D) plus the move choice (O(U V D) for the
+cell values at the V reachable cells); nothing per slot is sized by the grid. Past its time
+limit a planner finishes the horizon with `common.hold_policy` (status `timeout`).
 """
 
 from __future__ import annotations
@@ -16,47 +18,26 @@ from typing import ClassVar
 
 import numpy as np
 
-from aoibench.problem import FLYING, Instance, SimState, make_plan, rollout
+from aoibench.problem import FLYING, Instance, SimState
+from aoibench.problem.geometry import cover_distance, fly_cost, via_home
 from aoibench.solvers.base import Solver, SolveResult
-from aoibench.solvers.common import schedule_by_index
-
-UNREACHABLE = 1 << 30  # distance sentinel (never reached on a connected grid)
+from aoibench.solvers.common import Deadline, schedule_by_index, timed_rollout
 
 
 @dataclass(frozen=True, eq=False)
 class GridTables:
-    """Per-instance distance tables, computed once per solve (cells k = j*n + i)."""
+    """Per-instance distance tables, computed once per instance (cells k = j*n + i), each
+    O(C * D): no table over pairs of cells (`aoibench.problem.geometry`)."""
 
-    dist: np.ndarray  # [C, C] fewest moves between two cells (BFS over move_next)
     to_cover: np.ndarray  # [C, D] fewest moves from c to a cell that covers device d
     fly_cost: int  # worst quanta of one flying slot (schedule included)
     via_home: np.ndarray  # [C, D] quanta to reach a cover cell of d AND still hold its reserve
 
 
 def grid_tables(inst: Instance) -> GridTables:
-    """BFS distances over the model's moves, then distance and energy to each cover set."""
-    tb = inst.tables
-    nc = inst.n_cells
-    nb = tb.move_next[:, : inst.directions]  # [C, V] neighbours (clipped moves stay put)
-    dist = np.full((nc, nc), UNREACHABLE, dtype=np.int64)
-    np.fill_diagonal(dist, 0)
-    # Frontier relaxation from every source at once: dist[a, b] <= dist[a, nb(b)] + 1 (moves
-    # are symmetric, so reaching b's neighbour in k steps reaches b in k + 1).
-    while True:
-        relaxed = np.minimum(dist, dist[:, nb].min(axis=2) + 1)
-        if np.array_equal(relaxed, dist):
-            break
-        dist = relaxed
-    fly_cost = int(tb.cost[:, 1, :].max())
-    # Energy to fly c -> c' plus the reserve the safety rule wants on arrival at c'.
-    need = fly_cost * dist + tb.reserve[None, :]
-    to_cover = np.zeros((nc, inst.n_devices), dtype=np.int64)
-    via_home = np.zeros((nc, inst.n_devices), dtype=np.int64)
-    for d in range(inst.n_devices):  # one device at a time keeps memory at O(C^2)
-        cells = tb.cover[:, d]  # never empty: the device's own cell covers it
-        to_cover[:, d] = dist[:, cells].min(axis=1)
-        via_home[:, d] = need[:, cells].min(axis=1)
-    return GridTables(dist=dist, to_cover=to_cover, fly_cost=fly_cost, via_home=via_home)
+    """Distance and energy to each cover set, from the closed-form metric (`geometry`)."""
+    return GridTables(to_cover=cover_distance(inst), fly_cost=fly_cost(inst),
+                      via_home=via_home(inst))
 
 
 def lex_argmin(keys: list[np.ndarray]) -> np.ndarray:
@@ -78,6 +59,18 @@ def post_slot_age(inst: Instance, state: SimState, sched: np.ndarray) -> np.ndar
     return np.where(hit[:, 1:], 1, np.minimum(state.age + 1, inst.aoi_max))
 
 
+def next_cells(inst: Instance, state: SimState) -> np.ndarray:
+    """[B, U, V] the cell each move of the model leads to from each UAV's cell."""
+    return inst.tables.move_next[state.pos][:, :, : inst.directions]
+
+
+def goal_distance(gt: GridTables, nxt: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """[B, U, V] fewest moves from each next cell to the cover set of the UAV's target
+    (`targets` [B, U], -1: no target, every cell counts as 0)."""
+    dist = gt.to_cover[nxt, np.maximum(targets, 0)[:, :, None]]
+    return np.where(targets[:, :, None] >= 0, dist, 0)
+
+
 def choose_moves(
     inst: Instance,
     state: SimState,
@@ -86,9 +79,10 @@ def choose_moves(
     value: np.ndarray,
 ) -> np.ndarray:
     """Pick one move per UAV, [B, U]: among the moves the safety rule accepts, fewest moves to
-    the UAV's goal set (`goal[b, u, c]` = distance from cell c to it), then flying over hovering
-    (3 quanta against 5), then the largest `value[b, u, c]` of the cell reached, then the
-    lowest move number.
+    the UAV's goal set (`goal[b, u, v]` = distance to it from the cell move v reaches, see
+    `next_cells`), then flying over hovering (3 quanta against 5), then the largest
+    `value[b, u, v]` of the cell reached, then the lowest move number. Both keys are given at
+    the V cells a UAV can reach, never over the grid: a slot costs O(U V), not O(U C).
 
     Only moves that keep `e - cost >= reserve(next)` are considered, so the safety rule never
     fires off a depot: a UAV whose battery binds walks home by itself (a move that lowers `home`
@@ -97,21 +91,20 @@ def choose_moves(
     """
     tb = inst.tables
     b, n_u = state.pos.shape
-    v_all = np.arange(inst.directions)
-    rows = np.arange(b)[:, None]
+    nxt_all = next_cells(inst, state)
     moves = np.zeros((b, n_u), dtype=np.int64)
     for u in range(n_u):
         pos = state.pos[:, u]
-        nxt = tb.move_next[pos][:, v_all]  # [B, V]
+        nxt = nxt_all[:, u]  # [B, V]
         moved = nxt != pos[:, None]
         sch = (sched[:, u] != 0).astype(np.int64)[:, None]
         cost = tb.cost[pos[:, None], moved.astype(np.int64), sch]
         unsafe = state.energy[:, u : u + 1] - cost < tb.reserve[nxt]
         keys = [
             unsafe.astype(np.float64),
-            goal[:, u][rows, nxt].astype(np.float64),
+            goal[:, u].astype(np.float64),
             (~moved).astype(np.float64),
-            -value[:, u][rows, nxt],
+            -value[:, u],
         ]
         moves[:, u] = np.where(state.mode[:, u] == FLYING, lex_argmin(keys), 0)
     return moves
@@ -151,10 +144,11 @@ def pick_targets(
     return targets
 
 
-def cell_value(inst: Instance, post_index: np.ndarray) -> np.ndarray:
-    """[B, C] sum of the index of every device a UAV over cell c covers (a tie-breaker that
-    keeps a UAV where it can deliver the most urgent data)."""
-    return post_index @ inst.tables.cover.T.astype(np.float64)
+def cell_value(inst: Instance, post_index: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+    """[B, U, V] sum of the index of every device a UAV over cell `nxt[b, u, v]` covers (a
+    tie-breaker that keeps a UAV where it can deliver the most urgent data); O(U V D)."""
+    cov = inst.tables.cover[nxt].astype(np.float64)  # [B, U, V, D]
+    return np.matmul(cov, post_index[:, None, :, None])[..., 0]
 
 
 class GreedyMaxAge(Solver):
@@ -188,6 +182,7 @@ class GreedyMaxAge(Solver):
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
+        clock = Deadline(time_limit_s)
         gt = grid_tables(inst)
         w = inst.tables.weights[None, :]
 
@@ -195,16 +190,12 @@ class GreedyMaxAge(Solver):
             sched = schedule_by_index(inst, state, self.index(w, state.age))
             post = self.index(w, post_slot_age(inst, state, sched))
             targets = pick_targets(inst, gt, state, post, np.zeros_like(post, dtype=bool))
-            b, n_u = targets.shape
-            goal = np.zeros((b, n_u, inst.n_cells), dtype=np.int64)
-            for u in range(n_u):
-                has = targets[:, u] >= 0
-                goal[has, u] = gt.to_cover[:, targets[has, u]].T
-            value = np.broadcast_to(cell_value(inst, post)[:, None, :], goal.shape)
+            nxt = next_cells(inst, state)
+            goal = goal_distance(gt, nxt, targets)
+            value = cell_value(inst, post, nxt)
             return choose_moves(inst, state, sched, goal, value), sched
 
-        moves, sched = rollout(inst, policy)
-        return SolveResult(make_plan(inst, self.name, moves[0], sched[0]), status="feasible")
+        return timed_rollout(inst, self.name, policy, clock)
 
 
 class MaxWeight(GreedyMaxAge):

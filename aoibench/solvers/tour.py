@@ -9,14 +9,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from aoibench.problem import FLYING, Instance, SimState, make_plan, rollout
+from aoibench.problem import FLYING, Instance, SimState
+from aoibench.problem.geometry import cell_distance, set_distance
 from aoibench.solvers.base import Solver, SolveResult
-from aoibench.solvers.common import schedule_by_index, weighted_age
+from aoibench.solvers.common import Deadline, schedule_by_index, timed_rollout, weighted_age
 from aoibench.solvers.greedy import (
     GridTables,
     cell_value,
     choose_moves,
+    goal_distance,
     grid_tables,
+    next_cells,
     pick_targets,
     post_slot_age,
 )
@@ -38,15 +41,23 @@ def cover_stops(inst: Instance) -> list[Stop]:
     nearest the BS (less relay energy), then the lowest index."""
     tb = inst.tables
     bs = np.hypot(tb.cell_xy[:, 0], tb.cell_xy[:, 1])
+    # the tie keys never change: rank the cells by them once, then each round's pick is the
+    # first cell of largest gain in that order
+    rank = np.lexsort((np.arange(inst.n_cells), bs, tb.home))
+    cover, weights = tb.cover[rank], tb.weights
     uncovered = np.ones(inst.n_devices, dtype=bool)
+    gain = cover @ weights
     stops = []
     while uncovered.any():
-        gain = tb.cover[:, uncovered] @ tb.weights[uncovered]
-        order = np.lexsort((np.arange(inst.n_cells), bs, tb.home, -gain))  # last key first
-        cell = int(order[0])
+        r = int(np.argmax(gain))  # the first maximum: the tie rule above
+        cell = int(rank[r])
         served = uncovered & tb.cover[cell]
         stops.append(Stop(cell, tuple(int(d) for d in np.flatnonzero(served))))
         uncovered &= ~served
+        # only cells covering a served device lose gain; recompute theirs from what is left
+        # (a fresh sum, not a running difference, so the gains stay exact sums)
+        hit = np.flatnonzero(cover[:, served].any(axis=1))
+        gain[hit] = cover[hit][:, uncovered] @ weights[uncovered]
     return stops
 
 
@@ -74,10 +85,11 @@ def route_stops(
     span_cost: int,
 ) -> tuple[list[list[int]], dict[str, Any]]:
     """One closed route per UAV from its start depot through its stops, by the OR-Tools
-    routing solver. Arc i -> j costs the fewest moves from stop i's cover set (the cells that
-    cover all its devices) to stop j's, plus the slots spent at stop i (one per device after
-    the first); a span cost on the route lengths balances the UAVs,
-    since the longest cycle sets the ages. Returns the stop order of each UAV and metadata."""
+    routing solver (`gt` is unused: the legs come from `geometry.set_distance`). Arc i -> j
+    costs the fewest moves from stop i's cover set (the cells that cover all its devices) to
+    stop j's, plus the slots spent at stop i (one per device after the first); a span cost on
+    the route lengths balances the UAVs, since the longest cycle sets the ages. Returns the
+    stop order of each UAV and metadata."""
     from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
     n_s, n_u = len(stops), inst.n_uav
@@ -87,7 +99,7 @@ def route_stops(
     sets = [cover[:, list(s.devices)].all(axis=1) for s in stops]
     for c in inst.tables.start_cell:
         sets.append(np.arange(inst.n_cells) == c)
-    to_set = np.stack([gt.dist[:, m].min(axis=1) for m in sets])  # [nodes, C]
+    to_set = set_distance(inst, np.stack(sets, axis=1)).T  # [nodes, C], O(C) per node
     gap = np.stack([to_set[:, m].min(axis=1) for m in sets], axis=1)  # [nodes, nodes]
     service = [len(s.devices) - 1 for s in stops] + [0] * n_u
     transit = gap + np.asarray(service)[:, None]
@@ -195,6 +207,7 @@ class Tour(Solver):
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
+        clock = Deadline(time_limit_s)
         tb = inst.tables
         gt = grid_tables(inst)
         stops = split_stops(cover_stops(inst), inst.n_uav)
@@ -209,6 +222,15 @@ class Tour(Solver):
         stop_mask = np.zeros((len(stops), inst.n_devices), dtype=bool)
         for k, s in enumerate(stops):
             stop_mask[k, list(s.devices)] = True
+        # The cells covering a device (a disc, a small part of the grid): any cell covering
+        # all of a stop's devices is among those of each one, so a stop's cell set is found
+        # and measured without a pass over the grid.
+        dev_cells: dict[int, np.ndarray] = {}
+
+        def cells_of(d: int) -> np.ndarray:
+            if d not in dev_cells:
+                dev_cells[d] = np.flatnonzero(tb.cover[:, d])
+            return dev_cells[d]
 
         n_u, d = inst.n_uav, inst.n_devices
         cycle = meta.get("cycle_slots", [0] * n_u)
@@ -219,31 +241,34 @@ class Tour(Solver):
         pending = [stop_mask[r[0]].copy() if r else np.zeros(d, bool) for r in routes]
 
         def reachable(devices: np.ndarray, pos: int, energy: int) -> np.ndarray | None:
-            """Distance from every cell to the cells covering all `devices`, or None when the
-            UAV at `pos` cannot get there with the reserve the safety rule wants on arrival."""
-            cells = tb.cover[:, devices].all(axis=1)
-            if (gt.fly_cost * gt.dist[pos] + tb.reserve)[cells].min() > energy:
+            """The cells covering all `devices`, or None when the UAV at `pos` cannot get
+            to one with the reserve the safety rule wants on arrival."""
+            devs = np.flatnonzero(devices)
+            cand = cells_of(int(min(devs, key=lambda k: len(cells_of(int(k))))))
+            cells = cand[tb.cover[cand][:, devs].all(axis=1)]
+            if (gt.fly_cost * cell_distance(inst, pos, cells) + tb.reserve[cells]).min() > energy:
                 return None
-            return gt.dist[:, cells].min(axis=1)
+            return cells
 
         def next_stop(u: int, post_age: np.ndarray, pos: int, energy: int
                       ) -> tuple[int, np.ndarray, np.ndarray] | None:
             """The next stop of u's cycle with a device due that the battery reaches; failing
             that, the next reachable one with a device not delivered right now; else None.
-            Returns (steps ahead, its devices to serve, distance to their cover cells)."""
+            Returns (steps ahead, its devices to serve, the cells covering them)."""
             r = routes[u]
             for threshold in (fresh[u], 1):
                 for step in range(1, len(r) + 1):
                     devs = stop_mask[r[(ptr[u] + step) % len(r)]] & (post_age > threshold)
-                    if devs.any() and (dist := reachable(devs, pos, energy)) is not None:
-                        return step, devs, dist
+                    if devs.any() and (cells := reachable(devs, pos, energy)) is not None:
+                        return step, devs, cells
             return None
 
         def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
             sched = schedule_by_index(inst, state, weighted_age(inst, state))
             post_age = post_slot_age(inst, state, sched)[0]
             post = tb.weights[None, :] * post_age[None, :]
-            goal = np.zeros((1, n_u, inst.n_cells), dtype=np.int64)
+            nxt = next_cells(inst, state)  # [1, U, V]
+            goal = np.zeros(nxt.shape, dtype=np.int64)
             free = []
             for u, r in enumerate(routes):
                 if not r or state.mode[0, u] != FLYING:
@@ -251,29 +276,26 @@ class Tour(Solver):
                     continue
                 pos, energy = int(state.pos[0, u]), int(state.energy[0, u])
                 pending[u] &= post_age > 1  # drop what this slot delivers
-                dist = reachable(pending[u], pos, energy) if pending[u].any() else None
-                if dist is None:
+                cells = reachable(pending[u], pos, energy) if pending[u].any() else None
+                if cells is None:
                     found = next_stop(u, post_age, pos, energy)
                     if found is None:  # no stop left within the battery: chase like greedy
                         pending[u][:] = False
                         free.append(u)
                         continue
-                    step, pending[u], dist = found
+                    step, pending[u], cells = found
                     ptr[u] = (ptr[u] + step) % len(r)
-                goal[0, u] = dist
+                goal[0, u] = cell_distance(inst, nxt[0, u][:, None], cells[None, :]).min(axis=1)
             if free:
                 busy = np.zeros((1, d), dtype=bool)
                 for u in range(n_u):
                     if u not in free:
                         busy[0] |= pending[u]
                 targets = pick_targets(inst, gt, state, post, busy, uavs=free)
-                for u in free:
-                    if targets[0, u] >= 0:
-                        goal[0, u] = gt.to_cover[:, targets[0, u]]
-            value = np.broadcast_to(cell_value(inst, post)[:, None, :], goal.shape)
+                chase = goal_distance(gt, nxt, targets)
+                goal[0, free] = chase[0, free]
+            value = cell_value(inst, post, nxt)
             return choose_moves(inst, state, sched, goal, value), sched
 
-        moves, sched = rollout(inst, policy)
         meta.update(stops=len(stops), routes=[[stops[k].cell for k in r] for r in routes])
-        return SolveResult(make_plan(inst, self.name, moves[0], sched[0]), status="feasible",
-                           meta=meta)
+        return timed_rollout(inst, self.name, policy, clock, meta)
