@@ -4,6 +4,7 @@ patrolling; strong when coverage radii are small and the UAVs must travel)."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -25,6 +26,7 @@ from aoibench.solvers.greedy import (
 )
 
 METAHEURISTICS = ("greedy-descent", "guided-local-search")
+FIRST_SOLUTION_S = 0.1  # budget of the routing's cheapest-arc first solution (seconds)
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,18 @@ def split_stops(stops: list[Stop], n_uav: int) -> list[Stop]:
     return stops
 
 
+def first_solution(routing: Any, params: Any, strategy: int, budget_s: float) -> Any:
+    """The routing's first solution by `strategy` within `budget_s` seconds (None if none)."""
+    from ortools.constraint_solver import pywrapcp
+
+    first = pywrapcp.DefaultRoutingSearchParameters()
+    first.CopyFrom(params)
+    first.first_solution_strategy = strategy
+    first.solution_limit = 1
+    first.time_limit.FromMilliseconds(max(1, int(budget_s * 1000)))
+    return routing.SolveWithParameters(first)
+
+
 def route_stops(
     inst: Instance,
     gt: GridTables,
@@ -104,37 +118,57 @@ def route_stops(
     service = [len(s.devices) - 1 for s in stops] + [0] * n_u
     transit = gap + np.asarray(service)[:, None]
     depots = list(range(n_s, n_s + n_u))
-    manager = pywrapcp.RoutingIndexManager(n_s + n_u, n_u, depots, depots)
-    routing = pywrapcp.RoutingModel(manager)
-    matrix = transit.tolist()
 
-    def slots_between(i: int, j: int) -> int:
-        return matrix[manager.IndexToNode(i)][manager.IndexToNode(j)]
+    def build() -> tuple[Any, Any]:
+        manager = pywrapcp.RoutingIndexManager(n_s + n_u, n_u, depots, depots)
+        routing = pywrapcp.RoutingModel(manager)
+        # Matrix and vector transits live in C++: no Python callback per arc evaluation (the
+        # search makes hundreds of thousands), the same costs as a callback reading them.
+        cb = routing.RegisterTransitMatrix(transit.astype(np.int64).tolist())
+        routing.SetArcCostEvaluatorOfAllVehicles(cb)
+        routing.AddDimension(cb, 0, int(transit.sum()) + 1, True, "slots")
+        routing.GetDimensionOrDie("slots").SetGlobalSpanCostCoefficient(span_cost)
+        if n_s >= n_u:
+            # every_uav_has_a_stop: an idle UAV is wasted battery (a span cost alone may not
+            # see it when stops share a cell and each extra route adds its depot legs).
+            visits = routing.RegisterUnaryTransitVector([1] * n_s + [0] * n_u)
+            routing.AddDimension(visits, 0, n_s, True, "visits")
+            for u in range(n_u):
+                routing.GetDimensionOrDie("visits").CumulVar(routing.End(u)).SetMin(1)
+        return manager, routing
 
-    cb = routing.RegisterTransitCallback(slots_between)
-    routing.SetArcCostEvaluatorOfAllVehicles(cb)
-    routing.AddDimension(cb, 0, int(transit.sum()) + 1, True, "slots")
-    routing.GetDimensionOrDie("slots").SetGlobalSpanCostCoefficient(span_cost)
-    if n_s >= n_u:
-        # every_uav_has_a_stop: an idle UAV is wasted battery (a span cost alone may not
-        # see it when stops share a cell and each extra route adds its depot legs).
-        visits = routing.RegisterUnaryTransitCallback(
-            lambda i: int(manager.IndexToNode(i) < n_s))
-        routing.AddDimension(visits, 0, n_s, True, "visits")
-        for u in range(n_u):
-            routing.GetDimensionOrDie("visits").CumulVar(routing.End(u)).SetMin(1)
-
+    manager, routing = build()
+    FS = routing_enums_pb2.FirstSolutionStrategy  # noqa: N806 (the enum's own name)
     params = pywrapcp.DefaultRoutingSearchParameters()
-    params.first_solution_strategy = routing_enums_pb2.FirstSolutionStrategy.PATH_CHEAPEST_ARC
+    params.first_solution_strategy = FS.PATH_CHEAPEST_ARC
     meta_enum = routing_enums_pb2.LocalSearchMetaheuristic
     params.local_search_metaheuristic = (
         meta_enum.GUIDED_LOCAL_SEARCH
         if metaheuristic == "guided-local-search"
         else meta_enum.GREEDY_DESCENT
     )
-    params.time_limit.FromMilliseconds(max(1, int(search_s * 1000)))
-    sol = routing.SolveWithParameters(params)
-
+    # The first solution on its own, with a short budget: with many stops the cheapest-arc
+    # construction can get stuck backtracking on every-UAV-has-a-stop for the whole search
+    # time. Then a fresh model (a failed search leaves its model unusable) starts from a
+    # cheapest-insertion solution, which does not backtrack, or from a round-robin deal of
+    # the stops; the local search runs from whichever start, for the rest of the budget.
+    clock = time.perf_counter()
+    how = "or-tools"
+    start = first_solution(routing, params, FS.PATH_CHEAPEST_ARC, min(search_s, FIRST_SOLUTION_S))
+    if start is None:
+        how = "or-tools from cheapest insertion"
+        manager, routing = build()
+        start = first_solution(routing, params, FS.LOCAL_CHEAPEST_INSERTION,
+                               max(0.0, search_s - (time.perf_counter() - clock)) / 2)
+    if start is None:
+        how = "or-tools from round-robin"
+        manager, routing = build()
+        routing.CloseModelWithParameters(params)
+        start = routing.ReadAssignmentFromRoutes(
+            [[manager.NodeToIndex(k) for k in range(u, n_s, n_u)] for u in range(n_u)], True)
+    left = search_s - (time.perf_counter() - clock)
+    params.time_limit.FromMilliseconds(max(1, int(left * 1000)))
+    sol = routing.SolveFromAssignmentWithParameters(start, params) if start else None
     if sol is None:  # never seen on these sizes; deal the stops round-robin instead
         routes = [list(range(u, n_s, n_u)) for u in range(n_u)]
         meta: dict[str, Any] = {"routing": "round-robin"}
@@ -148,7 +182,7 @@ def route_stops(
                     order.append(node)
                 idx = sol.Value(routing.NextVar(idx))
             routes.append(order)
-        meta = {"routing": "or-tools", "routing_objective": int(sol.ObjectiveValue())}
+        meta = {"routing": how, "routing_objective": int(sol.ObjectiveValue())}
     meta["cycle_slots"] = [
         int(sum(transit[r[k], r[(k + 1) % len(r)]] for k in range(len(r)))) if r else 0
         for r in routes
@@ -164,9 +198,12 @@ class Tour(Solver):
        largest stops split until there is one per UAV (`split_stops`);
     2. routes: the OR-Tools routing solver gives each UAV a closed route from its start depot
        through its stops (`route_stops`), balanced by a span cost on the route lengths; the
-       search runs `search_s` seconds at most (capped at half of `time_limit_s`).
+       search runs `search_s` seconds at most (default 0.5; capped at half of `time_limit_s`),
+       from the cheapest-arc first solution, or, when that is not found within
+       `FIRST_SOLUTION_S` (many stops), from a cheapest-insertion one (`meta["routing"]`).
 
-    Flying (closed loop, turned into a plan by `simulator.rollout`): every slot each UAV
+    Flying (closed loop, turned into a plan by `common.timed_rollout`, which keeps to the time
+    limit): every slot each UAV
     schedules the covered device of largest weighted age (`common.schedule_by_index`) and
     moves (`greedy.choose_moves`) towards the cells that cover every device of its current
     stop not yet delivered, flying rather than hovering inside that set. When a stop's
@@ -178,9 +215,10 @@ class Tour(Solver):
     at arrival is skipped; with no such stop left the UAV chases the most urgent reachable
     device (as `greedy-max-age`), and no move it takes ever trips the safety rule, so it walks
     home when its battery requires and lands on a depot once it cannot leave it. Deterministic
-    with the default greedy-descent search, which ends at a local optimum well within the limit
-    (`metaheuristic="guided-local-search"` searches until the limit: better routes, but the
-    plan then depends on the machine's speed).
+    with the default greedy-descent search where it ends at a local optimum within the limit
+    (every instance of `instances/`, in milliseconds; with a hundred stops and more the budget
+    may stop it first, and `metaheuristic="guided-local-search"` always searches until the
+    limit: the plan then depends on the machine's speed).
     """
 
     name: ClassVar[str] = "tour"
@@ -191,7 +229,7 @@ class Tour(Solver):
     def __init__(
         self,
         *,
-        search_s: float = 2.0,
+        search_s: float = 0.5,
         metaheuristic: str = "greedy-descent",
         span_cost: int = 100,
         skip_fresh: float = 0.5,
