@@ -9,6 +9,7 @@ from aoibench.problem import parse_instance
 from aoibench.problem.geometry import (
     FAR,
     cell_distance,
+    cover_distance,
     cover_geometry,
     distance_transform,
     fly_cost,
@@ -98,6 +99,8 @@ def test_closed_forms_equal_bfs_and_brute_force(seed: int) -> None:
     got = distance_transform(inst, init, step)
     assert np.array_equal(np.where(got >= FAR, -1, got), want)
     assert np.array_equal(set_distance(inst, inst.tables.cover), cover_geometry(inst).dist)
+    assert np.array_equal(cover_distance(inst), cover_geometry(inst).dist)
+    assert cover_distance(inst).dtype == cover_geometry(inst).dist.dtype
 
 
 @pytest.mark.parametrize("seed", range(16))

@@ -112,8 +112,10 @@ def cover_geometry(inst: Instance) -> CoverGeometry:
 
 
 def cover_distance(inst: Instance) -> np.ndarray:
-    """[C, D] fewest moves from each cell to the nearest cell covering each device."""
-    return cover_geometry(inst).dist
+    """[C, D] fewest moves from each cell to the nearest cell covering each device (equal to
+    `cover_geometry(inst).dist`, int32, read-only; cached). Computed by `distance_transform`,
+    O(C) per device: a planner that needs no nearest cell does not pay for the row scan."""
+    return _cover_distance(inst)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -170,6 +172,13 @@ def set_distance(inst: Instance, cells: np.ndarray) -> np.ndarray:
     """[C, K] fewest moves from every cell to the cell set `cells[:, k]` ([C, K] bool, each
     column non-empty), in O(C) per set."""
     return distance_transform(inst, np.where(cells, 0, FAR))
+
+
+@lru_cache(maxsize=16)
+def _cover_distance(inst: Instance) -> np.ndarray:
+    out = set_distance(inst, inst.tables.cover).astype(np.int32)
+    out.setflags(write=False)
+    return out
 
 
 def fly_cost(inst: Instance) -> int:

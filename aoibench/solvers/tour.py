@@ -89,6 +89,31 @@ def first_solution(routing: Any, params: Any, strategy: int, budget_s: float) ->
     return routing.SolveWithParameters(first)
 
 
+def nearest_start_routes(transit: np.ndarray, n_u: int) -> list[list[int]]:
+    """A cheap start for the routing search on many stops: each stop goes to the UAV whose
+    start node is nearest (ties: the lowest UAV), a UAV left without one takes the stop nearest
+    its start from the UAV with most, and each UAV visits its stops nearest-first from its
+    start. `transit` is route_stops' [stops + U, stops + U] matrix (start nodes last)."""
+    n_s = transit.shape[0] - n_u
+    owner = transit[n_s:, :n_s].argmin(axis=0) if n_s else np.zeros(0, dtype=np.int64)
+    routes = [list(np.flatnonzero(owner == u)) for u in range(n_u)]
+    for u in range(n_u):
+        if not routes[u] and n_s >= n_u:
+            donor = max(range(n_u), key=lambda v: (len(routes[v]), -v))
+            k = min(routes[donor], key=lambda k: (transit[n_s + u, k], k))
+            routes[donor].remove(k)
+            routes[u].append(k)
+    out = []
+    for u, mine in enumerate(routes):
+        order, here, left = [], n_s + u, set(int(k) for k in mine)
+        while left:
+            here = min(left, key=lambda k: (transit[here, k], k))
+            order.append(here)
+            left.remove(here)
+        out.append(order)
+    return out
+
+
 def route_stops(
     inst: Instance,
     gt: GridTables,
@@ -161,11 +186,12 @@ def route_stops(
         start = first_solution(routing, params, FS.LOCAL_CHEAPEST_INSERTION,
                                max(0.0, search_s - (time.perf_counter() - clock)) / 2)
     if start is None:
-        how = "or-tools from round-robin"
+        how = "or-tools from nearest-start routes"
         manager, routing = build()
         routing.CloseModelWithParameters(params)
         start = routing.ReadAssignmentFromRoutes(
-            [[manager.NodeToIndex(k) for k in range(u, n_s, n_u)] for u in range(n_u)], True)
+            [[manager.NodeToIndex(k) for k in r] for r in nearest_start_routes(transit, n_u)],
+            True)
     left = search_s - (time.perf_counter() - clock)
     params.time_limit.FromMilliseconds(max(1, int(left * 1000)))
     sol = routing.SolveFromAssignmentWithParameters(start, params) if start else None
@@ -198,7 +224,7 @@ class Tour(Solver):
        largest stops split until there is one per UAV (`split_stops`);
     2. routes: the OR-Tools routing solver gives each UAV a closed route from its start depot
        through its stops (`route_stops`), balanced by a span cost on the route lengths; the
-       search runs `search_s` seconds at most (default 0.5; capped at half of `time_limit_s`),
+       search runs `search_s` seconds at most (default 0.5; and until half of `time_limit_s`),
        from the cheapest-arc first solution, or, when that is not found within
        `FIRST_SOLUTION_S` (many stops), from a cheapest-insertion one (`meta["routing"]`).
 
@@ -249,8 +275,10 @@ class Tour(Solver):
         tb = inst.tables
         gt = grid_tables(inst)
         stops = split_stops(cover_stops(inst), inst.n_uav)
-        search_s = self.search_s if time_limit_s is None else min(self.search_s,
-                                                                  0.5 * time_limit_s)
+        # at most half the limit, counted from the start of the solve (the tables and the
+        # set cover come out of it too)
+        search_s = self.search_s if time_limit_s is None else min(
+            self.search_s, max(0.0, 0.5 * time_limit_s - clock.elapsed()))
         if stops:
             routes, meta = route_stops(inst, gt, stops, search_s=search_s,
                                        metaheuristic=self.metaheuristic,
