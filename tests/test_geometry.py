@@ -14,6 +14,7 @@ from aoibench.problem.geometry import (
     distance_transform,
     fly_cost,
     move_metric,
+    nearest_cover_straight,
     set_distance,
     via_home,
 )
@@ -112,3 +113,49 @@ def test_via_home_equals_brute_force(seed: int) -> None:
     want = np.stack([need[:, tb.cover[:, d]].min(axis=1) for d in range(inst.n_devices)], 1)
     assert np.array_equal(via_home(inst), want)
     assert fly_cost(inst) == tb.c_fly
+
+
+@pytest.mark.parametrize("seed", range(16))
+def test_nearest_straight_equals_the_brute_force_rule(seed: int) -> None:
+    inst, _ = _random_instance(seed)
+    n = inst.n
+    cells = np.arange(n * n)
+    dx = cells[None, :] % n - cells[:, None] % n
+    dy = cells[None, :] // n - cells[:, None] // n
+    manhattan = np.abs(dx) + np.abs(dy)
+    moves = move_metric(inst.directions, dx, dy)
+    key = moves + 1e-3 * manhattan  # the float key of the former ppo.nearest_cover_offsets
+    want = np.stack([np.where(inst.tables.cover[None, :, d], key, np.inf).argmin(axis=1)
+                     for d in range(inst.n_devices)], axis=1)
+    got = nearest_cover_straight(inst)
+    assert np.array_equal(got, want)
+    if inst.directions == 5:
+        assert np.array_equal(got, cover_geometry(inst).nearest)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_drl_geometry_features_keep_their_values(seed: int) -> None:
+    """features' and ppo's tables equal the all-pairs formulas they were defined by."""
+    from aoibench.drl import features, ppo
+
+    inst, _ = _random_instance(seed)
+    n, cover = inst.n, inst.tables.cover
+    cells = np.arange(n * n)
+    dx = cells[None, :] % n - cells[:, None] % n  # [from, to]
+    dy = cells[None, :] // n - cells[:, None] // n
+    moves = move_metric(inst.directions, dx, dy)
+    # ppo: a minimum with n as the "no cell" value (so Manhattan distances cap at n)
+    want = np.where(cover[None, :, :], moves[:, :, None], n).min(axis=1).astype(np.float64)
+    assert np.array_equal(ppo.cover_distance(inst), want)
+    key = moves + 1e-3 * (np.abs(dx) + np.abs(dy))
+    best = np.stack([np.where(cover[None, :, d], key, np.inf).argmin(axis=1)
+                     for d in range(inst.n_devices)], axis=1)
+    off = np.stack([dx[cells[:, None], best], dy[cells[:, None], best]], axis=2) / max(n - 1, 1)
+    assert np.array_equal(ppo.nearest_cover_offsets(inst), off)
+    # features: the lowest-index argmin over all cells
+    best = np.stack([np.where(cover[None, :, d], moves, 10**9).argmin(axis=1)
+                     for d in range(inst.n_devices)], axis=1)
+    geo = features.geometry(inst)
+    assert np.array_equal(geo.dist, moves[cells[:, None], best])
+    assert np.array_equal(geo.offset,
+                          np.stack([dx[cells[:, None], best], dy[cells[:, None], best]], axis=2))

@@ -29,6 +29,7 @@ import numpy as np
 
 from aoibench.drl.env import age_features, move_masks
 from aoibench.problem import LANDED, RETURNING, Instance, SimState
+from aoibench.problem.geometry import cover_geometry, move_metric
 
 PER_DEVICE = 6
 PER_UAV = 7
@@ -44,26 +45,21 @@ class Geometry:
 
 
 def move_distance(inst: Instance, a_ij: np.ndarray, b_ij: np.ndarray) -> np.ndarray:
-    """Moves between cells (..., 2) and (..., 2): Chebyshev with 9 directions, else Manhattan."""
-    d = np.abs(a_ij - b_ij)
-    return d.max(axis=-1) if inst.directions == 9 else d.sum(axis=-1)
+    """Moves between cells (..., 2) and (..., 2): Chebyshev with 9 directions, else Manhattan
+    (`geometry.move_metric`)."""
+    d = a_ij - b_ij
+    return move_metric(inst.directions, d[..., 0], d[..., 1])
 
 
 @lru_cache(maxsize=32)
 def _geometry(inst: Instance) -> Geometry:
-    nc, nd = inst.n_cells, inst.n_devices
-    k = np.arange(nc)
-    ij = np.stack([k % inst.n, k // inst.n], axis=1)
-    all_d = move_distance(inst, ij[:, None, :], ij[None, :, :])  # [C, C]
-    cover = inst.tables.cover  # [C, D]
-    dist = np.zeros((nc, nd), dtype=np.int64)
-    offset = np.zeros((nc, nd, 2), dtype=np.int64)
-    for d in range(nd):  # a loop over devices, once per instance
-        cand = np.where(cover[None, :, d], all_d, np.iinfo(np.int64).max)  # [C, C]
-        best = cand.argmin(axis=1)
-        dist[:, d] = cand[k, best]
-        offset[:, d] = ij[best] - ij
-    for a in (dist, offset, ij):
+    # `cover_geometry`'s nearest cell has the lowest index among ties, the rule of an argmin
+    # over all cells that these features were defined with; it needs no [C, C] table.
+    geo = cover_geometry(inst)
+    dist = geo.dist.astype(np.int64)
+    offset = (geo.cell_ij[geo.nearest] - geo.cell_ij[:, None, :]).astype(np.int64)
+    ij = geo.cell_ij
+    for a in (dist, offset):
         a.setflags(write=False)
     return Geometry(dist=dist, offset=offset, cell_ij=ij)
 

@@ -70,10 +70,12 @@ from aoibench.problem import (
     Instance,
     SimState,
     evaluate,
+    geometry,
     initial_state,
     make_plan,
     rollout,
 )
+from aoibench.problem.geometry import nearest_cover_straight
 from aoibench.solvers.common import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
@@ -226,37 +228,22 @@ def obs_dim(inst: Instance, cfg: PpoConfig) -> int:
 def nearest_cover_offsets(inst: Instance) -> np.ndarray:
     """[C, D, 2] (dx, dy) / (n-1) from each cell to the nearest cell covering each device (by
     the number of moves: Chebyshev distance with 9 directions, Manhattan with 5; ties to the
-    straighter path; 0 where no cell covers it)."""
+    straighter path, then the lowest cell; 0 where no cell covers it). From
+    `geometry.nearest_cover_straight`: no [C, C] table."""
     n = inst.n
-    cells = np.arange(n * n)
-    col, row = cells % n, cells // n
-    dx = col[None, :] - col[:, None]  # [from, to]
-    dy = row[None, :] - row[:, None]
-    manhattan = np.abs(dx) + np.abs(dy)
-    moves = np.maximum(np.abs(dx), np.abs(dy)) if inst.directions == 9 else manhattan
-    cheb = moves + 1e-3 * manhattan
-    out = np.zeros((n * n, inst.n_devices, 2))
-    cover = inst.tables.cover  # [C, D]
-    for d in range(inst.n_devices):  # once per instance, not per step
-        if not cover[:, d].any():
-            continue
-        dist = np.where(cover[None, :, d], cheb, np.inf)
-        best = dist.argmin(axis=1)
-        out[:, d, 0], out[:, d, 1] = dx[cells, best], dy[cells, best]
+    near = nearest_cover_straight(inst).astype(np.int64)  # [C, D], -1: none covers
+    cells = np.arange(n * n)[:, None]
+    out = np.stack([near % n - cells % n, near // n - cells // n], axis=2).astype(np.float64)
+    out[near < 0] = 0.0
     return out / max(n - 1, 1)
 
 
 def cover_distance(inst: Instance) -> np.ndarray:
     """[C, D] moves from each cell to the nearest cell covering each device (Chebyshev with 9
-    directions, Manhattan with 5; n where no cell covers it)."""
-    n = inst.n
-    cells = np.arange(n * n)
-    dx = np.abs(cells[None, :] % n - cells[:, None] % n)
-    dy = np.abs(cells[None, :] // n - cells[:, None] // n)
-    moves = np.maximum(dx, dy) if inst.directions == 9 else dx + dy
-    cover = inst.tables.cover
-    out = np.where(cover[None, :, :], moves[:, :, None], n).min(axis=1)
-    return out.astype(np.float64)
+    directions, Manhattan with 5), capped at n (also where no cell covers it), as float64.
+    The cap is the feature as trained so far: it was the "no cell" value of a minimum over
+    all cells, so a Manhattan distance above n reads n (kept, for equal observations)."""
+    return np.minimum(geometry.cover_distance(inst), inst.n).astype(np.float64)
 
 
 def move_distance(inst: Instance) -> np.ndarray:

@@ -176,7 +176,8 @@ def set_distance(inst: Instance, cells: np.ndarray) -> np.ndarray:
 
 @lru_cache(maxsize=16)
 def _cover_distance(inst: Instance) -> np.ndarray:
-    out = set_distance(inst, inst.tables.cover).astype(np.int32)
+    top = np.iinfo(np.int32).max  # cover_geometry's value for a device no cell covers
+    out = np.minimum(set_distance(inst, inst.tables.cover), top).astype(np.int32)
     out.setflags(write=False)
     return out
 
@@ -201,3 +202,47 @@ def via_home(inst: Instance) -> np.ndarray:
     the reserve there: `min over c' covering d of fly_cost * moves(c, c') + reserve(c')`.
     A device with `via_home[c, d] <= energy` can be served without tripping the safety rule."""
     return _via_home(inst)
+
+
+# ---------------------------------------------------------------------------------------------
+# The straightest nearest cover cell
+
+
+@lru_cache(maxsize=16)
+def _nearest_straight(inst: Instance) -> np.ndarray:
+    n, d, nc = inst.n, inst.n_devices, inst.n_cells
+    lo, hi = row_intervals(inst)
+    col = np.arange(n)
+    big = np.iinfo(np.int64).max
+    best = np.full((n, n, d), big, dtype=np.int64)  # [row j, column i, D] fewest moves
+    best_m = np.full((n, n, d), big, dtype=np.int64)  # and the Manhattan length of that cell
+    best_cell = np.full((n, n, d), -1, dtype=np.int64)
+    rows_j = np.arange(n)[:, None, None]
+    for jr in range(n):  # rows ascending: only a strict improvement replaces a lower row
+        devs = np.nonzero(lo[jr] <= hi[jr])[0]
+        if not len(devs):
+            continue
+        a, b = lo[jr, devs], hi[jr, devs]
+        # In one row the clamp of i into [a, b] is the unique cell of least column gap, so
+        # it is the row's best by moves and by Manhattan length alike.
+        pick = np.clip(col[:, None], a[None, :], b[None, :])  # [n_cols, d']
+        gap = np.abs(pick - col[:, None])[None, :, :]
+        dj = np.abs(rows_j - jr)
+        moves = move_metric(inst.directions, gap, dj)  # [n_rows, n_cols, d']
+        manh = gap + dj
+        cur, cur_m = best[:, :, devs], best_m[:, :, devs]
+        better = (moves < cur) | ((moves == cur) & (manh < cur_m))
+        best[:, :, devs] = np.where(better, moves, cur)
+        best_m[:, :, devs] = np.where(better, manh, cur_m)
+        best_cell[:, :, devs] = np.where(better, jr * n + pick[None, :, :], best_cell[:, :, devs])
+    out = best_cell.reshape(nc, d).astype(np.int32)
+    out.setflags(write=False)
+    return out
+
+
+def nearest_cover_straight(inst: Instance) -> np.ndarray:
+    """[C, D] (cached) a nearest cell covering d by fewest moves, ties to the smaller
+    Manhattan length (the straighter path), then the lowest cell index; -1 where no cell
+    covers d. The rule of `drl.ppo.nearest_cover_offsets`; with 5 directions it is
+    `cover_geometry(inst).nearest`. O(C * sum_d rows(S_d)) by the row decomposition."""
+    return _nearest_straight(inst)
