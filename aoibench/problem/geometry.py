@@ -31,10 +31,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from aoibench.problem.instance import Instance
+if TYPE_CHECKING:  # only annotations: instance.py imports move_metric from here
+    from aoibench.problem.instance import Instance
 
 
 def move_metric(directions: int, di: np.ndarray, dj: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ from pydantic import ValidationError
 
 from aoibench.problem import physics
 from aoibench.problem.errors import InputError
+from aoibench.problem.geometry import move_metric
 from aoibench.problem.physics import Radio, Rotor
 from aoibench.problem.schema import InstanceFile, name_problem
 
@@ -171,20 +172,16 @@ def _build_tables(inst: Instance) -> Tables:
         move_clipped[:, v] = ~inside
 
     depot_cell = np.array([inst.cell_index(c) for c in inst.depots], dtype=np.int64)
-    di_ = np.abs(ci[:, None] - ci[depot_cell][None, :])
-    dj_ = np.abs(cj[:, None] - cj[depot_cell][None, :])
-    dist = np.maximum(di_, dj_) if inst.directions == 9 else di_ + dj_
+    dist = move_metric(inst.directions, ci[:, None] - ci[depot_cell][None, :],
+                       cj[:, None] - cj[depot_cell][None, :])  # [C, depots]
     home = dist.min(axis=1).astype(np.int64)
     nearest = dist.argmin(axis=1).astype(np.int64)  # argmin returns the first (lowest) index
 
-    return_move = np.zeros(nc, dtype=np.int64)
-    for k in range(nc):
-        if home[k] == 0:
-            continue
-        for v in range(1, inst.directions):
-            if not move_clipped[k, v] and home[move_next[k, v]] == home[k] - 1:
-                return_move[k] = v
-                break
+    # lowest-numbered move that stays in the grid and lowers home by one (0 on a depot)
+    vs = slice(1, inst.directions)
+    down = ~move_clipped[:, vs] & (home[move_next[:, vs]] == home[:, None] - 1)  # [C, V-1]
+    return_move = np.where((home > 0) & down.any(axis=1), down.argmax(axis=1) + 1, 0)
+    return_move = return_move.astype(np.int64)
 
     ratio = inst.quanta / inst.battery_j
     e_fly = ratio * physics.rotor_power_w(inst.speed_mps, inst.rotor)
@@ -205,8 +202,10 @@ def _build_tables(inst: Instance) -> Tables:
 
     dev_cell = np.array([inst.cell_index(c) for c in inst.device_cells], dtype=np.int64)
     if len(dev_cell):
-        dxy = cell_xy[:, None, :] - cell_xy[dev_cell][None, :, :]
-        hdist = np.sqrt((dxy**2).sum(axis=2))
+        # dx^2 + dy^2 summed in that order, as the sum over the last axis of dxy^2 did
+        dx = cell_xy[:, 0, None] - cell_xy[dev_cell, 0][None, :]
+        dy = cell_xy[:, 1, None] - cell_xy[dev_cell, 1][None, :]
+        hdist = np.sqrt(dx**2 + dy**2)
         radius = np.asarray(inst.coverage_radius_m)
         cover = hdist <= radius[None, :] + physics.COVER_TOL
     else:
