@@ -159,3 +159,16 @@ def test_drl_geometry_features_keep_their_values(seed: int) -> None:
     assert np.array_equal(geo.dist, moves[cells[:, None], best])
     assert np.array_equal(geo.offset,
                           np.stack([dx[cells[:, None], best], dy[cells[:, None], best]], axis=2))
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_home_and_return_moves_follow_bfs(seed: int) -> None:
+    inst, _ = _random_instance(seed)
+    tb = inst.tables
+    bfs = np.stack([bfs_distance(inst, c) for c in tb.depot_cell], axis=1)  # [C, depots]
+    assert np.array_equal(tb.home, bfs.min(axis=1))
+    assert np.array_equal(tb.nearest_depot, bfs.argmin(axis=1))
+    for k in range(inst.n_cells):  # the lowest-numbered in-grid move that lowers home by one
+        want = next((v for v in range(1, inst.directions) if not tb.move_clipped[k, v]
+                     and tb.home[tb.move_next[k, v]] == tb.home[k] - 1), 0)
+        assert tb.return_move[k] == (0 if tb.home[k] == 0 else want)
