@@ -41,3 +41,17 @@ def test_without_a_limit_nothing_times_out(make_instance):
     for solver in ("greedy-max-age", "tour"):
         res = make_solver(solver).solve(inst, seed=0)
         assert res.status == "feasible" and "stopped_at_slot" not in res.meta
+
+
+def test_lns_stops_at_its_limit_on_a_big_grid():
+    inst = parse_instance({
+        "name": "lns-big", "grid": {"size": 41}, "horizon": 400, "uav": {"count": 4},
+        "depots": [[10, 10], [30, 10], [10, 30], [30, 30]],
+        "devices": {"count": 60, "seed": 0, "coverage_radius_m": 250.0},
+        "energy": {"battery_j": 10000.0, "quanta": 200}})
+    inst.tables  # noqa: B018
+    t0 = time.perf_counter()
+    res = make_solver("lns").solve(inst, seed=0, time_limit_s=3.0)
+    wall = time.perf_counter() - t0
+    assert wall < 3.0 + 2.0, f"lns took {wall:.2f} s on a 3 s limit"
+    assert res.meta["max_window"] >= 1 and res.meta["stopped"] == "time limit"

@@ -2,8 +2,9 @@
 the exact models.
 
 Start: the best plan of the heuristic planners (`STARTS`: greedy-max-age, max-weight, whittle,
-tour), by re-simulated score. Then, until the time limit: pick one UAV u (or, in half of the
-windows when U >= 2, two UAVs over a window half as long) and a window of W slots a..b in which
+tour), by re-simulated score; they share `START_SHARE` of the time limit. Then, until the
+time limit: pick one UAV u (or, in half of the windows when U >= 2, two UAVs over a window
+half as long) and a window of W slots a..b in which
 it flies in the incumbent, fix everything else (the other UAVs, u outside the window, u's cell
 and battery at the start of slot a, its cell at the start of slot b+1) and re-optimise u's
 moves and schedules inside the window with CP-SAT on the slice of the
@@ -24,27 +25,37 @@ nothing; `meta` has the start, the iterations, the improvements and why it stopp
 
 from __future__ import annotations
 
+import time
 from typing import Any, ClassVar
 
 import numpy as np
 
 from aoibench.problem import Instance, Plan, evaluate, make_plan
 from aoibench.problem.anytime import AnytimeTrace
+from aoibench.problem.geometry import cell_distance
 from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.base import Solver, SolveResult
 from aoibench.solvers.timeexpanded import Network, build_network
 
 STARTS = ("greedy-max-age", "max-weight", "whittle", "tour")
 DEFAULT_TIME_LIMIT_S = 60.0
+START_SHARE = 0.3  # of the time limit, for the heuristic starts together
+WINDOW_ARCS = 40_000  # arc variables of one window's model at most (`max_window`)
 FLYING, LANDED = 0, 2  # simulator modes
 
 
-def _start_plan(inst: Instance, starts: tuple[str, ...]) -> tuple[Plan, str, float]:
+def _start_plan(inst: Instance, starts: tuple[str, ...], budget_s: float
+                ) -> tuple[Plan, str, float]:
+    """The best start by re-simulated score; the starts share `budget_s` seconds, each given
+    what is left of it split over the starts still to run (a planner out of time returns its
+    plan finished by a cheap rule, see `common.timed_rollout`)."""
     from aoibench.solvers.registry import make_solver
 
     best: tuple[Plan, str, float] | None = None
-    for name in starts:
-        plan = make_solver(name).solve(inst, seed=0).plan
+    t0 = time.perf_counter()
+    for k, name in enumerate(starts):
+        share = max(0.05, (budget_s - (time.perf_counter() - t0)) / (len(starts) - k))
+        plan = make_solver(name).solve(inst, seed=0, time_limit_s=share).plan
         score = float(evaluate(inst, plan).weighted_aoi)
         if best is None or score < best[2]:
             best = (plan, name, score)
@@ -62,19 +73,28 @@ def _canonical(inst: Instance, plan: Plan) -> tuple[np.ndarray, np.ndarray]:
     return moves, sched
 
 
-def _dist(inst: Instance) -> np.ndarray:
-    """[C, C] fewest moves between cells under the direction model."""
-    n = inst.n
-    k = np.arange(inst.n_cells)
-    i, j = k % n, k // n
-    di, dj = np.abs(i[:, None] - i[None, :]), np.abs(j[:, None] - j[None, :])
-    return np.maximum(di, dj) if inst.directions == 9 else di + dj
+def max_window(inst: Instance, cap: int, budget: int | None = None) -> int:
+    """The widest window (<= cap, >= 1) whose model stays within `budget` arc variables
+    (`WINDOW_ARCS`) in the worst case (the window starts and ends on the same cell, so its
+    layers are the cells within min(t - a, b + 1 - t) moves, clipped to the grid): the window
+    follows the instance, not a fixed size, so one CP-SAT build never eats the time limit."""
+    budget = WINDOW_ARCS if budget is None else budget
+    best = 1
+    for w in range(1, max(1, cap) + 1):
+        r = np.minimum(np.arange(w + 2), np.arange(w + 2)[::-1])  # moves from either end
+        ball = (2 * r + 1) ** 2 if inst.directions == 9 else 2 * r * (r + 1) + 1
+        arcs = int(np.minimum(ball, inst.n_cells)[:-1].sum()) * inst.directions
+        if arcs > budget:
+            break
+        best = w
+    return best
 
 
 class Lns(Solver):
     """LNS of the module docstring. Options: `window` (slots re-optimised at once at the start,
     default 12; it grows by one after each window CP-SAT proves optimal, up to 3x, and shrinks
-    by one, down to 4, after each it does not),
+    by one, down to 4, after each it does not; all capped by `max_window`, the widest window
+    whose model stays within `WINDOW_ARCS` arcs on this grid),
     `sub_time_s` (CP-SAT limit per window, default 2.0), `starts` (comma-separated heuristic
     planners to start from, default the four of `STARTS`), `patience` (stop before the time
     limit after this many windows in a row that CP-SAT proved optimal without a gain, default
@@ -106,23 +126,27 @@ class Lns(Solver):
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
         trace = AnytimeTrace(inst, self.name)
         rng = np.random.default_rng(seed)
-        plan, start_name, best = _start_plan(inst, self.starts)
+        plan, start_name, best = _start_plan(inst, self.starts, START_SHARE * limit)
         trace.record_score(best)
         start_score = best
         moves, sched = _canonical(inst, plan)
-        net, dist = build_network(inst), _dist(inst)
+        net = build_network(inst, with_reach=False)
         iters = improved = proven = 0
-        width, stale = self.window, 0
+        top = max_window(inst, min(3 * self.window, inst.horizon))
+        low = min(4, top)
+        width, stale = min(self.window, top), 0
         overhead = 0.0  # the longest model build + scoring of a window so far (seconds)
         while trace.elapsed() < limit - overhead - 0.1 and inst.n_devices:
             iters += 1
             t_iter = trace.elapsed()
             sub_s = min(self.sub_time_s, max(0.01, limit - t_iter - overhead - 0.05))
-            cand, solved = self._window_step(inst, net, dist, moves, sched, rng, width, sub_s)
+            if iters == 1:  # no build measured yet: leave it half of what is left
+                sub_s = min(sub_s, max(0.01, (limit - t_iter) / 2))
+            cand, solved = self._window_step(inst, net, moves, sched, rng, width, sub_s)
             # adapt the window: wider while CP-SAT proves its windows, narrower when it cannot
             proven += int(solved)
             stale = stale + 1 if solved else 0
-            width = min(width + 1, 3 * self.window) if solved else max(4, width - 1)
+            width = min(width + 1, top) if solved else max(low, width - 1)
             if cand is not None:
                 score = float(evaluate(inst, make_plan(inst, self.name, *cand)).weighted_aoi)
                 if score < best - 1e-9:
@@ -136,13 +160,14 @@ class Lns(Solver):
         meta: dict[str, Any] = {"start": start_name, "start_weighted_aoi": start_score,
                                 "iterations": iters, "improvements": improved,
                                 "windows_proven": proven, "window": self.window,
-                                "final_window": width, "time_limit_s": limit,
+                                "max_window": top, "final_window": width,
+                                "time_limit_s": limit,
                                 "stopped": "local optimum" if stale >= self.patience
                                 else "time limit"}
         return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
                            meta=meta, anytime=trace.points())
 
-    def _window_step(self, inst: Instance, net: Network, dist: np.ndarray, moves: np.ndarray,
+    def _window_step(self, inst: Instance, net: Network, moves: np.ndarray,
                      sched: np.ndarray, rng: np.random.Generator, width: int, sub_s: float
                      ) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
         """One neighbourhood: a random UAV and window of `width` slots; the re-optimised plan
@@ -163,7 +188,7 @@ class Lns(Solver):
         others = sched.copy()
         others[a - 1:b, us] = 0
         fixed = simulate_plan(inst, make_plan(inst, self.name, moves, others)).delivered[0]
-        res, solved = _solve_window(inst, net, dist, tr, fixed, us, a, b, sub_s)
+        res, solved = _solve_window(inst, net, tr, fixed, us, a, b, sub_s)
         if res is None:
             return None, solved
         new_moves, new_sched = moves.copy(), sched.copy()
@@ -190,7 +215,7 @@ def _tail_table(inst: Instance, fixed: np.ndarray, b: int) -> np.ndarray:
     return (ages * mask).sum(axis=2).reshape(d, amax + 1)
 
 
-def _uav_part(md: Any, inst: Instance, net: Network, dist: np.ndarray, tr: Any, u: int,
+def _uav_part(md: Any, inst: Instance, net: Network, tr: Any, u: int,
               a: int, b: int) -> tuple[dict, dict]:
     """UAV u's variables and constraints on slots a..b, hinted with its incumbent window:
     (arcs y[(c, c', t)], schedules s[(d, t)])."""
@@ -199,14 +224,17 @@ def _uav_part(md: Any, inst: Instance, net: Network, dist: np.ndarray, tr: Any, 
     e_a, e_end = int(tr.energy[0, a - 1, u]), int(tr.energy[0, b, u])
     slots = range(a, b + 1)
     # --- data: cells per slot boundary t = a..b+1 (start of slot t)
-    layer = {t: [c for c in range(inst.n_cells) if dist[p, c] <= t - a and dist[c, q] <= b + 1 - t]
+    cells = np.arange(inst.n_cells)
+    from_p, to_q = cell_distance(inst, p, cells), cell_distance(inst, cells, q)  # [C] each
+    layer = {t: [int(c) for c in np.flatnonzero((from_p <= t - a) & (to_q <= b + 1 - t))]
              for t in range(a, b + 2)}
     # --- variables
     x = {(c, t): md.NewBoolVar("") for t in layer for c in layer[t]}
     y = {(c, c2, t): md.NewBoolVar("") for t in slots for c in layer[t] for c2 in net.arcs[c]
          if (c2, t + 1) in x}
-    s = {(d, t): md.NewBoolVar("") for t in slots for d in net.devices
-         if any(tb.cover[c, d] for c in layer[t])}
+    # the devices some cell of the layer covers, found with one [layer, D] lookup per slot
+    s = {(d, t): md.NewBoolVar("") for t in slots
+         for d in np.flatnonzero(tb.cover[layer[t]].any(axis=0)).tolist()}
     e = {t: md.NewIntVar(0, net.battery, "") for t in range(a, b + 2)}
     # --- constraints
     md.Add(x[p, a] == 1)
@@ -227,7 +255,7 @@ def _uav_part(md: Any, inst: Instance, net: Network, dist: np.ndarray, tr: Any, 
         if here:
             md.AddAtMostOne(v for _, v in here)  # one schedule per slot
         for d, v in here:  # schedule_needs_coverage
-            md.Add(v <= sum(x[c, t] for c in layer[t] if tb.cover[c, d]))
+            md.Add(v <= sum(x[c, t] for c in np.asarray(layer[t])[tb.cover[layer[t], d]].tolist()))
     # --- hint: the incumbent's own window, complete (CP-SAT then starts from a solution)
     energy = e_a
     for t in slots:
@@ -285,7 +313,7 @@ def _age_part(md: Any, inst: Instance, tr: Any, fixed: np.ndarray, sched: dict, 
     return terms
 
 
-def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed: np.ndarray,
+def _solve_window(inst: Instance, net: Network, tr: Any, fixed: np.ndarray,
                   us: list[int], a: int, b: int, sub_s: float
                   ) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]] | None, bool]:
     """CP-SAT on the slots a..b of the UAVs `us` (module docstring): per UAV (moves,
@@ -297,7 +325,7 @@ def _solve_window(inst: Instance, net: Network, dist: np.ndarray, tr: Any, fixed
     scale, _ = weight_scale(net.weights)
     theta = [round(x * scale) for x in net.weights]
     md = cp_model.CpModel()
-    parts = {u: _uav_part(md, inst, net, dist, tr, u, a, b) for u in us}
+    parts = {u: _uav_part(md, inst, net, tr, u, a, b) for u in us}
     sched: dict[tuple[int, int], list[Any]] = {}
     for _, s in parts.values():
         for key, v in s.items():

@@ -54,7 +54,10 @@ class Network:
                 + d * (horizon - 1) + d * sum(self.levels))
 
 
-def build_network(inst: Instance) -> Network:
+def build_network(inst: Instance, *, with_reach: bool = True) -> Network:
+    """The model's data; `with_reach=False` leaves `reach` empty (U x T sets of cells: what a
+    caller that builds its own windows, like `lns`, neither needs nor can afford on a big
+    grid)."""
     tb = inst.tables
     horizon = inst.horizon
     dirs = inst.directions
@@ -74,7 +77,7 @@ def build_network(inst: Instance) -> Network:
             relay_extra[(c, c2)] = int(tb.cost[c, moved, 1] - tb.cost[c, moved, 0])
         arcs[c] = tuple(nxt)
     reach = []
-    for u in range(inst.n_uav):
+    for u in range(inst.n_uav if with_reach else 0):
         layer = frozenset({int(tb.start_cell[u])})
         ru = [layer]
         for _ in range(horizon):
