@@ -152,7 +152,9 @@ def cell_value(inst: Instance, post_index: np.ndarray, nxt: np.ndarray) -> np.nd
 
 
 class GreedyMaxAge(Solver):
-    """Closed-loop greedy policy, turned into a plan by `simulator.rollout`.
+    """Closed-loop greedy policy, turned into a plan by `common.timed_rollout` (the simulator's
+    rollout under the time limit: past it the remaining slots hover and schedule by weighted
+    age, status `timeout`, `meta["stopped_at_slot"]`).
 
     Each slot:
     1. every UAV schedules the covered device of largest index that no lower-numbered UAV
@@ -169,7 +171,8 @@ class GreedyMaxAge(Solver):
     The return home is planned: a UAV never takes a move that would trip the safety rule, so it
     heads home exactly when its battery requires it (not earlier, and not at all when the
     horizon ends first), scheduling on the way. The one override a UAV whose battery binds
-    shows is its landing on a depot. Deterministic; the seed is not used.
+    shows is its landing on a depot. Deterministic within its time limit; the seed is not
+    used.
     """
 
     name: ClassVar[str] = "greedy-max-age"
