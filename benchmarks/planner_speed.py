@@ -30,6 +30,7 @@ SOLVERS = ("greedy-max-age", "max-weight", "whittle", "tour")
 #: name -> (grid side, UAVs, devices, horizon, directions)
 SIZES = {
     "51x51-9": (51, 8, 100, 300, 9),
+    "51x51-5": (51, 8, 100, 300, 5),
     "101x101-9": (101, 16, 500, 600, 9),
     "101x101-5": (101, 16, 500, 600, 5),
 }
