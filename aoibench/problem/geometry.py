@@ -13,18 +13,20 @@ columns form one interval [lo, hi] (coverage is a disc: the horizontal distance 
 
     dist(c, S_d) = min over rows j' of S_d of metric(gap_j'(i), |j - j'|).
 
-That is O(C) work per row of S_d, never a [C, C] array: `cover_distance` costs
-O(C * sum_d rows(S_d)) time and O(C * D) memory. `nearest_cover_cell` returns the cell that
-attains the minimum with the lowest cell index k = j * n + i among ties (the tie rule of an
-argmin over all cells), so a planner can steer to it. The tables are derived from
+That is O(C) work per row of S_d, never a [C, C] array: `cover_geometry` costs
+O(C * sum_d rows(S_d)) time and O(C * D) memory. Its `nearest` is the cell that attains the
+minimum with the lowest cell index k = j * n + i among ties (the tie rule of an argmin over
+all cells), so a planner can steer to it; `nearest_cover_straight` breaks ties by the
+straighter path first (the rule of the PPO features). The tables are derived from
 `Instance.tables.cover`, so they follow whatever coverage the instance defines.
 
 Distances from weighted sources (`distance_transform`): `min_c' init[c'] + step * metric(c, c')`
 for any source values, by the two raster passes of a chamfer distance transform over the grid,
 O(C) per column of `init` and vectorised over columns. It gives the energy-aware tables:
 `via_home` [C, D], the quanta to reach a cell covering d and still hold the reserve the safety
-rule demands there (sources: the cover cells, weighted by their reserve), and
-`set_distance`, the fewest moves to any cell set (a tour stop's cells).
+rule demands there (sources: the cover cells, weighted by their reserve), `set_distance`, the
+fewest moves to any cell set (a tour stop's cells), and `cover_distance`, the distances of
+`cover_geometry` without the nearest cells, in O(C * D).
 """
 
 from __future__ import annotations
