@@ -41,8 +41,8 @@ def grid_tables(inst: Instance) -> GridTables:
 
 
 def lex_argmin(keys: list[np.ndarray]) -> np.ndarray:
-    """Row-wise lexicographic argmin over the last axis of equally shaped keys [B, K];
-    remaining ties go to the lowest position."""
+    """Lexicographic argmin over the last axis of equally shaped keys [..., K]; remaining
+    ties go to the lowest position."""
     mask = np.ones(keys[0].shape, dtype=bool)
     for k in keys:
         kk = np.where(mask, k, np.inf)
@@ -90,24 +90,19 @@ def choose_moves(
     has too little energy left to leave it: that is how a UAV lands.
     """
     tb = inst.tables
-    b, n_u = state.pos.shape
-    nxt_all = next_cells(inst, state)
-    moves = np.zeros((b, n_u), dtype=np.int64)
-    for u in range(n_u):
-        pos = state.pos[:, u]
-        nxt = nxt_all[:, u]  # [B, V]
-        moved = nxt != pos[:, None]
-        sch = (sched[:, u] != 0).astype(np.int64)[:, None]
-        cost = tb.cost[pos[:, None], moved.astype(np.int64), sch]
-        unsafe = state.energy[:, u : u + 1] - cost < tb.reserve[nxt]
-        keys = [
-            unsafe.astype(np.float64),
-            goal[:, u].astype(np.float64),
-            (~moved).astype(np.float64),
-            -value[:, u],
-        ]
-        moves[:, u] = np.where(state.mode[:, u] == FLYING, lex_argmin(keys), 0)
-    return moves
+    pos = state.pos[:, :, None]  # [B, U, 1]; every UAV at once: the choices are independent
+    nxt = next_cells(inst, state)  # [B, U, V]
+    moved = nxt != pos
+    sch = (sched != 0).astype(np.int64)[:, :, None]
+    cost = tb.cost[pos, moved.astype(np.int64), sch]
+    unsafe = state.energy[:, :, None] - cost < tb.reserve[nxt]
+    keys = [
+        unsafe.astype(np.float64),
+        goal.astype(np.float64),
+        (~moved).astype(np.float64),
+        -value,
+    ]
+    return np.where(state.mode == FLYING, lex_argmin(keys), 0)
 
 
 def pick_targets(
