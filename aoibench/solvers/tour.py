@@ -224,7 +224,7 @@ class Tour(Solver):
        largest stops split until there is one per UAV (`split_stops`);
     2. routes: the OR-Tools routing solver gives each UAV a closed route from its start depot
        through its stops (`route_stops`), balanced by a span cost on the route lengths; the
-       search runs `search_s` seconds at most (default 0.5; and until half of `time_limit_s`),
+       search runs `search_s` seconds at most (default 0.3; and until half of `time_limit_s`),
        from the cheapest-arc first solution, or, when that is not found within
        `FIRST_SOLUTION_S` (many stops), from a cheapest-insertion one (`meta["routing"]`).
 
@@ -255,7 +255,7 @@ class Tour(Solver):
     def __init__(
         self,
         *,
-        search_s: float = 0.5,
+        search_s: float = 0.3,
         metaheuristic: str = "greedy-descent",
         span_cost: int = 100,
         skip_fresh: float = 0.5,
