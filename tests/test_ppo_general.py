@@ -79,8 +79,8 @@ def test_a_tight_limit_still_returns_a_plan_in_time() -> None:
     inst = unseen(41, 4, 80, 9)
     inst.tables  # noqa: B018 - instance set-up is the loader's, not the solver's
     start = time.perf_counter()
-    res = PpoGeneral().solve(inst, seed=0, time_limit_s=0.5)
-    assert time.perf_counter() - start < 2.5  # the limit plus slack for a loaded machine
+    res = PpoGeneral().solve(inst, seed=0, time_limit_s=0.05)
+    assert time.perf_counter() - start < 2.0  # the limit plus slack for a loaded machine
     assert res.status == "timeout" and "time limit" in res.meta["message"]
     assert len(res.plan.moves) == inst.horizon
 
