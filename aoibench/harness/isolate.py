@@ -1,21 +1,40 @@
 """Run one cell in its own process, under a wall-clock limit and a memory limit.
 
-The parent starts `python -m aoibench.harness.isolate SPEC OUT` in a new session (its own
-process group), waits at most `time_limit + grace` seconds, and reads the row the child wrote.
-Whatever happens to the child becomes a row, never an exception:
+Each cell runs in a process of its own, in its own process group. Whatever happens to that
+process becomes a row, never an exception:
 
 - the solver raises -> `error` with the exception (caught inside the child by `solve_cell`);
 - the solver allocates past the memory limit (RLIMIT_AS, set by the child on itself) ->
   `killed` with "out of memory" (a MemoryError, or the child dying while it allocates);
-- the child is still running at the deadline -> its whole process group is killed -> `timeout`;
+- the child is still running at the deadline (`time_limit + grace + 10% of time_limit`) -> its
+  whole process group is killed -> `timeout`;
 - the child dies from a signal (SIGKILL, SIGSEGV, ...) -> `killed` with the signal's name.
 
-The same function runs inside the local pool's threads and inside Ray tasks, so results do not
-depend on the executor.
+How the cell process is started (the rows are the same either way):
+
+- The forkserver (default on POSIX): one long-lived server process per parent process
+  (`python -m aoibench.harness.isolate --serve`, its own session, started on the first cell)
+  imports aoibench and the light solvers once; for each cell it forks a child that puts itself
+  in a process group of its own, sets RLIMIT_AS on itself, starts the parent watcher, runs the
+  cell and writes its row. The server reaps the child and reports its wait status to the
+  parent over a pipe; the parent enforces the deadline and kills the child's group itself. A
+  cell costs a fork (milliseconds) instead of a Python start-up and its imports (~0.3 s). The
+  server exits when its parent's pipe closes (the parent died or finished), killing the cells
+  it still runs; a child exits when the server dies (the watcher). A server that died is
+  started again by the next cell; the cells it ran when it died come back `killed` (unless
+  their row was already written). The server restarts when the parent's environment changed
+  since it started (solvers registered through it, thread settings), so a cell always sees the
+  parent's environment.
+- Spawned (`AOIBENCH_FORKSERVER=0`, or when the server cannot start): `python -m
+  aoibench.harness.isolate SPEC OUT` in a new session per cell, as before.
+
+The same function runs inside the local pool's threads and inside Ray tasks (each Ray worker
+process gets its own server), so results do not depend on the executor.
 """
 
 from __future__ import annotations
 
+import atexit
 import json
 import os
 import signal
@@ -32,8 +51,19 @@ from typing import Any
 # address-space limit of a cell process: defaults of `aoibench run`, kept in harness.options.
 from aoibench.harness.options import DEFAULT_GRACE_S, DEFAULT_MEMORY_MB  # noqa: E402
 
-# Live children of this process, so Ctrl-C can kill them all (see `kill_all`).
-_LIVE: set[subprocess.Popen] = set()
+#: Set to "0" to start every cell as a fresh Python process instead of forking it.
+FORKSERVER_ENV = "AOIBENCH_FORKSERVER"
+#: Modules the server imports before it forks (light ones only: a preloaded torch would count
+#: against every child's address-space limit; heavy solvers import theirs in the child).
+PRELOAD = (
+    "numpy", "aoibench.fileio", "aoibench.harness.cell", "aoibench.harness.cells",
+    "aoibench.solvers.registry", "aoibench.solvers.random_walk", "aoibench.solvers.greedy",
+    "aoibench.problem.bounds",
+)
+SERVER_START_S = 120.0  # how long the parent waits for a new server to say it is ready
+
+# Process groups of the live cells of this process, so Ctrl-C can kill them all (`kill_all`).
+_LIVE: set[int] = set()
 _LIVE_LOCK = threading.Lock()
 _STOPPING = threading.Event()  # set by kill_all: a cell started after it is killed at once
 
@@ -44,20 +74,25 @@ def hard_deadline_s(time_limit_s: float | None, grace_s: float) -> float | None:
     return time_limit_s + grace_s + 0.1 * time_limit_s
 
 
-def _killpg(proc: subprocess.Popen) -> None:
+def _killpg(pgid: int | None) -> None:
+    if not pgid or pgid <= 1:
+        return
     try:
-        os.killpg(proc.pid, signal.SIGKILL)
+        os.killpg(pgid, signal.SIGKILL)
     except (ProcessLookupError, PermissionError):
         pass
 
 
 def kill_all() -> None:
-    """Kill every cell process this process started (used on Ctrl-C)."""
+    """Kill every cell process this process started, and its cell server (used on Ctrl-C)."""
     _STOPPING.set()
     with _LIVE_LOCK:
-        procs = list(_LIVE)
-    for p in procs:
-        _killpg(p)
+        groups = list(_LIVE)
+    for g in groups:
+        _killpg(g)
+    server = _SERVER
+    if server is not None:
+        server.close(kill=True)
 
 
 def _signal_name(num: int) -> str:
@@ -67,9 +102,54 @@ def _signal_name(num: int) -> str:
         return f"signal {num}"
 
 
+def _row(spec: dict[str, Any], *, rc: int | None, timed_out: bool, elapsed: float,
+         out_path: Path, err_path: Path, memory_mb: int, lost: str | None = None
+         ) -> dict[str, Any]:
+    """The row of a finished cell process from its exit code (negative: killed by a signal),
+    its row file and its stderr."""
+    try:
+        stderr_tail = err_path.read_text(encoding="utf-8", errors="replace")[-2000:]
+    except OSError:
+        stderr_tail = ""
+    base = {"solver": spec["solver"], "seed": spec["seed"], "meta": {},
+            "config": spec.get("config", {}), "wall_s": elapsed}
+    if timed_out:
+        return {**base, "status": "timeout",
+                "message": f"killed after {elapsed:.1f} s: no answer within the time limit "
+                           f"of {spec['time_limit_s']:g} s plus grace"}
+    if (rc == 0 or lost is not None) and out_path.is_file():
+        return json.loads(out_path.read_text(encoding="utf-8"))
+    if lost is not None:
+        return {**base, "status": "killed", "message": lost, "stderr": stderr_tail}
+    assert rc is not None
+    if rc < 0:
+        name = _signal_name(-rc)
+        hint = " (possibly the kernel's out-of-memory killer)" if -rc == signal.SIGKILL else ""
+        return {**base, "status": "killed",
+                "message": f"cell process killed by {name}{hint}",
+                "stderr": stderr_tail}
+    oom = "MemoryError" in stderr_tail or "bad_alloc" in stderr_tail
+    if oom:
+        return {**base, "status": "killed",
+                "message": f"out of memory (limit {memory_mb} MB); cell process exited {rc}",
+                "stderr": stderr_tail}
+    last = stderr_tail.strip().splitlines()[-1:] or [""]
+    return {**base, "status": "error",
+            "message": f"cell process exited with code {rc}: {last[0]}"[:500],
+            "stderr": stderr_tail}
+
+
 def run_isolated(spec: dict[str, Any], *, memory_mb: int = DEFAULT_MEMORY_MB,
                  grace_s: float = DEFAULT_GRACE_S) -> dict[str, Any]:
     """Run the cell `spec` (a `CellSpec.to_json()`) in a child process; return its row."""
+    if os.environ.get(FORKSERVER_ENV, "1") != "0" and hasattr(os, "fork"):
+        server = _server()
+        if server is not None:
+            return _run_forked(server, spec, memory_mb=memory_mb, grace_s=grace_s)
+    return _run_spawned(spec, memory_mb=memory_mb, grace_s=grace_s)
+
+
+def _run_spawned(spec: dict[str, Any], *, memory_mb: int, grace_s: float) -> dict[str, Any]:
     deadline = hard_deadline_s(spec.get("time_limit_s"), grace_s)
     with tempfile.TemporaryDirectory(prefix="aoibench-cell-") as tmp:
         spec_path = Path(tmp) / "spec.json"
@@ -85,50 +165,335 @@ def run_isolated(spec: dict[str, Any], *, memory_mb: int = DEFAULT_MEMORY_MB,
                 start_new_session=True,  # its own group: a timeout kills the solver's children
             )
             with _LIVE_LOCK:
-                _LIVE.add(proc)
+                _LIVE.add(proc.pid)
             if _STOPPING.is_set():
-                _killpg(proc)
+                _killpg(proc.pid)
             try:
                 rc = proc.wait(timeout=deadline)
                 timed_out = False
             except subprocess.TimeoutExpired:
-                _killpg(proc)
+                _killpg(proc.pid)
                 rc = proc.wait()
                 timed_out = True
             finally:
-                _killpg(proc)  # anything the solver left behind in its group
+                _killpg(proc.pid)  # anything the solver left behind in its group
                 with _LIVE_LOCK:
-                    _LIVE.discard(proc)
-        elapsed = time.perf_counter() - t0
-        stderr_tail = err_path.read_text(encoding="utf-8", errors="replace")[-2000:]
-        base = {"solver": spec["solver"], "seed": spec["seed"], "meta": {},
-                "config": spec.get("config", {}), "wall_s": elapsed}
-        if timed_out:
-            return {**base, "status": "timeout",
-                    "message": f"killed after {elapsed:.1f} s: no answer within the time limit "
-                               f"of {spec['time_limit_s']:g} s plus grace"}
-        if rc == 0 and out_path.is_file():
-            return json.loads(out_path.read_text(encoding="utf-8"))
-        if rc < 0:
-            name = _signal_name(-rc)
-            hint = " (possibly the kernel's out-of-memory killer)" if -rc == signal.SIGKILL else ""
-            return {**base, "status": "killed",
-                    "message": f"cell process killed by {name}{hint}",
-                    "stderr": stderr_tail}
-        oom = "MemoryError" in stderr_tail or "bad_alloc" in stderr_tail
-        if oom:
-            return {**base, "status": "killed",
-                    "message": f"out of memory (limit {memory_mb} MB); cell process exited {rc}",
-                    "stderr": stderr_tail}
-        last = stderr_tail.strip().splitlines()[-1:] or [""]
-        return {**base, "status": "error",
-                "message": f"cell process exited with code {rc}: {last[0]}"[:500],
-                "stderr": stderr_tail}
+                    _LIVE.discard(proc.pid)
+        return _row(spec, rc=rc, timed_out=timed_out, elapsed=time.perf_counter() - t0,
+                    out_path=out_path, err_path=err_path, memory_mb=memory_mb)
+
+
+# ---------------------------------------------------------------------------------------------
+# The forkserver: parent side
+
+
+class _Pending:
+    """One cell handed to the server: its child's pid once forked, its wait status once reaped
+    (or `lost` when the server died first)."""
+
+    def __init__(self) -> None:
+        self.started = threading.Event()
+        self.done = threading.Event()
+        self.pid: int | None = None
+        self.status: int | None = None
+        self.lost: str | None = None
+
+
+class _Server:
+    """The parent's handle on its cell server: a pipe each way and a reader thread."""
+
+    def __init__(self) -> None:
+        self.env = dict(os.environ)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "aoibench.harness.isolate", "--serve"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        self.lock = threading.Lock()
+        self.pending: dict[int, _Pending] = {}
+        self.next_id = 0
+        self.ready = threading.Event()
+        self.dead = False
+        self.reader = threading.Thread(target=self._read, daemon=True,
+                                       name="aoibench-cell-server")
+        self.reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue
+            if "ready" in msg:
+                self.ready.set()
+                continue
+            with self.lock:
+                p = self.pending.get(msg.get("id"))
+                if p is None:
+                    continue
+                if "pid" in msg:
+                    p.pid = int(msg["pid"])
+                    p.started.set()
+                if "status" in msg or "error" in msg:
+                    if "error" in msg:
+                        p.lost = f"the cell server could not start the cell: {msg['error']}"
+                    else:
+                        p.status = int(msg["status"])
+                    self.pending.pop(msg["id"], None)
+                    p.started.set()
+                    p.done.set()
+        with self.lock:  # the server is gone: nothing pending will ever be reported
+            self.dead = True
+            for p in self.pending.values():
+                p.lost = "cell process lost: the cell server died while it ran"
+                p.started.set()
+                p.done.set()
+            self.pending.clear()
+        self.ready.set()
+
+    def alive(self) -> bool:
+        return not self.dead and self.proc.poll() is None
+
+    def submit(self, request: dict[str, Any]) -> _Pending:
+        p = _Pending()
+        with self.lock:
+            if self.dead:
+                p.lost = "cell process lost: the cell server died before it started"
+                p.started.set()
+                p.done.set()
+                return p
+            self.next_id += 1
+            self.pending[self.next_id] = p
+            data = (json.dumps({**request, "id": self.next_id}) + "\n").encode("utf-8")
+            try:
+                assert self.proc.stdin is not None
+                self.proc.stdin.write(data)
+                self.proc.stdin.flush()
+            except (OSError, ValueError):
+                self.pending.pop(self.next_id, None)
+                p.lost = "cell process lost: the cell server died before it started"
+                p.started.set()
+                p.done.set()
+        return p
+
+    def close(self, kill: bool = False) -> None:
+        """Close the pipe (the server kills its cells and exits); `kill`: SIGKILL it too."""
+        try:
+            if self.proc.stdin is not None:
+                self.proc.stdin.close()
+        except OSError:
+            pass
+        if kill:
+            _killpg(self.proc.pid)
+        try:
+            self.proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            _killpg(self.proc.pid)
+            self.proc.wait()
+
+
+_SERVER: _Server | None = None
+_RETIRED: list[_Server] = []  # replaced servers still running cells: closed once idle
+_SERVER_LOCK = threading.Lock()
+_SERVER_BROKEN = False  # a server failed to start: spawn cells from now on
+
+
+def _server() -> _Server | None:
+    """This process's live cell server (started, or restarted when it died or the environment
+    changed); None when none can start."""
+    global _SERVER, _SERVER_BROKEN
+    with _SERVER_LOCK:
+        if _SERVER_BROKEN:
+            return None
+        s = _SERVER
+        if s is not None and s.alive() and s.env == dict(os.environ):
+            return s
+        if s is not None:
+            _RETIRED.append(s)  # closed once its cells are done (closing would kill them)
+        try:
+            s = _Server()
+        except OSError:
+            _SERVER_BROKEN = True
+            return None
+        if not s.ready.wait(SERVER_START_S) or not s.alive():
+            s.close(kill=True)
+            _SERVER_BROKEN = True
+            _SERVER = None
+            return None
+        _SERVER = s
+        return s
+
+
+def _close_idle_retired() -> None:
+    with _SERVER_LOCK:
+        idle = [s for s in _RETIRED if not s.pending]
+        for s in idle:
+            _RETIRED.remove(s)
+    for s in idle:
+        s.close()
+
+
+@atexit.register
+def _stop_server() -> None:
+    for s in [*_RETIRED, *([_SERVER] if _SERVER is not None else [])]:
+        s.close()
+
+
+def _run_forked(server: _Server, spec: dict[str, Any], *, memory_mb: int, grace_s: float
+                ) -> dict[str, Any]:
+    deadline = hard_deadline_s(spec.get("time_limit_s"), grace_s)
+    with tempfile.TemporaryDirectory(prefix="aoibench-cell-") as tmp:
+        out_path = Path(tmp) / "row.json"
+        err_path = Path(tmp) / "stderr.txt"
+        t0 = time.perf_counter()
+        p = server.submit({"spec": {**spec, "memory_mb": memory_mb}, "out": str(out_path),
+                           "err": str(err_path), "cwd": os.getcwd()})
+        p.started.wait()
+        pgid = p.pid  # the child made itself a group leader (so did the server for it)
+        if pgid is not None:
+            with _LIVE_LOCK:
+                _LIVE.add(pgid)
+        timed_out = False
+        try:
+            if _STOPPING.is_set():
+                _killpg(pgid)
+            left = None if deadline is None else max(0.0, deadline - (time.perf_counter() - t0))
+            if not p.done.wait(left):
+                _killpg(pgid)
+                p.done.wait()
+                timed_out = p.lost is None or not out_path.is_file()
+        finally:
+            _killpg(pgid)  # anything the solver left behind in its group
+            if pgid is not None:
+                with _LIVE_LOCK:
+                    _LIVE.discard(pgid)
+        if _RETIRED:
+            _close_idle_retired()
+        rc = None if p.status is None else os.waitstatus_to_exitcode(p.status)
+        return _row(spec, rc=rc, timed_out=timed_out, elapsed=time.perf_counter() - t0,
+                    out_path=out_path, err_path=err_path, memory_mb=memory_mb, lost=p.lost)
+
+
+# ---------------------------------------------------------------------------------------------
+# The forkserver: server side
+
+
+def _serve() -> int:
+    """Preload, then fork a child per request line on stdin; report pids and wait statuses on
+    stdout (one JSON line each). Exits, killing its children's groups, when stdin closes."""
+    import importlib
+    import selectors
+
+    for name in PRELOAD:
+        try:
+            importlib.import_module(name)
+        except Exception:  # noqa: BLE001 - a child imports (and reports) it again
+            pass
+    out_fd = sys.stdout.fileno()
+    wake_r, wake_w = os.pipe()
+    os.set_blocking(wake_r, False)
+    os.set_blocking(wake_w, False)
+    signal.set_wakeup_fd(wake_w)
+    signal.signal(signal.SIGCHLD, lambda *_: None)
+    children: dict[int, int] = {}  # pid -> request id
+
+    def send(msg: dict[str, Any]) -> None:
+        data = (json.dumps(msg) + "\n").encode("utf-8")
+        while data:
+            data = data[os.write(out_fd, data):]
+
+    def reap() -> None:
+        while children:
+            try:
+                pid, status = os.waitpid(-1, os.WNOHANG)
+            except ChildProcessError:
+                return
+            if pid == 0:
+                return
+            rid = children.pop(pid, None)
+            if rid is not None:
+                send({"id": rid, "status": status})
+
+    sel = selectors.DefaultSelector()
+    sel.register(0, selectors.EVENT_READ)
+    sel.register(wake_r, selectors.EVENT_READ)
+    send({"ready": True, "pid": os.getpid()})
+    buf = b""
+    while True:
+        for key, _ in sel.select():
+            if key.fd == wake_r:
+                try:
+                    while os.read(wake_r, 4096):
+                        pass
+                except BlockingIOError:
+                    pass
+                continue
+            data = os.read(0, 1 << 16)
+            if not data:  # the parent is gone or done: so are its cells
+                for pid in list(children):
+                    _killpg(pid)
+                return 0
+            buf += data
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                req = json.loads(line)
+                try:
+                    pid = os.fork()
+                except OSError as exc:
+                    send({"id": req["id"], "error": f"{type(exc).__name__}: {exc}"})
+                    continue
+                if pid == 0:
+                    _forked_child(req, (wake_r, wake_w))  # never returns
+                try:
+                    os.setpgid(pid, pid)  # as the child does: no race with a kill
+                except OSError:
+                    pass
+                children[pid] = req["id"]
+                send({"id": req["id"], "pid": pid})
+        reap()
+
+
+def _forked_child(req: dict[str, Any], close_fds: tuple[int, ...]) -> None:
+    """In the forked child: become a group leader, take stdio from /dev/null and the stderr
+    file, run the cell, and leave with its exit code (never back into the server's loop)."""
+    code = 1
+    try:
+        os.setpgid(0, 0)
+        signal.set_wakeup_fd(-1)
+        signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+        for fd in close_fds:
+            os.close(fd)
+        null = os.open(os.devnull, os.O_RDWR)
+        os.dup2(null, 0)
+        os.dup2(null, 1)
+        err = os.open(req["err"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        os.dup2(err, 2)
+        os.close(null)
+        os.close(err)
+        os.chdir(req["cwd"])
+        code = _run_cell(req["spec"], req["out"])
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    except BaseException:  # noqa: BLE001 - reported through stderr, like an uncaught error
+        import traceback
+
+        traceback.print_exc()
+        code = 1
+    finally:
+        try:
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
+
+
+# ---------------------------------------------------------------------------------------------
+# The cell process (forked or spawned)
 
 
 def _exit_with_parent() -> None:
-    """End this cell process when its parent dies (a SIGKILLed `aoibench run` or Ray worker
-    leaves no orphan solver behind: it sits in its own session, out of reach of the group)."""
+    """End this cell process when its parent dies (a SIGKILLed `aoibench run`, Ray worker or
+    cell server leaves no orphan solver behind: it sits in its own group, out of reach)."""
     parent = os.getppid()
 
     def watch() -> None:
@@ -140,10 +505,9 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, daemon=True, name="aoibench-parent-watch").start()
 
 
-def _child(spec_path: str, out_path: str) -> int:
+def _run_cell(spec: dict[str, Any], out_path: str) -> int:
     """The child: limit its own memory, load the instance, solve, score, write the row."""
     _exit_with_parent()
-    spec = json.loads(Path(spec_path).read_text(encoding="utf-8"))
     memory_mb = int(spec.get("memory_mb") or 0)
     if memory_mb > 0:
         import resource
@@ -165,5 +529,12 @@ def _child(spec_path: str, out_path: str) -> int:
     return 0
 
 
+def _child(spec_path: str, out_path: str) -> int:
+    """The spawned cell process: read the spec file, run the cell."""
+    return _run_cell(json.loads(Path(spec_path).read_text(encoding="utf-8")), out_path)
+
+
 if __name__ == "__main__":
+    if sys.argv[1:] == ["--serve"]:
+        sys.exit(_serve())
     sys.exit(_child(sys.argv[1], sys.argv[2]))
