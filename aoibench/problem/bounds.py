@@ -73,7 +73,8 @@ from aoibench.problem.instance import Instance
 EXACT_STATES = 200_000  # largest age-vector layer the exact DP of R expands
 EXACT_COMBOS = 2_000  # largest number of delivery sets per slot for the exact DP
 LAGRANGE_ITERS = 200
-FLEET_MAX_ENTRIES = 60_000_000  # T * cells * devices: the reward table F's UAV step builds
+FLEET_MAX_ENTRIES = 200_000_000  # entries of F's working arrays (`fleet_size`)
+FLEET_STEPS = 3000  # the fleet bound's cap on subgradient steps
 STALL_STEPS = 60  # fleet bound: stop when the best value rose by < 1e-5 over this many steps
 DEFAULT_BUDGET_S = 60.0  # wall time `lower_bound` gives relaxation F when the caller gives none
 
@@ -112,42 +113,77 @@ def exact_relaxation(weights: np.ndarray, n_uav: int, horizon: int, aoi_max: int
 
 
 def _exact_fits(d: int, n_uav: int, horizon: int, aoi_max: int) -> bool:
-    states = float(min(horizon, aoi_max)) ** d
+    states = min(horizon, aoi_max) ** d  # an int: no overflow at large D
     return states <= EXACT_STATES and math.comb(d, min(n_uav, d)) <= EXACT_COMBOS
 
 
+def _segment_dp(theta: np.ndarray, cost: np.ndarray, seg: np.ndarray, horizon: int,
+                aoi_max: int) -> tuple[np.ndarray, np.ndarray]:
+    """The device problem that R's and F's Lagrangians share, one row per device (or weight):
+    min over delivery sets S (slots 1..T-1 with a finite cost[row, t]) of
+    theta F-cost(S) + sum_{t in S} cost[row, t]; returns the minima and the 0/1 deliveries
+    [rows, T] of one minimiser (column 0, the virtual start, is never used).
+
+    g[s] = least cost after a delivery at s: stop (ages up to slot T, theta F(T - s)) or the
+    next delivery at s' (theta F(s' - s) + cost[s'] + g[s']). A segment of L >= A_max slots
+    costs theta (F(A_max) - A_max^2) + theta A_max L, linear in s', so the best long segment
+    is a suffix minimum of cost[s'] + g[s'] + theta A_max s': O(rows T A_max), not O(rows T^2).
+    """
+    rows_n = len(theta)
+    tf = theta[:, None] * seg[None, :]  # [R, T+1]: theta_d F(L)
+    amax = int(aoi_max)
+    slope = theta * amax
+    const = theta * (seg[amax] - amax * amax) if amax <= horizon else np.zeros(rows_n)
+    g = np.empty((rows_n, horizon))
+    nxt = np.full((rows_n, horizon), horizon, dtype=np.int64)
+    sm_val = np.full((rows_n, horizon + 1), np.inf)  # min over s' >= j of cost + g + slope s'
+    sm_arg = np.full((rows_n, horizon + 1), horizon, dtype=np.int64)
+    rows = np.arange(rows_n)
+    for s in range(horizon - 1, -1, -1):
+        best = tf[:, horizon - s].copy()  # no more deliveries: ages up to slot T
+        arg = np.full(rows_n, horizon, dtype=np.int64)
+        hi = min(horizon - 1, s + amax - 1)  # next deliveries at s+1..hi: explicit lengths
+        if hi >= s + 1:
+            cand = tf[:, 1: hi - s + 1] + cost[:, s + 1: hi + 1] + g[:, s + 1: hi + 1]
+            j = cand.argmin(axis=1)
+            b = cand[rows, j]
+            take = b < best
+            best = np.where(take, b, best)
+            arg = np.where(take, s + 1 + j, arg)
+        if s + amax <= horizon - 1:  # lengths >= A_max: the suffix minimum
+            b = const - slope * s + sm_val[:, s + amax]
+            take = b < best
+            best = np.where(take, b, best)
+            arg = np.where(take, sm_arg[:, s + amax], arg)
+        g[:, s] = best
+        nxt[:, s] = arg
+        if s >= 1:
+            h = cost[:, s] + best + slope * s
+            keep = sm_val[:, s + 1] < h  # ties: the earlier slot
+            sm_val[:, s] = np.where(keep, sm_val[:, s + 1], h)
+            sm_arg[:, s] = np.where(keep, sm_arg[:, s + 1], s)
+    x = np.zeros((rows_n, horizon), dtype=bool)
+    cur = np.zeros(rows_n, dtype=np.int64)
+    alive = np.ones(rows_n, dtype=bool)
+    while alive.any():
+        cur = np.where(alive, nxt[rows, np.minimum(cur, horizon - 1)], cur)
+        alive &= cur < horizon
+        x[rows[alive], cur[alive]] = True
+    return g[:, 0], x
+
+
 def _lagrangian(theta: np.ndarray, mult: np.ndarray, lam: np.ndarray, seg: np.ndarray,
-                horizon: int) -> tuple[float, np.ndarray]:
+                horizon: int, aoi_max: int) -> tuple[float, np.ndarray]:
     """L(lambda) * T and the number of deliveries per slot in the minimisers.
 
     `theta` holds the distinct weights, `mult` how many devices share each (they have the same
     inner problem). lam[t] for t = 0..T-1 (lam[0] unused: slot 0 is the virtual start; a
-    delivery in slot T changes no counted age and is never made). g[d, s] = least cost after a
-    delivery at s.
+    delivery in slot T changes no counted age and is never made).
     """
-    d = len(theta)
-    tf = theta[:, None] * seg[None, :]  # [D, T+1]: theta_d F(L)
-    g = np.empty((d, horizon))
-    nxt = np.full((d, horizon), horizon, dtype=np.int64)
-    for s in range(horizon - 1, -1, -1):
-        stop = tf[:, horizon - s]  # no more deliveries: ages up to slot T
-        if s + 1 <= horizon - 1:
-            cand = tf[:, 1 : horizon - s] + lam[None, s + 1 : horizon] + g[:, s + 1 : horizon]
-            j = cand.argmin(axis=1)
-            best = cand[np.arange(d), j]
-            take = best < stop
-            g[:, s] = np.where(take, best, stop)
-            nxt[:, s] = np.where(take, s + 1 + j, horizon)
-        else:
-            g[:, s] = stop
-    counts = np.zeros(horizon + 1, dtype=np.int64)
-    cur = np.zeros(d, dtype=np.int64)
-    alive = np.ones(d, dtype=bool)
-    while alive.any():
-        cur = np.where(alive, nxt[np.arange(d), np.minimum(cur, horizon - 1)], cur)
-        alive &= cur < horizon
-        np.add.at(counts, cur[alive], mult[alive])
-    return float(g[:, 0] @ mult), counts[:horizon]
+    cost = np.broadcast_to(lam[None, :], (len(theta), horizon))
+    g0, x = _segment_dp(theta, cost, seg, horizon, aoi_max)
+    counts = mult.astype(np.int64) @ x.astype(np.int64)
+    return float(g0 @ mult), counts
 
 
 def _greedy_value(theta: np.ndarray, n_uav: int, horizon: int, aoi_max: int) -> float:
@@ -162,23 +198,21 @@ def _greedy_value(theta: np.ndarray, n_uav: int, horizon: int, aoi_max: int) -> 
     return total
 
 
-def lagrangian_bound(weights: np.ndarray, n_uav: int, horizon: int, aoi_max: int,
-                     iters: int = LAGRANGE_ITERS) -> tuple[float, int]:
-    """max over the multipliers tried of L(lambda) * T (a valid bound on opt(R) * T).
-
-    A fixed number of steps (no wall-clock cap), so the value is deterministic."""
+def _r_ascent(weights: np.ndarray, n_uav: int, horizon: int, aoi_max: int, iters: int
+              ) -> tuple[float, int, np.ndarray]:
+    """R's subgradient ascent: (best L(lambda) * T, steps, the best lambda [T])."""
     theta, mult = np.unique(weights, return_counts=True)
     seg = _segment_cost(horizon, aoi_max)
     ub = _greedy_value(weights, n_uav, horizon, aoi_max)
     lam = np.zeros(horizon)
-    best = -math.inf
+    best, best_lam = -math.inf, lam
     beta = 1.0
     done = 0
     for done in range(1, iters + 1):  # noqa: B007 - the count is reported
-        inner, counts = _lagrangian(theta, mult, lam, seg, horizon)
+        inner, counts = _lagrangian(theta, mult, lam, seg, horizon, aoi_max)
         value = inner - n_uav * float(lam[1:].sum())
         if value > best + 1e-12:
-            best = value
+            best, best_lam = value, lam
         else:
             beta *= 0.9
         sub = counts.astype(np.float64) - n_uav
@@ -188,6 +222,15 @@ def lagrangian_bound(weights: np.ndarray, n_uav: int, horizon: int, aoi_max: int
         if norm == 0 or ub - value <= 1e-9 * max(1.0, ub):
             break
         lam = np.maximum(0.0, lam + beta * (ub - value) / norm * sub)
+    return best, done, best_lam
+
+
+def lagrangian_bound(weights: np.ndarray, n_uav: int, horizon: int, aoi_max: int,
+                     iters: int = LAGRANGE_ITERS) -> tuple[float, int]:
+    """max over the multipliers tried of L(lambda) * T (a valid bound on opt(R) * T).
+
+    A fixed number of steps (no wall-clock cap), so the value is deterministic."""
+    best, done, _ = _r_ascent(weights, n_uav, horizon, aoi_max, iters)
     return best, done
 
 
@@ -197,139 +240,210 @@ def lagrangian_bound(weights: np.ndarray, n_uav: int, horizon: int, aoi_max: int
 
 @dataclass(frozen=True, eq=False)
 class FleetData:
-    """What relaxation F keeps of an instance (cells k = j*n + i, slots t = 1..T)."""
+    """What relaxation F keeps of an instance (cells k = j*n + i, slots t = 1..T). The masks
+    of the module docstring are thresholds in t per cell, and reach is an arrival slot per
+    cell, so nothing here has a [T, cells] or [cells, devices, T] shape."""
 
     move_next: np.ndarray  # [C, V] cell after each allowed move (a clipped move stays)
-    active_ok: np.ndarray  # [T+1, C] row t: an active UAV may stand on c at the start of t
-    deliver_ok: np.ndarray  # [T+1, C] row t: a UAV on c at the start of t may deliver in t
-    cover: np.ndarray  # [C, D]
+    last_active: np.ndarray  # [C] active_ok[t, c] <=> 1 <= t <= last_active[c]
+    last_deliver: np.ndarray  # [C] deliver_ok[t, c] <=> 1 <= t <= last_deliver[c] (<= T-1)
     cover_idx: np.ndarray  # [C, K] devices each cell covers, padded with D (none)
-    reach: np.ndarray  # [U, T+1, C] row t: c is within t-1 moves of u's start
+    starts: np.ndarray  # [S] the distinct start cells
+    start_count: np.ndarray  # [S] UAVs starting on each
+    arrival: np.ndarray  # [S, C] first slot a UAV from starts[s] may stand on c (T+1: never)
     device_ok: np.ndarray  # [D, T] column t (1..T-1): some UAV may deliver d in slot t
-    start: np.ndarray  # [U]
+    useful: np.ndarray  # cells from which some UAV may deliver a covered device at some slot
+
+    @property
+    def t_active(self) -> int:
+        """The last slot in which any UAV may be active (the UAV DP stops there)."""
+        return int(self.last_active.max(initial=0))
+
+    @property
+    def t_deliver(self) -> int:
+        """The last slot in which any UAV may deliver."""
+        return int(self.last_deliver.max(initial=0))
+
+
+def _arrival(start: int, move_next: np.ndarray, last_active: np.ndarray, horizon: int
+             ) -> np.ndarray:
+    """First slot at which an active UAV from `start` may stand on each cell (horizon + 1:
+    never). Hovering is a move and active_ok only shrinks with t, so a UAV that reaches c at
+    slot a may stand there at every slot a..last_active[c]: reach[t] = {c : arrival[c] <= t <=
+    last_active[c]}, and a breadth-first search from the newly reached cells is exact."""
+    arr = np.full(move_next.shape[0], horizon + 1, dtype=np.int64)
+    if last_active[start] < 1:
+        return arr
+    arr[start] = 1
+    frontier = np.array([start], dtype=np.int64)
+    s = 1
+    while frontier.size and s < horizon:
+        nb = np.unique(move_next[frontier].ravel())
+        nb = nb[(arr[nb] > horizon) & (last_active[nb] >= s + 1)]
+        arr[nb] = s + 1
+        frontier = nb
+        s += 1
+    return arr
 
 
 def fleet_data(inst: Instance) -> FleetData:
     """The masks of relaxation F; the module docstring argues each one."""
     tb = inst.tables
-    horizon, nc = inst.horizon, inst.n_cells
+    horizon, nc, nd = inst.horizon, inst.n_cells, inst.n_devices
     battery = int(inst.quanta)
     cmin = int(tb.cost.min())  # the cheapest slot of all (moved or not, scheduled or not)
-    t = np.arange(horizon + 1)[:, None]  # row 0 unused
+    reserve = np.asarray(tb.reserve, dtype=np.int64)
     # invariant e(t) >= reserve(p(t)) for an active UAV, and e(t) <= B - cmin (t - 1)
-    active_ok = (battery - cmin * (t - 1) >= tb.reserve[None, :]) & (t >= 1)
     # delivering in t: slot t is paid too, and e(t+1) >= reserve(next) >= c_fly (home - 1)
-    after = tb.c_fly * np.maximum(tb.home - 1, 0)
-    deliver_ok = active_ok & (battery - cmin * t >= after[None, :]) & (t <= horizon - 1)
+    after = int(tb.c_fly) * np.maximum(np.asarray(tb.home, dtype=np.int64) - 1, 0)
+    if cmin > 0:
+        last_active = np.where(battery >= reserve, 1 + (battery - reserve) // cmin, 0)
+        last_paid = np.where(battery >= after, (battery - after) // cmin, 0)
+    else:
+        last_active = np.where(battery >= reserve, horizon, 0)
+        last_paid = np.where(battery >= after, horizon, 0)
+    last_active = np.minimum(last_active, horizon)
+    last_deliver = np.maximum(np.minimum(np.minimum(last_active, last_paid), horizon - 1), 0)
     move_next = np.asarray(tb.move_next[:, : inst.directions])
-    reach = np.zeros((inst.n_uav, horizon + 1, nc), dtype=bool)
-    for u in range(inst.n_uav):
-        layer = np.zeros(nc, dtype=bool)
-        layer[int(tb.start_cell[u])] = True
-        for s in range(1, horizon + 1):
-            reach[u, s] = layer & active_ok[s]
-            nxt = np.zeros(nc, dtype=bool)
-            nxt[move_next[reach[u, s]].ravel()] = True
-            layer = nxt
-    can = (reach & deliver_ok[None]).any(axis=0)  # [T+1, C]
-    device_ok = (can[:, :, None] & tb.cover[None, :, :]).any(axis=1).T[:, :horizon]  # [D, T]
-    device_ok[:, 0] = False
+    start_cells = np.asarray(tb.start_cell, dtype=np.int64)
+    starts, start_count = np.unique(start_cells, return_counts=True)
+    arrival = np.stack([_arrival(int(s), move_next, last_active, horizon) for s in starts])
+    first = arrival.min(axis=0)  # [C]
     cover = np.asarray(tb.cover)
-    width = max(1, int(cover.sum(axis=1).max()))
-    cover_idx = np.full((nc, width), cover.shape[1], dtype=np.int64)
-    for c in range(nc):
-        devs = np.flatnonzero(cover[c])
-        cover_idx[c, : len(devs)] = devs
-    return FleetData(move_next, active_ok, deliver_ok, cover, cover_idx, reach, device_ok,
-                     np.asarray(tb.start_cell))
+    # device_ok[d, t]: some cover cell c of d has first[c] <= t <= last_deliver[c]
+    cc, dd = np.nonzero(cover)
+    lo, hi = first[cc], last_deliver[cc]
+    keep = lo <= hi
+    diff = np.zeros((nd, horizon + 2), dtype=np.int32)
+    np.add.at(diff, (dd[keep], lo[keep]), 1)
+    np.add.at(diff, (dd[keep], hi[keep] + 1), -1)
+    device_ok = np.cumsum(diff, axis=1)[:, :horizon] > 0
+    device_ok[:, 0] = False
+    counts = cover.sum(axis=1)
+    width = max(1, int(counts.max(initial=0)))
+    cover_idx = np.full((nc, width), nd, dtype=np.int64)
+    order = np.argsort(cc, kind="stable")
+    cc, dd = cc[order], dd[order]
+    starts_at = np.concatenate([[0], np.cumsum(counts)])[:-1]
+    cover_idx[cc, np.arange(len(cc)) - starts_at[cc]] = dd
+    useful = np.flatnonzero((first <= last_deliver) & (counts > 0))
+    return FleetData(move_next, last_active, last_deliver, cover_idx, starts, start_count,
+                     arrival, device_ok, useful)
 
 
 def _device_subproblem(theta: np.ndarray, lam: np.ndarray, ok: np.ndarray, seg: np.ndarray,
-                       horizon: int) -> tuple[np.ndarray, np.ndarray]:
+                       horizon: int, aoi_max: int) -> tuple[np.ndarray, np.ndarray]:
     """min over delivery sets S_d (slots with ok) of theta_d F-cost + sum_{t in S} lam[d, t],
-    per device, and the 0/1 deliveries [D, T] of one minimiser."""
-    d = len(theta)
-    cost = np.where(ok, lam, np.inf)  # [D, T]
-    tf = theta[:, None] * seg[None, :]  # [D, T+1]
-    g = np.empty((d, horizon))
-    nxt = np.full((d, horizon), horizon, dtype=np.int64)
-    rows = np.arange(d)
-    for s in range(horizon - 1, -1, -1):
-        stop = tf[:, horizon - s]
-        if s + 1 <= horizon - 1:
-            cand = tf[:, 1: horizon - s] + cost[:, s + 1: horizon] + g[:, s + 1: horizon]
-            j = cand.argmin(axis=1)
-            best = cand[rows, j]
-            take = best < stop
-            g[:, s] = np.where(take, best, stop)
-            nxt[:, s] = np.where(take, s + 1 + j, horizon)
-        else:
-            g[:, s] = stop
-    x = np.zeros((d, horizon))
-    cur = np.zeros(d, dtype=np.int64)
-    alive = np.ones(d, dtype=bool)
-    while alive.any():
-        cur = np.where(alive, nxt[rows, np.minimum(cur, horizon - 1)], cur)
-        alive &= cur < horizon
-        x[rows[alive], cur[alive]] = 1.0
-    return g[:, 0], x
+    per device, and the 0/1 deliveries [D, T] of one minimiser (`_segment_dp`)."""
+    g0, x = _segment_dp(theta, np.where(ok, lam, np.inf), seg, horizon, aoi_max)
+    return g0, x.astype(np.float64)
+
+
+#: Entries of the [cells, covered devices, slots] block of rewards the UAV step gathers at once.
+REWARD_CHUNK = 4_000_000
 
 
 def _uav_subproblem(fd: FleetData, lam: np.ndarray, horizon: int
                     ) -> tuple[float, np.ndarray]:
     """Each UAV's most rewarding path (reward lam[d, t] for one covered device per slot),
-    summed, and the deliveries z [D, T] those paths make."""
+    summed, and the deliveries z [D, T] those paths make. UAVs with the same start have the
+    same best path; slots after the last one any UAV may deliver in (or stand in) are skipped,
+    and the rewards are gathered a block of slots at a time."""
     d = lam.shape[0]
-    padded = np.vstack([lam, np.zeros((1, horizon))])  # row D: "no device", reward 0
-    r = padded[fd.cover_idx]  # [C, K, T]: lam of the devices each cell covers
-    k = r.argmax(axis=1)  # [C, T]
-    reward = np.take_along_axis(r, k[:, None, :], axis=1)[:, 0, :].T  # [T, C]
-    best_dev = np.take_along_axis(fd.cover_idx, k, axis=1).T  # [T, C] (D: none)
-    reward = np.where(fd.deliver_ok[:horizon], reward, 0.0)  # row 0 is all False anyway
-    nc = fd.move_next.shape[0]
-    w = np.zeros((horizon + 2, nc))  # w[t, c]: best reward from slot t on, at c
-    choice = np.zeros((horizon + 1, nc), dtype=np.int64)
-    for t in range(horizon, 0, -1):
-        nxt = w[t + 1][fd.move_next]  # [C, V]
+    nc, width = fd.cover_idx.shape
+    tm, ta = fd.t_deliver, fd.t_active
+    reward = np.zeros((tm + 1, nc))  # reward[t, c]: best lam of a device c covers in slot t
+    best_dev = np.full((tm + 1, nc), d, dtype=np.int64)
+    useful = fd.useful  # cells from which some UAV may deliver some device
+    if tm >= 1 and useful.size:
+        idx = fd.cover_idx[useful]
+        padded = np.vstack([lam[:, : tm + 1], np.zeros((1, tm + 1))])  # row D: "no device"
+        step = max(1, REWARD_CHUNK // max(1, len(useful) * width))
+        for t0 in range(1, tm + 1, step):
+            t1 = min(tm + 1, t0 + step)
+            r = padded[:, t0:t1][idx]  # [useful cells, K, t1 - t0]
+            k = r.argmax(axis=1)
+            reward[t0:t1, useful] = np.take_along_axis(r, k[:, None, :], axis=1)[:, 0, :].T
+            best_dev[t0:t1, useful] = np.take_along_axis(idx, k, axis=1).T
+        slots = np.arange(tm + 1)[:, None]
+        reward = np.where((slots >= 1) & (slots <= fd.last_deliver[None, :]), reward, 0.0)
+    rows = np.arange(nc)
+    choice = np.full((ta + 1, nc), -1, dtype=np.int8)
+    w = np.zeros(nc)  # best reward from slot t + 1 on (stopping, i.e. landing, is worth 0)
+    for t in range(ta, 0, -1):
+        nxt = w[fd.move_next]  # [C, V]
         v = nxt.argmax(axis=1)
-        cont = np.maximum(nxt[np.arange(nc), v], 0.0)  # stopping (landing) is worth 0
-        choice[t] = np.where(nxt[np.arange(nc), v] > 0.0, v, -1)
-        rew_t = reward[t] if t < horizon else np.zeros(nc)
-        w[t] = np.where(fd.active_ok[t], rew_t + cont, -np.inf)
+        best = nxt[rows, v]
+        choice[t] = np.where(best > 0.0, v, -1)
+        rew_t = reward[t] if t <= tm else 0.0
+        w = np.where(t <= fd.last_active, rew_t + np.maximum(best, 0.0), -np.inf)
     z = np.zeros((d, horizon))
     total = 0.0
-    for u in range(len(fd.start)):
-        c = int(fd.start[u])
-        total += float(w[1, c])
-        for t in range(1, horizon):
-            if reward[t, c] > 0:
-                z[best_dev[t, c], t] += 1.0
-            v = choice[t, c]
+    for start, count in zip(fd.starts, fd.start_count, strict=True):
+        c = int(start)
+        if ta < 1 or not math.isfinite(w[c]):
+            continue  # never active: delivers nothing
+        total += float(count) * float(w[c])
+        for t in range(1, ta + 1):
+            if t <= tm and reward[t, c] > 0:
+                z[best_dev[t, c], t] += float(count)
+            v = int(choice[t, c])
             if v < 0:
                 break
             c = int(fd.move_next[c, v])
     return total, z
 
 
-def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = 3000,
-                target: float | None = None) -> tuple[float, int, bool]:
+def _schedule_value(theta: np.ndarray, delivered: np.ndarray, aoi_max: int) -> float:
+    """sum_d theta_d sum_{t=1..T} A_d(t) when d is delivered in the slots where
+    delivered[d, t] (column 0 unused): A_d(t) = min(t - last delivery before t, A_max)."""
+    d, horizon = delivered.shape
+    slots = np.arange(horizon)
+    marks = np.where(delivered, slots[None, :], 0)
+    marks[:, 0] = 0
+    last = np.maximum.accumulate(marks, axis=1)  # last[d, t-1]: last delivery before slot t
+    ages = np.minimum(slots[None, :] + 1 - last, aoi_max)
+    return float(theta @ ages.sum(axis=1))
+
+
+def fleet_size(inst: Instance) -> int:
+    """Entries of F's largest working arrays: multipliers and subgradients [D, T], the
+    padded cover lists [C, K] and the UAV step's choices [T, C] (what FLEET_MAX_ENTRIES caps)."""
+    tb = inst.tables
+    width = int(np.asarray(tb.cover).sum(axis=1).max(initial=0)) if inst.n_devices else 0
+    return (4 * inst.n_devices * inst.horizon + inst.n_cells * max(1, width)
+            + 2 * (inst.horizon + 1) * inst.n_cells)
+
+
+def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = FLEET_STEPS,
+                target: float | None = None, start: np.ndarray | None = None,
+                ) -> tuple[float, int, bool]:
     """max over the multipliers tried of L_F(mu) (on the sum scale, divide by T for
     weighted_aoi): a valid lower bound on opt(P1) * T for every mu >= 0 (module docstring).
 
+    `start` (relaxation R's multipliers lambda [T]) seeds mu[d, t] = lambda[t]; then
+    L_F(mu) >= L_R(lambda) (module docstring), so F is never below R's Lagrangian value.
     Returns (value, steps, stopped_by_time)."""
+    t0 = time.perf_counter()
     horizon = inst.horizon
     theta = np.asarray(inst.weights, dtype=np.float64)
     fd = fleet_data(inst)
     seg = _segment_cost(horizon, inst.aoi_max)
     lam = np.zeros((len(theta), horizon))
+    if start is not None:
+        lam = np.where(fd.device_ok, np.maximum(0.0, np.asarray(start))[None, :horizon], 0.0)
     best, beta, stall, done = -math.inf, 1.0, 0, 0
-    t0 = time.perf_counter()
     est = target
+    upper = math.inf
     history: list[float] = []
     for done in range(1, iters + 1):  # noqa: B007 - the count is reported
-        dev_val, x = _device_subproblem(theta, lam, fd.device_ok, seg, horizon)
+        dev_val, x = _device_subproblem(theta, lam, fd.device_ok, seg, horizon, inst.aoi_max)
         uav_val, z = _uav_subproblem(fd, lam, horizon)
         value = float(dev_val.sum()) - uav_val
+        # The UAV paths are a feasible point of F: what they deliver is an upper bound on
+        # max L_F, the Polyak step's target, and a dual value reaching it proves F solved.
+        upper = min(upper, _schedule_value(theta, z > 0, inst.aoi_max))
+        est = upper if target is None else min(upper, target)
         if best == -math.inf or value > best + 1e-9 * max(1.0, abs(best)):
             best, stall = value, 0
         else:
@@ -339,6 +453,8 @@ def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = 3000,
         if time.perf_counter() - t0 > time_limit_s:
             return best, done, True
         history.append(best)
+        if best >= upper - 1e-9 * max(1.0, abs(upper)):
+            break  # F solved: its value is reached by a feasible point
         if done > STALL_STEPS and best - history[-STALL_STEPS] <= 1e-5 * max(1.0, abs(best)):
             break  # stalled: further steps would change the bound by under 1e-5
         sub = x - z
@@ -347,9 +463,12 @@ def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = 3000,
         norm = float((sub * sub).sum())
         if norm == 0 or beta < 1e-6:
             break
-        goal = est if est is not None and est > best else best * 1.05 + 1.0
+        goal = best * 1.05 + 1.0
+        if est is not None and est > best:
+            goal = min(goal, est)
         lam = np.maximum(0.0, lam + beta * (goal - value) / norm * sub)
     return best, done, False
+
 
 
 # ---------------------------------------------------------------------------------------------
@@ -386,52 +505,64 @@ class LowerBound:
 
 def relaxation_r(inst: Instance) -> BoundValue:
     """Relaxation R's value (exact when it fits, else its Lagrangian); module docstring."""
+    return _relaxation_r(inst)[0]
+
+
+def _relaxation_r(inst: Instance) -> tuple[BoundValue, np.ndarray | None]:
+    """R's bound and, when it came from the Lagrangian, its best multipliers (F starts there)."""
     t0 = time.perf_counter()
     theta = np.asarray(inst.weights, dtype=np.float64)
     u, d, horizon, amax = inst.n_uav, inst.n_devices, inst.horizon, inst.aoi_max
     if d == 0:
-        return BoundValue("relaxation-R", 0.0, "no devices", 0.0, exact=True)
+        return BoundValue("relaxation-R", 0.0, "no devices", 0.0, exact=True), None
     if u >= d:
         return BoundValue("relaxation-R", float(theta.sum()), "all delivered every slot",
-                          time.perf_counter() - t0, exact=True)
+                          time.perf_counter() - t0, exact=True), None
     if _exact_fits(d, u, horizon, amax):
         value = exact_relaxation(theta, u, horizon, amax)
         return BoundValue("relaxation-R", value / horizon, "exact DP over age vectors",
-                          time.perf_counter() - t0, exact=True)
-    value, iters = lagrangian_bound(theta, u, horizon, amax)
+                          time.perf_counter() - t0, exact=True), None
+    value, iters, lam = _r_ascent(theta, u, horizon, amax, LAGRANGE_ITERS)
     return BoundValue("relaxation-R", value / horizon, f"lagrangian, {iters} subgradient steps",
-                      time.perf_counter() - t0)
+                      time.perf_counter() - t0), lam
 
 
 def relaxation_f(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
-                 target: float | None = None) -> BoundValue:
-    """Relaxation F's Lagrangian bound within `time_limit_s`; refused (value None) when its
-    reward table would exceed FLEET_MAX_ENTRIES. `target` (a plan's weighted_aoi) only steers
-    the step sizes; the value is valid whatever it is."""
+                 target: float | None = None, start: np.ndarray | None = None,
+                 steps: int = FLEET_STEPS) -> BoundValue:
+    """Relaxation F's Lagrangian bound within `time_limit_s` and `steps` subgradient steps;
+    refused (value None) when its working arrays (`fleet_size`) would exceed
+    FLEET_MAX_ENTRIES. `target` (a plan's weighted_aoi) only steers the step sizes, `start`
+    (R's multipliers) is where the ascent starts; the value is valid whatever they are."""
     t0 = time.perf_counter()
     if inst.n_devices == 0:
         return BoundValue("fleet-lagrangian", 0.0, "no devices", 0.0, exact=True)
-    size = inst.horizon * inst.n_cells * inst.n_devices
+    size = fleet_size(inst)
     if size > FLEET_MAX_ENTRIES:
         return BoundValue("fleet-lagrangian", None,
-                          f"refused: T*cells*devices = {size} is over the limit "
-                          f"FLEET_MAX_ENTRIES = {FLEET_MAX_ENTRIES}", 0.0)
+                          f"refused: its working arrays would hold {size} entries, over the "
+                          f"limit FLEET_MAX_ENTRIES = {FLEET_MAX_ENTRIES}", 0.0)
     goal = None if target is None else target * inst.horizon
-    value, steps, cut = fleet_bound(inst, time_limit_s=time_limit_s, target=goal)
-    detail = (f"stopped at its budget of {time_limit_s:g} s after {steps} subgradient steps"
-              if cut else f"{steps} subgradient steps")
+    remaining = max(0.0, time_limit_s - (time.perf_counter() - t0))
+    value, done, cut = fleet_bound(inst, time_limit_s=remaining, iters=steps, target=goal,
+                                   start=start)
+    seeded = ", from R's multipliers" if start is not None else ""
+    detail = (f"stopped at its budget of {time_limit_s:g} s after {done} subgradient steps"
+              f"{seeded}" if cut else f"{done} subgradient steps{seeded}")
     return BoundValue("fleet-lagrangian", max(0.0, value / inst.horizon), detail,
                       time.perf_counter() - t0, budget_hit=cut)
 
 
 def lower_bound(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
-                target: float | None = None) -> LowerBound:
-    """Every bound of the module docstring and the best of them (all are valid)."""
+                target: float | None = None, steps: int = FLEET_STEPS) -> LowerBound:
+    """Every bound of the module docstring and the best of them (all are valid). The fleet
+    bound starts from R's multipliers when R used its Lagrangian, so it is never below it."""
     theta = np.asarray(inst.weights, dtype=np.float64)
     kadota = kadota_bound(theta, inst.n_uav) if inst.n_devices else 0.0
     t0 = time.perf_counter()
-    r = relaxation_r(inst)
-    f = relaxation_f(inst, max(0.5, time_limit_s - (time.perf_counter() - t0)), target)
+    r, lam = _relaxation_r(inst)
+    f = relaxation_f(inst, max(0.5, time_limit_s - (time.perf_counter() - t0)), target,
+                     start=lam, steps=steps)
     bounds = (r, f)
     best = max((b for b in bounds if b.weighted_aoi is not None),
                key=lambda b: b.weighted_aoi)

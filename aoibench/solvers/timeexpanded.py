@@ -230,9 +230,57 @@ def index_sets(net: Network) -> IndexSets:
     )
 
 
+def model_size(inst: Instance) -> int:
+    """`build_network(inst).n_variables()`, counted from the instance's tables without building
+    the network (milliseconds where the build takes seconds to minutes at 41 x 41).
+
+    `build_network`'s reach layers grow (hovering is a move): cell c is in layer k (k moves,
+    the start of slot k + 1) of a UAV iff its distance d(c) in moves from the UAV's start is
+    <= k. So c is counted in max(0, T + 1 - d(c)) of the T + 1 state layers and in
+    max(0, T - d(c)) of the T arc layers, with its distinct arcs (the distinct cells its moves
+    reach), those of them on which a schedule costs extra, and the landing arc on a depot."""
+    tb = inst.tables
+    horizon, nc, dirs = inst.horizon, inst.n_cells, inst.directions
+    move_next = np.asarray(tb.move_next[:, :dirs], dtype=np.int64)
+    nxt_sorted = np.sort(move_next, axis=1)
+    distinct = np.ones_like(nxt_sorted, dtype=bool)
+    distinct[:, 1:] = nxt_sorted[:, 1:] != nxt_sorted[:, :-1]
+    n_arcs = distinct.sum(axis=1)
+    cost = np.asarray(tb.cost, dtype=np.int64)
+    extra = cost[:, :, 1] - cost[:, :, 0]  # [C, moved]
+    moved = nxt_sorted != np.arange(nc)[:, None]
+    n_relay = (distinct & (np.take_along_axis(extra, moved.astype(np.int64), axis=1) > 0)
+               ).sum(axis=1)
+    depot = np.zeros(nc, dtype=bool)
+    depot[np.asarray(tb.depot_cell, dtype=np.int64)] = True
+    starts, count = np.unique(np.asarray(tb.start_cell, dtype=np.int64), return_counts=True)
+    x = flown = ys = land = 0
+    for start, k in zip(starts, count, strict=True):
+        dist = np.full(nc, horizon + 1, dtype=np.int64)
+        dist[start] = 0
+        frontier = np.array([start])
+        step = 0
+        while frontier.size and step < horizon:
+            step += 1
+            nb = np.unique(move_next[frontier].ravel())
+            nb = nb[dist[nb] > horizon]
+            dist[nb] = step
+            frontier = nb
+        states = np.maximum(0, horizon + 1 - dist)
+        arcs = np.maximum(0, horizon - dist)
+        x += int(k) * int(states.sum())
+        flown += int(k) * int(arcs @ n_arcs)
+        ys += int(k) * int(arcs @ n_relay)
+        land += int(k) * int(arcs[depot].sum())
+    u, d = inst.n_uav, inst.n_devices
+    levels = sum(min(t, inst.aoi_max) for t in range(1, horizon + 1))
+    return (x + flown + ys + land + 2 * u * (horizon + 1) + u * d * horizon
+            + d * (horizon - 1) + d * levels)
+
+
 def check_size(net: Network, limit: int, who: str) -> None:
     n = net.n_variables()
-    if n > limit:
+    if n > limit:  # the same message as TimeExpandedSolver.applicable
         raise NotApplicable(f"{who}: model would have about {n} variables, over the limit "
                             f"max_vars={limit}")
 
@@ -256,10 +304,12 @@ class TimeExpandedSolver(Solver):
     warm_start: str | None
 
     def applicable(self, inst: Instance) -> str | None:
-        try:
-            check_size(build_network(inst), self.max_vars, self.name)
-        except NotApplicable as exc:
-            return str(exc)
+        """Refused when the model would exceed `max_vars`, decided from `model_size` (the
+        exact count of `Network.n_variables`, without building the network)."""
+        n = model_size(inst)
+        if n > self.max_vars:
+            return (f"{self.name}: model would have about {n} variables, over the limit "
+                    f"max_vars={self.max_vars}")
         return None
 
 
