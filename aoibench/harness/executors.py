@@ -5,16 +5,25 @@ so a cell's row is the same whichever executor ran it (its wall time aside).
   in the child processes; the threads only wait on them).
 - `ray`: one Ray task per cell on a Ray cluster (`address`), or on a local Ray started with
   `jobs` CPUs (default 2) when no address is given. Ray is optional: `pip install aoibench[ray]`.
+
+Both compute the instances' lower bounds (`harness.cell.instance_bound`, which the runner checks
+every plan against) beside the cells: `BoundPrefetch` computes them in campaign order, one at a
+time, each in a forked child of the cell server (`isolate.bound_isolated`), and a finished cell
+is handed to `on_done` once its instance's bound is there. The bound is the same function with
+the same budget as the runner would compute itself; this only moves it off the runner's
+critical path (and out of its process).
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from typing import Any
 
+from aoibench.harness import cell as _cell
 from aoibench.harness.cells import CellSpec
-from aoibench.harness.isolate import kill_all, run_isolated
+from aoibench.harness.isolate import bound_isolated, kill_all, run_isolated
 from aoibench.problem import InputError
 
 EXECUTORS = ("local", "ray")
@@ -36,10 +45,54 @@ def require_ray() -> Any:
     return ray
 
 
+class BoundPrefetch:
+    """Compute the bound of each instance of `cells` (in their order, one at a time) in a
+    forked child, into `harness.cell`'s per-instance cache; `wait(spec)` blocks until the bound
+    of the spec's instance is there or its job failed (then `instance_bound` computes it in
+    the caller, as without prefetching). Instances already cached are skipped."""
+
+    def __init__(self, cells: list[CellSpec], *, memory_mb: int, grace_s: float) -> None:
+        self.events: dict[str, threading.Event] = {}
+        todo = []
+        for c in cells:
+            h = c.instance.hash
+            if h not in self.events and h not in _cell._BOUNDS:
+                self.events[h] = threading.Event()
+                todo.append(c.instance)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, args=(todo, memory_mb, grace_s),
+                                       daemon=True, name="aoibench-bounds")
+        self.thread.start()
+
+    def _run(self, todo: list[Any], memory_mb: int, grace_s: float) -> None:
+        for src in todo:
+            try:
+                if not self.stop.is_set() and src.hash not in _cell._BOUNDS:
+                    value = bound_isolated(src.to_json(), time_limit_s=_cell.CELL_BOUND_S,
+                                           memory_mb=memory_mb, grace_s=grace_s)
+                    if value is not None:
+                        _cell._BOUNDS.setdefault(src.hash, value)
+            except Exception:  # noqa: BLE001 - the caller computes the bound itself then
+                pass
+            finally:
+                self.events[src.hash].set()
+
+    def wait(self, spec: CellSpec) -> None:
+        ev = self.events.get(spec.instance.hash)
+        if ev is not None:
+            ev.wait()
+
+    def close(self) -> None:
+        self.stop.set()
+
+
 def run_local(cells: Iterable[CellSpec], *, jobs: int, memory_mb: int, grace_s: float,
               on_start: OnStart, on_done: OnDone) -> None:
-    """Run cells on `jobs` concurrent cell processes; `on_done` is called in this thread."""
+    """Run cells on `jobs` concurrent cell processes; `on_done` is called in this thread, once
+    the cell's instance bound is computed (`BoundPrefetch`). A finished cell's slot is refilled
+    before `on_done` runs, so the next cell runs while this thread stores the last one."""
     cells = list(cells)
+    bounds = BoundPrefetch(cells, memory_mb=memory_mb, grace_s=grace_s)
     pending: dict[Future, CellSpec] = {}
     it = iter(cells)
 
@@ -59,14 +112,19 @@ def run_local(cells: Iterable[CellSpec], *, jobs: int, memory_mb: int, grace_s: 
                 break
         while pending:
             done, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            for fut in done:
-                spec = pending.pop(fut)
-                on_done(spec, fut.result())
+            finished = [(pending.pop(fut), fut.result()) for fut in done]
+            for _ in finished:
                 submit(pool)
+            for spec, row in finished:
+                if "plan" in row:  # only a plan is checked against the bound
+                    bounds.wait(spec)
+                on_done(spec, row)
     except BaseException:
+        bounds.close()
         kill_all()  # Ctrl-C: no orphan solver keeps running
         raise
     finally:
+        bounds.close()
         pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -75,6 +133,7 @@ def run_ray(cells: Iterable[CellSpec], *, jobs: int | None, address: str | None,
     """Run cells as Ray tasks (one CPU each); results come back to this process."""
     ray = require_ray()
     cells = list(cells)
+    bounds = BoundPrefetch(cells, memory_mb=memory_mb, grace_s=grace_s)
     started_here = not ray.is_initialized()
     if started_here:
         if address:
@@ -109,12 +168,15 @@ def run_ray(cells: Iterable[CellSpec], *, jobs: int | None, address: str | None,
                     row = {"solver": spec.solver, "seed": spec.seed, "status": "killed",
                            "message": f"Ray task failed: {type(exc).__name__}: {exc}"[:500],
                            "meta": {}, "config": spec.config, "wall_s": 0.0}
-                on_done(spec, row)
                 submit()
+                if "plan" in row:
+                    bounds.wait(spec)
+                on_done(spec, row)
     except BaseException:
         for ref in list(locals().get("refs", {})):
             ray.cancel(ref, force=True)
         raise
     finally:
+        bounds.close()
         if started_here:
             ray.shutdown()

@@ -43,6 +43,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -340,14 +341,16 @@ def _stop_server() -> None:
         s.close()
 
 
-def _run_forked(server: _Server, spec: dict[str, Any], *, memory_mb: int, grace_s: float
-                ) -> dict[str, Any]:
-    deadline = hard_deadline_s(spec.get("time_limit_s"), grace_s)
-    with tempfile.TemporaryDirectory(prefix="aoibench-cell-") as tmp:
+def _fork_job(server: _Server, kind: str, spec: dict[str, Any], deadline: float | None,
+              finish: Callable[..., Any]) -> Any:
+    """Run one job (`kind` "cell" or "bound") in a forked child of `server`; kill its group at
+    `deadline` seconds; return `finish(rc=, timed_out=, elapsed=, out_path=, err_path=,
+    lost=)`, called before the job's temporary folder goes."""
+    with tempfile.TemporaryDirectory(prefix=f"aoibench-{kind}-") as tmp:
         out_path = Path(tmp) / "row.json"
         err_path = Path(tmp) / "stderr.txt"
         t0 = time.perf_counter()
-        p = server.submit({"spec": {**spec, "memory_mb": memory_mb}, "out": str(out_path),
+        p = server.submit({"kind": kind, "spec": spec, "out": str(out_path),
                            "err": str(err_path), "cwd": os.getcwd()})
         p.started.wait()
         pgid = p.pid  # the child made itself a group leader (so did the server for it)
@@ -371,8 +374,38 @@ def _run_forked(server: _Server, spec: dict[str, Any], *, memory_mb: int, grace_
         if _RETIRED:
             _close_idle_retired()
         rc = None if p.status is None else os.waitstatus_to_exitcode(p.status)
-        return _row(spec, rc=rc, timed_out=timed_out, elapsed=time.perf_counter() - t0,
-                    out_path=out_path, err_path=err_path, memory_mb=memory_mb, lost=p.lost)
+        return finish(rc=rc, timed_out=timed_out, elapsed=time.perf_counter() - t0,
+                      out_path=out_path, err_path=err_path, lost=p.lost)
+
+
+def _run_forked(server: _Server, spec: dict[str, Any], *, memory_mb: int, grace_s: float
+                ) -> dict[str, Any]:
+    return _fork_job(server, "cell", {**spec, "memory_mb": memory_mb},
+                     hard_deadline_s(spec.get("time_limit_s"), grace_s),
+                     lambda **kw: _row(spec, memory_mb=memory_mb, **kw))
+
+
+def bound_isolated(instance: dict[str, Any], *, time_limit_s: float,
+                   memory_mb: int = DEFAULT_MEMORY_MB, grace_s: float = DEFAULT_GRACE_S
+                   ) -> float | None:
+    """`lower_bound(inst, time_limit_s).weighted_aoi` of the instance `instance` (an
+    `InstanceSource.to_json()`), computed in a forked child of the cell server under the same
+    memory limit and deadline rule as a cell (so it runs beside the cells, not in the caller);
+    None when there is no server or the child did not return a value (the caller computes it
+    itself then)."""
+    if os.environ.get(FORKSERVER_ENV, "1") == "0" or not hasattr(os, "fork"):
+        return None
+    server = _server()
+    if server is None:
+        return None
+
+    def finish(*, rc: int | None, out_path: Path, **_: Any) -> float | None:
+        if rc != 0 or not out_path.is_file():
+            return None
+        return float(json.loads(out_path.read_text(encoding="utf-8"))["weighted_aoi"])
+
+    spec = {"instance": instance, "time_limit_s": time_limit_s, "memory_mb": memory_mb}
+    return _fork_job(server, "bound", spec, hard_deadline_s(time_limit_s, grace_s), finish)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -472,7 +505,8 @@ def _forked_child(req: dict[str, Any], close_fds: tuple[int, ...]) -> None:
         os.close(null)
         os.close(err)
         os.chdir(req["cwd"])
-        code = _run_cell(req["spec"], req["out"])
+        run = _run_bound if req.get("kind") == "bound" else _run_cell
+        code = run(req["spec"], req["out"])
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else 1
     except BaseException:  # noqa: BLE001 - reported through stderr, like an uncaught error
@@ -526,6 +560,25 @@ def _run_cell(spec: dict[str, Any], out_path: str) -> int:
     if row["status"] == "killed" and memory_mb > 0:
         row["message"] = f"out of memory (limit {memory_mb} MB): {row['message']}"
     atomic_write_text(out_path, json.dumps(row, default=str) + "\n")
+    return 0
+
+
+def _run_bound(spec: dict[str, Any], out_path: str) -> int:
+    """A bound job: the instance's best lower bound within its budget, as {"weighted_aoi"}."""
+    _exit_with_parent()
+    memory_mb = int(spec.get("memory_mb") or 0)
+    if memory_mb > 0:
+        import resource
+
+        limit = memory_mb * 1024 * 1024
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    from aoibench.fileio import atomic_write_text
+    from aoibench.harness.cells import InstanceSource
+    from aoibench.problem.bounds import lower_bound
+
+    inst = InstanceSource(**spec["instance"]).load()
+    lb = lower_bound(inst, time_limit_s=float(spec["time_limit_s"]))
+    atomic_write_text(out_path, json.dumps({"weighted_aoi": lb.weighted_aoi}) + "\n")
     return 0
 
 

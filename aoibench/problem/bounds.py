@@ -435,6 +435,7 @@ def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = FLEET_S
     best, beta, stall, done = -math.inf, 1.0, 0, 0
     est = target
     upper = math.inf
+    last = time.perf_counter()
     history: list[float] = []
     for done in range(1, iters + 1):  # noqa: B007 - the count is reported
         dev_val, x = _device_subproblem(theta, lam, fd.device_ok, seg, horizon, inst.aoi_max)
@@ -450,7 +451,9 @@ def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = FLEET_S
             stall += 1
             if stall >= 10:
                 beta, stall = beta * 0.7, 0
-        if time.perf_counter() - t0 > time_limit_s:
+        now = time.perf_counter()
+        step_s, last = now - last, now
+        if now - t0 + step_s > time_limit_s:  # the next step would end past the budget
             return best, done, True
         history.append(best)
         if best >= upper - 1e-9 * max(1.0, abs(upper)):
@@ -547,7 +550,7 @@ def relaxation_f(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
     value, done, cut = fleet_bound(inst, time_limit_s=remaining, iters=steps, target=goal,
                                    start=start)
     seeded = ", from R's multipliers" if start is not None else ""
-    detail = (f"stopped at its budget of {time_limit_s:g} s after {done} subgradient steps"
+    detail = (f"stopped at its budget of {time_limit_s:.3g} s after {done} subgradient steps"
               f"{seeded}" if cut else f"{done} subgradient steps{seeded}")
     return BoundValue("fleet-lagrangian", max(0.0, value / inst.horizon), detail,
                       time.perf_counter() - t0, budget_hit=cut)

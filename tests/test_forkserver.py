@@ -1,0 +1,140 @@
+"""The cell forkserver (`aoibench.harness.isolate`): every failure status of the spawned cell
+process (raise, hang, SIGKILL, out of memory), the same rows as a spawned process, a dead server
+restarted, cells that exit when their server dies, and bound jobs beside the cells."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+
+import pytest
+
+from aoibench.harness import isolate
+from aoibench.harness.cells import load_sources, plan_cells
+from tests.conftest import ROOT, write_instance
+
+PLUGINS = ROOT / "tests" / "plugins"
+sys.path.insert(0, str(PLUGINS))
+from aoibench_test_solvers import TARGETS  # noqa: E402
+
+
+@pytest.fixture
+def plugins(monkeypatch):
+    """Register the misbehaving solvers for the cell processes (the server restarts for the
+    new environment)."""
+    monkeypatch.setenv("AOIBENCH_EXTRA_SOLVERS", ",".join(f"{k}={v}" for k, v in TARGETS.items()))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(PLUGINS), str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    yield
+    # the next test's environment differs: its server is a new one
+
+
+def _cell(tmp_path, solver: str, limit: float = 2.0, seed: int = 0) -> dict:
+    f = write_instance(tmp_path, {"grid": {"size": 4}, "horizon": 10,
+                                  "devices": {"count": 2, "seed": 1}}, "fs")
+    (spec,) = [c for c in plan_cells(load_sources([f]), [solver], seeds=seed + 1,
+                                     time_limit_s=limit) if c.seed == seed]
+    return spec.to_json()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie is dead for our purpose
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(")")[-1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("forked", [True, False], ids=["forkserver", "spawned"])
+def test_every_failure_becomes_its_status(tmp_path, plugins, monkeypatch, forked) -> None:
+    if not forked:
+        monkeypatch.setenv(isolate.FORKSERVER_ENV, "0")
+    run = isolate.run_isolated
+    ok = run(_cell(tmp_path, "random-walk"), memory_mb=1024, grace_s=1)
+    assert ok["status"] == "feasible" and ok["weighted_aoi"] > 0 and "plan" in ok
+    raised = run(_cell(tmp_path, "test-raises"), memory_mb=1024, grace_s=1)
+    assert raised["status"] == "error" and "this solver always fails" in raised["message"]
+    t0 = time.perf_counter()
+    hung = run(_cell(tmp_path, "test-sleeps", limit=0.5), memory_mb=1024, grace_s=0.5)
+    assert hung["status"] == "timeout" and "killed after" in hung["message"]
+    assert time.perf_counter() - t0 < 30
+    killed = run(_cell(tmp_path, "test-kills-itself"), memory_mb=1024, grace_s=1)
+    assert killed["status"] == "killed" and "SIGKILL" in killed["message"]
+    oom = run(_cell(tmp_path, "test-eats-memory"), memory_mb=1024, grace_s=1)
+    assert oom["status"] == "killed" and "out of memory" in oom["message"]
+    if forked:
+        assert isolate._SERVER is not None and isolate._SERVER.alive()
+
+
+def test_forked_and_spawned_rows_are_the_same(tmp_path, monkeypatch) -> None:
+    spec = _cell(tmp_path, "random-walk", seed=1)
+    forked = isolate.run_isolated(spec)
+    monkeypatch.setenv(isolate.FORKSERVER_ENV, "0")
+    spawned = isolate.run_isolated(spec)
+    for row in (forked, spawned):
+        row.pop("wall_s")
+        row["anytime"] = [p[1:] for p in row["anytime"]]  # the trace's times are wall times
+    assert forked == spawned
+
+
+def test_a_dead_server_loses_its_running_cell_and_is_restarted(tmp_path, plugins) -> None:
+    isolate.run_isolated(_cell(tmp_path, "random-walk"))  # a server for this environment
+    server = isolate._SERVER
+    assert server is not None
+    result: dict = {}
+
+    import threading
+
+    th = threading.Thread(target=lambda: result.update(
+        isolate.run_isolated(_cell(tmp_path, "test-sleeps", limit=60), grace_s=5)))
+    th.start()
+    deadline = time.monotonic() + 30
+    while not server.pending or next(iter(server.pending.values())).pid is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    child = next(iter(server.pending.values())).pid
+    os.kill(server.proc.pid, signal.SIGKILL)
+    th.join(30)
+    assert result["status"] == "killed" and "cell server died" in result["message"]
+    deadline = time.monotonic() + 10  # the orphaned cell notices (parent watcher) and exits
+    while _alive(child):
+        assert time.monotonic() < deadline, "the cell outlived its server"
+        time.sleep(0.1)
+    again = isolate.run_isolated(_cell(tmp_path, "random-walk"))
+    assert again["status"] == "feasible"
+    assert isolate._SERVER is not server and isolate._SERVER.alive()
+
+
+def test_closing_the_pipe_ends_the_server_and_its_cells(tmp_path, plugins) -> None:
+    import threading
+
+    isolate.run_isolated(_cell(tmp_path, "random-walk"))
+    server = isolate._SERVER
+    result: dict = {}
+    th = threading.Thread(target=lambda: result.update(
+        isolate.run_isolated(_cell(tmp_path, "test-sleeps", limit=60), grace_s=5)))
+    th.start()
+    deadline = time.monotonic() + 30
+    while not server.pending or next(iter(server.pending.values())).pid is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    child = next(iter(server.pending.values())).pid
+    server.close()  # what the parent's exit does: the server kills its cells and exits
+    th.join(30)
+    assert server.proc.poll() is not None and not _alive(child)
+    assert result["status"] in ("killed", "error")
+
+
+def test_a_bound_job_gives_the_in_process_bound(tmp_path) -> None:
+    from aoibench.problem.bounds import lower_bound
+
+    f = ROOT / "instances" / "tiny" / "tiny-3x3-u1-d2-5dir.yaml"
+    ((inst, src),) = load_sources([f])
+    value = isolate.bound_isolated(src.to_json(), time_limit_s=20)
+    assert value == pytest.approx(lower_bound(inst, time_limit_s=20).weighted_aoi, rel=1e-12)
