@@ -1,64 +1,163 @@
-"""Harness overhead: cells per second of isolated cells (one process each) against the same
-cells solved in-process, for the local executor with 1 and 2 jobs (and Ray with --ray).
+"""Harness throughput: where an isolated cell's time goes, and campaigns end to end.
 
-    .venv/bin/python benchmarks/harness.py [--cells 16] [--ray] [--json]
+Parts (each prints its figures with the machine's load average, `os.getloadavg()`):
+
+- `cells`: cells per second of the same cheap cells solved in-process (`solve_cell`), in a
+  spawned Python process each (`AOIBENCH_FORKSERVER=0`, the old way) and forked by the cell
+  server (the default), with `run_isolated` one at a time; and the parts of one cell: Python
+  start-up and imports, the instance load, the bound of its instance.
+- `campaign`: `aoibench run FILES --solvers random-walk --seeds 4 --jobs 1 --no-report` over
+  `--instances` generated small instances (bounds, cell and plan files and the table
+  included), timed from the outside as a user runs it.
+- `ray` (with `--ray`): a campaign of `--ray-cells` cells or more (generated instances x
+  random-walk, random-walk-uniform x seeds) on `--executor ray --jobs N`, Ray's start-up
+  included.
+
+    .venv/bin/python benchmarks/harness.py [--cells 16] [--instances 50] [--ray]
+        [--ray-cells 2000] [--json] [--parts cells,campaign,ray]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from aoibench.harness.cell import solve_cell
-from aoibench.harness.cells import load_sources, plan_cells
-from aoibench.harness.executors import run_local, run_ray
-
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def load() -> str:
+    return " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def generate(folder: Path, count: int) -> list[Path]:
+    """`count` small instances (5x5 and 7x7 grids, 1-2 UAVs, 3-5 devices, T = 30)."""
+    per = max(1, -(-count // 16))  # 16 combinations, `per` device placements each
+    subprocess.run(
+        [sys.executable, "-m", "aoibench", "generate", "--out", str(folder), "--grid", "5,7",
+         "--uavs", "1,2", "--devices", "3,5", "--radius", "150", "--horizon", "30",
+         "--directions", "5,9", "--seeds", str(per)],
+        check=True, capture_output=True)
+    return sorted(folder.glob("*.yaml"))[:count]
+
+
+def part_cells(n: int, tmp: Path) -> dict:
+    from aoibench.harness import isolate
+    from aoibench.harness.cell import solve_cell
+    from aoibench.harness.cells import load_sources, plan_cells
+    from aoibench.problem.bounds import lower_bound
+
+    f = tmp / "bench.yaml"
+    f.write_text("name: bench\nhorizon: 60\ndevices: {count: 5}\n")
+    insts = load_sources([f])
+    cells = plan_cells(insts, ["random-walk"], seeds=n, time_limit_s=60.0)
+    inst, src = insts[0]
+    out: dict = {"load_before": load()}
+
+    t0 = time.perf_counter()
+    for c in cells:
+        solve_cell(inst, c.solver, seed=c.seed, time_limit_s=c.time_limit_s, bound_check=False)
+    out["in_process_cells_per_s"] = n / (time.perf_counter() - t0)
+
+    os.environ[isolate.FORKSERVER_ENV] = "0"
+    t0 = time.perf_counter()
+    for c in cells:
+        isolate.run_isolated(c.to_json())
+    out["spawned_cells_per_s"] = n / (time.perf_counter() - t0)
+    del os.environ[isolate.FORKSERVER_ENV]
+
+    t0 = time.perf_counter()
+    isolate.run_isolated(cells[0].to_json())  # starts the server
+    out["forkserver_start_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for c in cells:
+        isolate.run_isolated(c.to_json())
+    out["forked_cells_per_s"] = n / (time.perf_counter() - t0)
+
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import aoibench.harness.cell, "
+                    "aoibench.solvers.random_walk"], check=True)
+    out["python_start_and_imports_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    for _ in range(10):
+        src.load()
+    out["instance_load_s"] = (time.perf_counter() - t0) / 10
+    t0 = time.perf_counter()
+    lower_bound(inst, time_limit_s=10, steps=100)
+    out["instance_bound_s"] = time.perf_counter() - t0
+    out["load_after"] = load()
+    return out
+
+
+def part_campaign(count: int, tmp: Path) -> dict:
+    files = generate(tmp / "campaign", count)
+    res = tmp / "campaign-out"
+    shutil.rmtree(res, ignore_errors=True)
+    before = load()
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "aoibench", "run", *map(str, files), "--solvers",
+                    "random-walk", "--seeds", "4", "--jobs", "1", "--time-limit", "10",
+                    "--out", str(res), "--no-report"], check=True, capture_output=True)
+    wall = time.perf_counter() - t0
+    cells = len(list((res / "cells").glob("*.json")))
+    return {"instances": len(files), "cells": cells, "wall_s": wall,
+            "cells_per_s": cells / wall, "load_before": before, "load_after": load()}
+
+
+def part_ray(min_cells: int, jobs: int, tmp: Path) -> dict:
+    seeds = 20
+    count = max(1, -(-min_cells // (2 * seeds)))
+    files = generate(tmp / "ray", count)
+    res = tmp / "ray-out"
+    shutil.rmtree(res, ignore_errors=True)
+    before = load()
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "aoibench", "run", *map(str, files), "--solvers",
+                    "random-walk,random-walk-uniform", "--seeds", str(seeds), "--executor",
+                    "ray", "--jobs", str(jobs), "--time-limit", "10", "--out", str(res),
+                    "--no-report"], check=True, capture_output=True)
+    wall = time.perf_counter() - t0
+    cells = len(list((res / "cells").glob("*.json")))
+    return {"instances": len(files), "cells": cells, "jobs": jobs, "wall_s": wall,
+            "cells_per_s": cells / wall, "load_before": before, "load_after": load()}
+
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--cells", type=int, default=16)
-    ap.add_argument("--ray", action="store_true", help="also time the ray executor")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cells", type=int, default=16, help="cells of the `cells` part")
+    ap.add_argument("--instances", type=int, default=50, help="instances of the campaign")
+    ap.add_argument("--ray", action="store_true", help="also run the ray campaign")
+    ap.add_argument("--ray-cells", type=int, default=2000)
+    ap.add_argument("--ray-jobs", type=int, default=2)
+    ap.add_argument("--parts", default="cells,campaign")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-
-    with tempfile.TemporaryDirectory() as tmp:
-        f = Path(tmp) / "bench.yaml"
-        f.write_text("name: bench\nhorizon: 60\ndevices: {count: 5}\n")
-        insts = load_sources([f])
-        cells = plan_cells(insts, ["random-walk"], seeds=args.cells, time_limit_s=60.0)
-        inst = insts[0][0]
-
-        t0 = time.perf_counter()
-        for c in cells:
-            solve_cell(inst, c.solver, seed=c.seed, time_limit_s=c.time_limit_s)
-        results = {"in_process_cells_per_s": len(cells) / (time.perf_counter() - t0)}
-
-        def nothing(*_a: object) -> None:
-            return None
-
-        for jobs in (1, 2):
-            t0 = time.perf_counter()
-            run_local(cells, jobs=jobs, memory_mb=8192, grace_s=10, on_start=nothing,
-                      on_done=nothing)
-            results[f"local_jobs{jobs}_cells_per_s"] = len(cells) / (time.perf_counter() - t0)
-        if args.ray:
-            t0 = time.perf_counter()
-            run_ray(cells, jobs=2, address=None, memory_mb=8192, grace_s=10,
-                    on_start=nothing, on_done=nothing)
-            results["ray_local2_cells_per_s_incl_startup"] = (
-                len(cells) / (time.perf_counter() - t0))
-    results["isolation_overhead_s_per_cell"] = (
-        1 / results["local_jobs1_cells_per_s"] - 1 / results["in_process_cells_per_s"])
+    parts = set(args.parts.split(",")) | ({"ray"} if args.ray else set())
+    results: dict = {"cpus": os.cpu_count()}
+    with tempfile.TemporaryDirectory() as tmp_name:
+        tmp = Path(tmp_name)
+        if "cells" in parts:
+            results["cells"] = part_cells(args.cells, tmp)
+        if "campaign" in parts:
+            results["campaign"] = part_campaign(args.instances, tmp)
+        if "ray" in parts:
+            results["ray"] = part_ray(args.ray_cells, args.ray_jobs, tmp)
     if args.json:
-        print(json.dumps(results))
-    else:
-        for k, v in results.items():
-            print(f"{k:40s} {v:8.3f}")
+        print(json.dumps(results, indent=1))
+        return
+    for part, vals in results.items():
+        if not isinstance(vals, dict):
+            print(f"{part:10s} {vals}")
+            continue
+        for k, v in vals.items():
+            print(f"{part:10s} {k:30s} {v:10.3f}" if isinstance(v, float)
+                  else f"{part:10s} {k:30s} {v}")
 
 
 if __name__ == "__main__":

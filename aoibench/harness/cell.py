@@ -17,6 +17,10 @@ from aoibench.solvers.registry import make_solver
 #: Wall-time budget of the per-instance bound the cell checks plans against (any budget gives a
 #: valid bound; a longer one a tighter one). Computed once per instance and process.
 CELL_BOUND_S = 10.0
+#: ... and its cap on subgradient steps (`lower_bound(steps=)`): the check needs a valid bound,
+#: not the tightest, and a campaign of cheap cells must not wait on bounds (the report
+#: computes its own, tighter ones).
+CELL_BOUND_STEPS = 100
 _BOUNDS: dict[str, float] = {}
 
 
@@ -29,7 +33,8 @@ def instance_bound(inst: Instance) -> float:
     if inst.hash not in _BOUNDS:
         from aoibench.problem.bounds import lower_bound
 
-        _BOUNDS[inst.hash] = float(lower_bound(inst, time_limit_s=CELL_BOUND_S).weighted_aoi)
+        _BOUNDS[inst.hash] = float(lower_bound(inst, time_limit_s=CELL_BOUND_S,
+                                               steps=CELL_BOUND_STEPS).weighted_aoi)
     return _BOUNDS[inst.hash]
 
 

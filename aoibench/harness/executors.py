@@ -69,7 +69,8 @@ class BoundPrefetch:
             try:
                 if not self.stop.is_set() and src.hash not in _cell._BOUNDS:
                     value = bound_isolated(src.to_json(), time_limit_s=_cell.CELL_BOUND_S,
-                                           memory_mb=memory_mb, grace_s=grace_s)
+                                           steps=_cell.CELL_BOUND_STEPS, memory_mb=memory_mb,
+                                           grace_s=grace_s)
                     if value is not None:
                         _cell._BOUNDS.setdefault(src.hash, value)
             except Exception:  # noqa: BLE001 - the caller computes the bound itself then

@@ -385,10 +385,10 @@ def _run_forked(server: _Server, spec: dict[str, Any], *, memory_mb: int, grace_
                      lambda **kw: _row(spec, memory_mb=memory_mb, **kw))
 
 
-def bound_isolated(instance: dict[str, Any], *, time_limit_s: float,
+def bound_isolated(instance: dict[str, Any], *, time_limit_s: float, steps: int | None = None,
                    memory_mb: int = DEFAULT_MEMORY_MB, grace_s: float = DEFAULT_GRACE_S
                    ) -> float | None:
-    """`lower_bound(inst, time_limit_s).weighted_aoi` of the instance `instance` (an
+    """`lower_bound(inst, time_limit_s, steps=steps).weighted_aoi` of `instance` (an
     `InstanceSource.to_json()`), computed in a forked child of the cell server under the same
     memory limit and deadline rule as a cell (so it runs beside the cells, not in the caller);
     None when there is no server or the child did not return a value (the caller computes it
@@ -404,12 +404,34 @@ def bound_isolated(instance: dict[str, Any], *, time_limit_s: float,
             return None
         return float(json.loads(out_path.read_text(encoding="utf-8"))["weighted_aoi"])
 
-    spec = {"instance": instance, "time_limit_s": time_limit_s, "memory_mb": memory_mb}
+    spec = {"instance": instance, "time_limit_s": time_limit_s, "steps": steps,
+            "memory_mb": memory_mb}
     return _fork_job(server, "bound", spec, hard_deadline_s(time_limit_s, grace_s), finish)
 
 
 # ---------------------------------------------------------------------------------------------
 # The forkserver: server side
+
+
+def _snapshot_entry_points() -> None:
+    """Read the solver entry points once in the server, not in every child (scanning the
+    installed distributions costs ~10-30 ms, as much as a cheap cell). The installed packages
+    and the environment are those of the server's start; a changed environment starts a new
+    server (`_server`). Only the server and its children see the snapshot."""
+    try:
+        from importlib.metadata import entry_points
+
+        from aoibench.solvers import registry
+
+        group = registry.ENTRY_POINT_GROUP
+        eps = entry_points(group=group)
+
+        def cached(**kw: Any) -> Any:
+            return eps if kw == {"group": group} else entry_points(**kw)
+
+        registry.entry_points = cached  # type: ignore[assignment]
+    except Exception:  # noqa: BLE001 - without the snapshot every child reads them itself
+        pass
 
 
 def _serve() -> int:
@@ -423,6 +445,11 @@ def _serve() -> int:
             importlib.import_module(name)
         except Exception:  # noqa: BLE001 - a child imports (and reports) it again
             pass
+    _snapshot_entry_points()
+    import gc
+
+    gc.collect()
+    gc.freeze()  # the preloaded objects: a child's collections never touch (so copy) them
     out_fd = sys.stdout.fileno()
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_r, False)
@@ -471,6 +498,7 @@ def _serve() -> int:
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
                 req = json.loads(line)
+                _preparse(req["spec"]["instance"])
                 try:
                     pid = os.fork()
                 except OSError as exc:
@@ -485,6 +513,40 @@ def _serve() -> int:
                 children[pid] = req["id"]
                 send({"id": req["id"], "pid": pid})
         reap()
+
+
+#: Instances the server parsed (tables included) before forking, by hash: every child of the
+#: server inherits them instead of parsing the YAML and building the tables again.
+_PARSED: dict[str, Any] = {}
+PARSED_MAX = 64
+
+
+def _preparse(instance: dict[str, Any]) -> None:
+    """Parse a request's instance in the server (once per hash), so the child starts with it;
+    an instance that does not parse is left to the child, which reports the error."""
+    h = instance.get("hash")
+    if not h or h in _PARSED:
+        return
+    try:
+        from aoibench.harness.cells import InstanceSource
+
+        inst = InstanceSource(**instance).load()
+        inst.tables  # noqa: B018 - built once here, inherited by every child
+    except Exception:  # noqa: BLE001 - the child parses it again and reports what happens
+        return
+    if len(_PARSED) >= PARSED_MAX:
+        _PARSED.pop(next(iter(_PARSED)))
+    _PARSED[h] = inst
+
+
+def _load_instance(instance: dict[str, Any]) -> Any:
+    """The instance of a spec: the server's parsed copy when it has one, else parsed here."""
+    inst = _PARSED.get(instance.get("hash", ""))
+    if inst is not None:
+        return inst
+    from aoibench.harness.cells import InstanceSource
+
+    return InstanceSource(**instance).load()
 
 
 def _forked_child(req: dict[str, Any], close_fds: tuple[int, ...]) -> None:
@@ -539,6 +601,16 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, daemon=True, name="aoibench-parent-watch").start()
 
 
+def _write_result(path: str, text: str) -> None:
+    """The child's result for its parent: written under another name and renamed (a child
+    killed while writing leaves no half file), not synced to disk (the parent reads it as
+    soon as the child exits and then deletes it; the cell file the parent stores is synced)."""
+    tmp = f"{path}.part"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
 def _run_cell(spec: dict[str, Any], out_path: str) -> int:
     """The child: limit its own memory, load the instance, solve, score, write the row."""
     _exit_with_parent()
@@ -549,17 +621,16 @@ def _run_cell(spec: dict[str, Any], out_path: str) -> int:
         limit = memory_mb * 1024 * 1024
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
-    from aoibench.fileio import atomic_write_text
     from aoibench.harness.cell import solve_cell
     from aoibench.harness.cells import CellSpec
 
     cell = CellSpec.from_json({k: v for k, v in spec.items() if k != "memory_mb"})
-    inst = cell.instance.load()
+    inst = _load_instance(spec["instance"])
     row = solve_cell(inst, cell.solver, seed=cell.seed, time_limit_s=cell.time_limit_s,
                      options=cell.config, bound_check=False)  # the parent checks the bound
     if row["status"] == "killed" and memory_mb > 0:
         row["message"] = f"out of memory (limit {memory_mb} MB): {row['message']}"
-    atomic_write_text(out_path, json.dumps(row, default=str) + "\n")
+    _write_result(out_path, json.dumps(row, default=str) + "\n")
     return 0
 
 
@@ -572,13 +643,11 @@ def _run_bound(spec: dict[str, Any], out_path: str) -> int:
 
         limit = memory_mb * 1024 * 1024
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
-    from aoibench.fileio import atomic_write_text
-    from aoibench.harness.cells import InstanceSource
     from aoibench.problem.bounds import lower_bound
 
-    inst = InstanceSource(**spec["instance"]).load()
-    lb = lower_bound(inst, time_limit_s=float(spec["time_limit_s"]))
-    atomic_write_text(out_path, json.dumps({"weighted_aoi": lb.weighted_aoi}) + "\n")
+    inst = _load_instance(spec["instance"])
+    lb = lower_bound(inst, time_limit_s=float(spec["time_limit_s"]), steps=spec.get("steps"))
+    _write_result(out_path, json.dumps({"weighted_aoi": lb.weighted_aoi}) + "\n")
     return 0
 
 

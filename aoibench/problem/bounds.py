@@ -132,36 +132,42 @@ def _segment_dp(theta: np.ndarray, cost: np.ndarray, seg: np.ndarray, horizon: i
     rows_n = len(theta)
     tf = theta[:, None] * seg[None, :]  # [R, T+1]: theta_d F(L)
     amax = int(aoi_max)
+    tail = amax <= horizon - 1  # some segment may be long (>= A_max slots)
     slope = theta * amax
-    const = theta * (seg[amax] - amax * amax) if amax <= horizon else np.zeros(rows_n)
+    const = theta * (seg[amax] - amax * amax) if tail else np.zeros(rows_n)
     g = np.empty((rows_n, horizon))
     nxt = np.full((rows_n, horizon), horizon, dtype=np.int64)
-    sm_val = np.full((rows_n, horizon + 1), np.inf)  # min over s' >= j of cost + g + slope s'
-    sm_arg = np.full((rows_n, horizon + 1), horizon, dtype=np.int64)
+    if tail:
+        sm_val = np.full((rows_n, horizon + 1), np.inf)  # min over s' >= j of cost+g+slope s'
+        sm_arg = np.full((rows_n, horizon + 1), horizon, dtype=np.int64)
+    width = min(amax - 1, horizon - 1)  # explicit segment lengths 1..width
+    # cand[:, 0] = stop, cand[:, 1..L] = next delivery after 1..L slots, cand[:, -1] = long;
+    # argmin takes the first minimum: stop before any delivery, shorter before longer.
+    cand = np.empty((rows_n, width + 2))
     rows = np.arange(rows_n)
     for s in range(horizon - 1, -1, -1):
-        best = tf[:, horizon - s].copy()  # no more deliveries: ages up to slot T
-        arg = np.full(rows_n, horizon, dtype=np.int64)
-        hi = min(horizon - 1, s + amax - 1)  # next deliveries at s+1..hi: explicit lengths
-        if hi >= s + 1:
-            cand = tf[:, 1: hi - s + 1] + cost[:, s + 1: hi + 1] + g[:, s + 1: hi + 1]
-            j = cand.argmin(axis=1)
-            b = cand[rows, j]
-            take = b < best
-            best = np.where(take, b, best)
-            arg = np.where(take, s + 1 + j, arg)
-        if s + amax <= horizon - 1:  # lengths >= A_max: the suffix minimum
-            b = const - slope * s + sm_val[:, s + amax]
-            take = b < best
-            best = np.where(take, b, best)
-            arg = np.where(take, sm_arg[:, s + amax], arg)
+        n = min(width, horizon - 1 - s)  # next deliveries at s+1..s+n
+        cand[:, 0] = tf[:, horizon - s]  # no more deliveries: ages up to slot T
+        if n:
+            np.add(tf[:, 1: n + 1], cost[:, s + 1: s + n + 1], out=cand[:, 1: n + 1])
+            cand[:, 1: n + 1] += g[:, s + 1: s + n + 1]
+        m = n + 1
+        if tail and s + amax <= horizon - 1:  # lengths >= A_max: the suffix minimum
+            cand[:, m] = const - slope * s + sm_val[:, s + amax]
+            m += 1
+        j = cand[:, :m].argmin(axis=1)
+        best = cand[rows, j]
         g[:, s] = best
-        nxt[:, s] = arg
-        if s >= 1:
-            h = cost[:, s] + best + slope * s
-            keep = sm_val[:, s + 1] < h  # ties: the earlier slot
-            sm_val[:, s] = np.where(keep, sm_val[:, s + 1], h)
-            sm_arg[:, s] = np.where(keep, sm_arg[:, s + 1], s)
+        nxt[:, s] = np.where(j == 0, horizon, np.where(j <= n, s + j, 0))
+        if tail:
+            long = j == n + 1
+            if long.any():
+                nxt[long, s] = sm_arg[long, s + amax]
+            if s >= 1:
+                h = cost[:, s] + best + slope * s
+                keep = sm_val[:, s + 1] < h  # ties: the earlier slot
+                sm_val[:, s] = np.where(keep, sm_val[:, s + 1], h)
+                sm_arg[:, s] = np.where(keep, sm_arg[:, s + 1], s)
     x = np.zeros((rows_n, horizon), dtype=bool)
     cur = np.zeros(rows_n, dtype=np.int64)
     alive = np.ones(rows_n, dtype=bool)
@@ -367,28 +373,26 @@ def _uav_subproblem(fd: FleetData, lam: np.ndarray, horizon: int
             best_dev[t0:t1, useful] = np.take_along_axis(idx, k, axis=1).T
         slots = np.arange(tm + 1)[:, None]
         reward = np.where((slots >= 1) & (slots <= fd.last_deliver[None, :]), reward, 0.0)
-    rows = np.arange(nc)
-    choice = np.full((ta + 1, nc), -1, dtype=np.int8)
-    w = np.zeros(nc)  # best reward from slot t + 1 on (stopping, i.e. landing, is worth 0)
+    # values[t, c]: best reward from slot t on at c (-inf: not active); stopping (landing) is
+    # worth 0, so a path continues only towards a positive value
+    values = np.zeros((ta + 2, nc))
     for t in range(ta, 0, -1):
-        nxt = w[fd.move_next]  # [C, V]
-        v = nxt.argmax(axis=1)
-        best = nxt[rows, v]
-        choice[t] = np.where(best > 0.0, v, -1)
+        cont = np.maximum(values[t + 1][fd.move_next].max(axis=1), 0.0)
         rew_t = reward[t] if t <= tm else 0.0
-        w = np.where(t <= fd.last_active, rew_t + np.maximum(best, 0.0), -np.inf)
+        values[t] = np.where(t <= fd.last_active, rew_t + cont, -np.inf)
     z = np.zeros((d, horizon))
     total = 0.0
     for start, count in zip(fd.starts, fd.start_count, strict=True):
         c = int(start)
-        if ta < 1 or not math.isfinite(w[c]):
+        if ta < 1 or not math.isfinite(values[1, c]):
             continue  # never active: delivers nothing
-        total += float(count) * float(w[c])
+        total += float(count) * float(values[1, c])
         for t in range(1, ta + 1):
             if t <= tm and reward[t, c] > 0:
                 z[best_dev[t, c], t] += float(count)
-            v = int(choice[t, c])
-            if v < 0:
+            nxt = values[t + 1][fd.move_next[c]]
+            v = int(nxt.argmax())
+            if not nxt[v] > 0.0:
                 break
             c = int(fd.move_next[c, v])
     return total, z
@@ -511,7 +515,8 @@ def relaxation_r(inst: Instance) -> BoundValue:
     return _relaxation_r(inst)[0]
 
 
-def _relaxation_r(inst: Instance) -> tuple[BoundValue, np.ndarray | None]:
+def _relaxation_r(inst: Instance, steps: int = LAGRANGE_ITERS
+                  ) -> tuple[BoundValue, np.ndarray | None]:
     """R's bound and, when it came from the Lagrangian, its best multipliers (F starts there)."""
     t0 = time.perf_counter()
     theta = np.asarray(inst.weights, dtype=np.float64)
@@ -525,7 +530,7 @@ def _relaxation_r(inst: Instance) -> tuple[BoundValue, np.ndarray | None]:
         value = exact_relaxation(theta, u, horizon, amax)
         return BoundValue("relaxation-R", value / horizon, "exact DP over age vectors",
                           time.perf_counter() - t0, exact=True), None
-    value, iters, lam = _r_ascent(theta, u, horizon, amax, LAGRANGE_ITERS)
+    value, iters, lam = _r_ascent(theta, u, horizon, amax, steps)
     return BoundValue("relaxation-R", value / horizon, f"lagrangian, {iters} subgradient steps",
                       time.perf_counter() - t0), lam
 
@@ -557,15 +562,18 @@ def relaxation_f(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
 
 
 def lower_bound(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
-                target: float | None = None, steps: int = FLEET_STEPS) -> LowerBound:
+                target: float | None = None, steps: int | None = None) -> LowerBound:
     """Every bound of the module docstring and the best of them (all are valid). The fleet
-    bound starts from R's multipliers when R used its Lagrangian, so it is never below it."""
+    bound starts from R's multipliers when R used its Lagrangian, so it is never below it.
+    `steps` caps the subgradient steps of both Lagrangians (default LAGRANGE_ITERS for R and
+    FLEET_STEPS for F): a cheaper, weaker, equally valid bound (the harness's check uses it)."""
     theta = np.asarray(inst.weights, dtype=np.float64)
     kadota = kadota_bound(theta, inst.n_uav) if inst.n_devices else 0.0
     t0 = time.perf_counter()
-    r, lam = _relaxation_r(inst)
+    r, lam = _relaxation_r(inst, LAGRANGE_ITERS if steps is None else min(steps,
+                                                                          LAGRANGE_ITERS))
     f = relaxation_f(inst, max(0.5, time_limit_s - (time.perf_counter() - t0)), target,
-                     start=lam, steps=steps)
+                     start=lam, steps=FLEET_STEPS if steps is None else steps)
     bounds = (r, f)
     best = max((b for b in bounds if b.weighted_aoi is not None),
                key=lambda b: b.weighted_aoi)
