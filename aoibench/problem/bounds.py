@@ -40,14 +40,41 @@ rule), so opt(F) <= T opt(P1). Lagrangian: multipliers mu_{d,t} >= 0 on the link
 give L_F(mu) = sum_d min_{S_d} [theta_d cost(S_d) + sum_{t in S_d} mu_{d,t}]
 - sum_u max_{path of u} sum_t max(0, max_{d covered} mu_{d,t}) <= opt(F) for every mu >= 0
 (weak duality: the penalty sum mu (x - z) is <= 0 at any feasible point). The device part is
-R's segment DP with slot-dependent costs; the UAV part is a longest path over (slot, cell), exact
-by backward DP. Projected subgradient steps raise mu (Polyak steps towards a target: a plan's
-score when the caller gives one, else 5% above the best value so far; the step factor shrinks
-after 10 steps without progress); the best L_F seen is returned, so a run cut by its time budget
-still returns a valid bound (the JSON says it was cut). It stops at its budget, when the best
-value rose by under 1e-5 over STALL_STEPS steps, or after `iters` steps. The reward table is
-T x cells x D floats: larger instances than FLEET_MAX_ENTRIES are refused (the JSON names the
-method and the limit) and relaxation R's value is the best. Validity is tested against dp's
+R's segment DP with slot-dependent costs (one function, `_segment_dp`, serves both); the UAV
+part is a longest path over (slot, cell), exact by backward DP.
+
+How F scales. The masks are thresholds in t: active_ok[t, c] <=> 1 <= t <= last_active[c]
+(B - c_min (t - 1) >= reserve(c) only gets harder as t grows) and likewise deliver_ok with
+last_deliver[c]. Hovering is a move and active_ok only shrinks with t, so the cells a UAV may
+stand on at slot t are {c : arrival[c] <= t <= last_active[c]}, arrival[c] being the first slot
+it may reach c (a breadth-first search: a cell reached at slot a can be left at a, and later
+only under a stricter test); device_ok[d, t] <=> some cover cell c of d has
+min_u arrival_u[c] <= t <= last_deliver[c], a union of intervals per device. The UAV DP runs
+only up to the last slot any UAV may stand in (B / c_min, 67 slots with the default battery,
+whatever T is), UAVs with the same start share one DP and one path, and the rewards
+max_{d covered by c} mu_{d,t} are gathered a block of slots at a time (REWARD_CHUNK). The
+segment DP is O(D T A_max), not O(D T^2): a segment of L >= A_max slots costs
+theta (F(A_max) - A_max^2) + theta A_max L, linear in its end s', so the best long segment from s
+is a suffix minimum of cost[s'] + g[s'] + theta A_max s'. No array has a [T, C, D] shape, and
+the [slots, C] ones of the UAV step only span the slots a UAV may be active in;
+FLEET_MAX_ENTRIES caps `fleet_size` (the working arrays), 14 M entries at 101 x 101 / U16 /
+D500 / T600.
+
+The ascent. When R used its Lagrangian, F starts at mu_{d,t} = lambda*_t (R's best multipliers)
+on device_ok slots, and L_F(mu) >= L_R(lambda*): F's device problems are R's restricted to
+fewer slots (a larger minimum), and each UAV collects at most one reward <= lambda_t per slot
+t = 1..T-1, so the UAV part is <= U sum_t lambda_t, R's penalty. So F is never below R's
+Lagrangian value (and `lower_bound` reports the larger of R and F anyway). Projected
+subgradient steps raise mu (Polyak steps towards the smallest of 5% above the best value so
+far, a plan's score when the caller gives one, and the best feasible point of F seen: the UAV
+paths of each step deliver sets S_d that F allows, so sum_d theta_d cost(S_d) >= opt(F) >=
+every L_F; the step factor shrinks after 10 steps without progress); the best L_F seen is
+returned, so a run cut by its time budget still returns a valid bound (the JSON says it was
+cut). It stops when the next step would end past its budget, when the best value reaches a
+feasible point's value (F is then solved), when the best value rose by under 1e-5 over
+STALL_STEPS steps, or after `steps` steps (FLEET_STEPS; the harness's cell check uses fewer).
+Instances whose working arrays exceed FLEET_MAX_ENTRIES are refused (the JSON names the method
+and the limit) and relaxation R's value is the best. Validity is tested against dp's
 optimum on instances/tiny and on generated instances with short batteries, sparse coverage and
 2 UAVs, and against the plans of the planners on instances/hard (tests/test_bounds.py); the
 harness checks it against every plan (`aoibench.harness.cell.check_row`).
