@@ -7,6 +7,13 @@ and prints the best plan, best plan / best bound (the certified gap) and the wal
     .venv/bin/python benchmarks/bounds.py                        # instances/hard/*.yaml
     .venv/bin/python benchmarks/bounds.py --variants 2 --json    # + 2 device seeds per file
     .venv/bin/python benchmarks/bounds.py FILES... --solvers tour,lns --solver-time-limit 120
+    .venv/bin/python benchmarks/bounds.py --scale [--scale-solvers greedy-max-age]
+
+`--scale`: the bounds at scale, on 51 x 51 / U8 / D100 / T300 within 60 s and 101 x 101 / U16 /
+D500 / T600 within 300 s (default radio, battery and depots): wall time, relaxation R, the
+fleet bound (and whether its budget cut it), peak memory, the machine's load average, and the
+best plan of `--scale-solvers` for the bound <= plan check. Each instance runs in a fresh
+process, so the peak memory is its own.
 """
 
 from __future__ import annotations
@@ -67,6 +74,71 @@ def measure(path: Path, solvers: list[str], solver_limit: float, bound_limit: fl
     }
 
 
+#: (instance, bound budget, default planners for the bound <= plan check: greedy-max-age takes
+#: ~1.5 min at 51 x 51 on the loaded 2-core machine and much longer at 101 x 101).
+SCALE = (
+    ({"name": "scale-51x51-u8-d100-t300", "grid": {"size": 51}, "horizon": 300,
+      "uav": {"count": 8}, "devices": {"count": 100, "seed": 1}}, 60.0,
+     "greedy-max-age,random-walk"),
+    ({"name": "scale-101x101-u16-d500-t600", "grid": {"size": 101}, "horizon": 600,
+      "uav": {"count": 16}, "devices": {"count": 500, "seed": 1}}, 300.0, "random-walk"),
+)
+
+_SCALE_CHILD = """
+import json, os, resource, sys, time
+from aoibench.problem import evaluate, load_instance
+from aoibench.problem.bounds import lower_bound
+from aoibench.solvers.registry import make_solver
+path, budget, solvers = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+inst = load_instance(path)
+inst.tables
+load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+t0 = time.perf_counter()
+lb = lower_bound(inst, time_limit_s=budget)
+wall = time.perf_counter() - t0
+rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024
+plans = {}
+for name in filter(None, solvers.split(",")):
+    t1 = time.perf_counter()
+    plan = make_solver(name).solve(inst, seed=0, time_limit_s=budget).plan
+    plans[name] = [evaluate(inst, plan).weighted_aoi, time.perf_counter() - t1]
+print(json.dumps({"instance": inst.name, "budget_s": budget, "bound_s": wall,
+                  "best_bound": lb.weighted_aoi, "method": lb.method,
+                  "bounds": [[b.method, b.weighted_aoi, b.detail, b.seconds, b.budget_hit]
+                             for b in lb.bounds],
+                  "maxrss_mb_bound": rss, "plans": plans, "load_before": load,
+                  "load_after": " ".join(f"{x:.2f}" for x in os.getloadavg())}))
+"""
+
+
+def scale(solvers: str | None, as_json: bool) -> None:
+    import subprocess
+    import sys
+    import tempfile
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for doc, budget, default in SCALE:
+            f = Path(tmp) / f"{doc['name']}.yaml"
+            f.write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+            out = subprocess.run([sys.executable, "-c", _SCALE_CHILD, str(f), str(budget),
+                                  default if solvers is None else solvers], check=True,
+                                 capture_output=True, text=True).stdout
+            row = json.loads(out.strip().splitlines()[-1])
+            rows.append(row)
+            if not as_json:
+                r, fl = row["bounds"]
+                plans = "  ".join(f"{n}={v:.1f} ({w:.0f}s)" for n, (v, w) in row["plans"].items())
+                print(f"{row['instance']}: bound {row['best_bound']:.2f} in "
+                      f"{row['bound_s']:.1f} s (budget {budget:g} s; load {row['load_before']})"
+                      f"\n    relaxation-R {r[1]:.2f} ({r[3]:.1f} s)  fleet {fl[1]:.2f} "
+                      f"({fl[3]:.1f} s{', cut by its budget' if fl[4] else ''}: {fl[2]})"
+                      f"\n    peak memory {row['maxrss_mb_bound']} MB  plans: {plans or '-'}",
+                      flush=True)
+    if as_json:
+        print(json.dumps(rows, indent=1))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="*", type=Path)
@@ -75,7 +147,14 @@ def main() -> None:
     ap.add_argument("--bound-time-limit", type=float, default=60.0)
     ap.add_argument("--variants", type=int, default=0, help="extra device seeds per file")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--scale", action="store_true", help="the bounds at scale (see above)")
+    ap.add_argument("--scale-solvers", default=None,
+                    help="planners whose plans check the scale bounds ('' for none; default "
+                         "greedy-max-age and random-walk at 51 x 51, random-walk at 101 x 101)")
     args = ap.parse_args()
+    if args.scale:
+        scale(args.scale_solvers, args.json)
+        return
     files = args.files or sorted((ROOT / "instances" / "hard").glob("*.yaml"))
     files = files + variants(files, args.variants)
     rows = []
