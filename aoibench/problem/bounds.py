@@ -484,7 +484,7 @@ def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = FLEET_S
                 beta, stall = beta * 0.7, 0
         now = time.perf_counter()
         step_s, last = now - last, now
-        if now - t0 + step_s > time_limit_s:  # the next step would end past the budget
+        if now - t0 + 1.5 * step_s > time_limit_s:  # the next step may end past the budget
             return best, done, True
         history.append(best)
         if best >= upper - 1e-9 * max(1.0, abs(upper)):
