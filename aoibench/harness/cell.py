@@ -8,9 +8,9 @@ import traceback
 from typing import Any
 
 from aoibench import __version__
-from aoibench.problem import Instance, evaluate, extra_metrics, validate_plan
+from aoibench.problem import Instance, extra_metrics, validate_plan
 from aoibench.problem.anytime import check_trace
-from aoibench.problem.scoring import simulate_plan
+from aoibench.problem.scoring import scores_from_trajectory, simulate_plan
 from aoibench.solvers.base import NotApplicable
 from aoibench.solvers.registry import make_solver
 
@@ -105,7 +105,8 @@ def solve_cell(
         row["wall_s"] = time.perf_counter() - t0
         # Re-validate: a plugin's plan is user input as far as scoring is concerned.
         plan = validate_plan(inst, res.plan.to_json(), source=f"<{solver_name} plan>")
-        score = evaluate(inst, plan)
+        traj = simulate_plan(inst, plan)  # once: the score and the extra metrics share it
+        score = scores_from_trajectory(inst, traj)[0]
         row.update(status=res.status, meta=dict(res.meta), plan=plan.to_json())
         row.update(score.to_json())
         # The solver's trace, then the final plan's re-simulated score at the cell's wall time.
@@ -113,7 +114,7 @@ def solve_cell(
         trace.append([round(max(row["wall_s"], trace[-1][0] if trace else 0.0), 4),
                       float(score.weighted_aoi)])
         row["anytime"] = trace
-        row.update(extra_metrics(inst, simulate_plan(inst, plan)))
+        row.update(extra_metrics(inst, traj))
         if bound_check:
             check_row(inst, row)
     except NotApplicable as exc:
