@@ -20,7 +20,7 @@ CELL_BOUND_S = 10.0
 #: ... and its cap on subgradient steps (`lower_bound(steps=)`): the check needs a valid bound,
 #: not the tightest, and a campaign of cheap cells must not wait on bounds (the report
 #: computes its own, tighter ones).
-CELL_BOUND_STEPS = 100
+CELL_BOUND_STEPS = 50
 _BOUNDS: dict[str, float] = {}
 
 
