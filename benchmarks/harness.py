@@ -8,12 +8,12 @@ Parts (each prints its figures with the machine's load average, `os.getloadavg()
   start-up and imports, the instance load, the bound of its instance.
 - `campaign`: `aoibench run FILES --solvers random-walk --seeds 4 --jobs 1 --no-report` over
   `--instances` generated small instances (bounds, cell and plan files and the table
-  included), timed from the outside as a user runs it.
+  included), timed from the outside as a user runs it (`--jobs` sets its jobs).
 - `ray` (with `--ray`): a campaign of `--ray-cells` cells or more (generated instances x
   random-walk, random-walk-uniform x seeds) on `--executor ray --jobs N`, Ray's start-up
   included.
 
-    .venv/bin/python benchmarks/harness.py [--cells 16] [--instances 50] [--ray]
+    .venv/bin/python benchmarks/harness.py [--cells 16] [--instances 50] [--jobs 1] [--ray]
         [--ray-cells 2000] [--json] [--parts cells,campaign,ray]
 """
 
@@ -95,18 +95,18 @@ def part_cells(n: int, tmp: Path) -> dict:
     return out
 
 
-def part_campaign(count: int, tmp: Path) -> dict:
+def part_campaign(count: int, tmp: Path, jobs: int = 1) -> dict:
     files = generate(tmp / "campaign", count)
     res = tmp / "campaign-out"
     shutil.rmtree(res, ignore_errors=True)
     before = load()
     t0 = time.perf_counter()
     subprocess.run([sys.executable, "-m", "aoibench", "run", *map(str, files), "--solvers",
-                    "random-walk", "--seeds", "4", "--jobs", "1", "--time-limit", "10",
+                    "random-walk", "--seeds", "4", "--jobs", str(jobs), "--time-limit", "10",
                     "--out", str(res), "--no-report"], check=True, capture_output=True)
     wall = time.perf_counter() - t0
     cells = len(list((res / "cells").glob("*.json")))
-    return {"instances": len(files), "cells": cells, "wall_s": wall,
+    return {"instances": len(files), "cells": cells, "jobs": jobs, "wall_s": wall,
             "cells_per_s": cells / wall, "load_before": before, "load_after": load()}
 
 
@@ -132,6 +132,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=16, help="cells of the `cells` part")
     ap.add_argument("--instances", type=int, default=50, help="instances of the campaign")
+    ap.add_argument("--jobs", type=int, default=1, help="--jobs of the campaign")
     ap.add_argument("--ray", action="store_true", help="also run the ray campaign")
     ap.add_argument("--ray-cells", type=int, default=2000)
     ap.add_argument("--ray-jobs", type=int, default=2)
@@ -145,7 +146,7 @@ def main() -> None:
         if "cells" in parts:
             results["cells"] = part_cells(args.cells, tmp)
         if "campaign" in parts:
-            results["campaign"] = part_campaign(args.instances, tmp)
+            results["campaign"] = part_campaign(args.instances, tmp, args.jobs)
         if "ray" in parts:
             results["ray"] = part_ray(args.ray_cells, args.ray_jobs, tmp)
     if args.json:
