@@ -11,9 +11,9 @@ from typing import Any
 
 from aoibench.harness.lowerbound import RUN_BOUND, BoundBook, StoredBound
 from aoibench.harness.row import CellRow
-from aoibench.problem import Instance, evaluate, extra_metrics, validate_plan
+from aoibench.problem import Instance, extra_metrics, validate_plan
 from aoibench.problem.anytime import TraceError, resimulate
-from aoibench.problem.scoring import simulate_plan
+from aoibench.problem.scoring import scores_from_trajectory, simulate_plan
 from aoibench.solvers.base import NotApplicable
 from aoibench.solvers.registry import make_solver, register_solver_source
 
@@ -98,7 +98,8 @@ def run_cell(
         wall = time.perf_counter() - t0
         # Re-validate: a plugin's plan is user input as far as scoring is concerned.
         plan = validate_plan(inst, res.plan.to_json(), source=f"<{solver_name} plan>")
-        score = evaluate(inst, plan)
+        traj = simulate_plan(inst, plan)  # once: the score and the extra metrics share it
+        score = scores_from_trajectory(inst, traj)[0]
         try:
             trace = resimulate(inst, solver_name, res.anytime, plan, wall)
         except TraceError as exc:
@@ -106,7 +107,7 @@ def run_cell(
                            message=f"the solver's anytime trace does not check out: {exc}")
         row = replace(
             base, status=res.status, wall_s=wall, meta=dict(res.meta), plan=plan.to_json(),
-            scores={**score.to_json(), **extra_metrics(inst, simulate_plan(inst, plan))},
+            scores={**score.to_json(), **extra_metrics(inst, traj)},
             anytime=trace.points, anytime_plans=trace.plans, anytime_plan=trace.plan_of,
             warnings=tuple(trace.warnings),
         )

@@ -5,16 +5,26 @@ so a cell's row is the same whichever executor ran it (its wall time aside).
   in the child processes; the threads only wait on them).
 - `ray`: one Ray task per cell on a Ray cluster (`address`), or on a local Ray started with
   `jobs` CPUs (default 2) when no address is given. Ray is optional: `pip install aoibench[ray]`.
+
+Both compute the instances' lower bounds (the run's `lowerbound.BoundBook`, which the runner
+checks every plan against) beside the cells: `BoundPrefetch` computes them in campaign order,
+one at a time, each in a forked child of the cell server (`isolate.bound_isolated`), puts each
+into the book and stores it in the results folder, and a finished cell is handed to `on_done`
+once its instance's bound is there. The bound is the same function with the same budget as the
+book would compute itself; this only moves it off the runner's critical path (and out of its
+process).
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Iterable
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from typing import Any
 
 from aoibench.harness.cells import CellSpec
-from aoibench.harness.isolate import kill_all, run_isolated
+from aoibench.harness.isolate import bound_isolated, kill_all, run_isolated
+from aoibench.harness.lowerbound import BoundBook, write_bound
 from aoibench.harness.row import CellRow
 from aoibench.problem import InputError
 
@@ -38,10 +48,60 @@ def require_ray() -> Any:
     return ray
 
 
+class BoundPrefetch:
+    """Compute the bound of each instance of `cells` (in their order, one at a time) in a
+    forked child, into `book` (and its results folder); `wait(spec)` blocks until the bound of
+    the spec's instance is there or its job failed (then the book computes it in the caller,
+    as without prefetching). Instances the book has already, or finds stored, are skipped; with
+    no book nothing is prefetched."""
+
+    def __init__(self, cells: list[CellSpec], book: BoundBook | None, *, memory_mb: int,
+                 grace_s: float) -> None:
+        self.events: dict[str, threading.Event] = {}
+        self.book = book
+        todo = []
+        for c in cells if book is not None else []:
+            h = c.instance.hash
+            if h not in self.events and not book.has(c.instance.load()):
+                self.events[h] = threading.Event()
+                todo.append(c.instance)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, args=(todo, memory_mb, grace_s),
+                                       daemon=True, name="aoibench-bounds")
+        self.thread.start()
+
+    def _run(self, todo: list[Any], memory_mb: int, grace_s: float) -> None:
+        book = self.book
+        for src in todo:
+            try:
+                if not self.stop.is_set() and book is not None:
+                    bound = bound_isolated(src.to_json(), budget=book.budget,
+                                           memory_mb=memory_mb, grace_s=grace_s)
+                    if bound is not None:
+                        if book.out is not None:
+                            write_bound(book.out, bound)
+                        book.put(bound)
+            except Exception:  # noqa: BLE001 - the book computes the bound itself then
+                pass
+            finally:
+                self.events[src.hash].set()
+
+    def wait(self, spec: CellSpec) -> None:
+        ev = self.events.get(spec.instance.hash)
+        if ev is not None:
+            ev.wait()
+
+    def close(self) -> None:
+        self.stop.set()
+
+
 def run_local(cells: Iterable[CellSpec], *, jobs: int, memory_mb: int, grace_s: float,
-              on_start: OnStart, on_done: OnDone) -> None:
-    """Run cells on `jobs` concurrent cell processes; `on_done` is called in this thread."""
+              on_start: OnStart, on_done: OnDone, book: BoundBook | None = None) -> None:
+    """Run cells on `jobs` concurrent cell processes; `on_done` is called in this thread, once
+    the cell's instance bound is computed (`BoundPrefetch`). A finished cell's slot is refilled
+    before `on_done` runs, so the next cell runs while this thread stores the last one."""
     cells = list(cells)
+    bounds = BoundPrefetch(cells, book, memory_mb=memory_mb, grace_s=grace_s)
     pending: dict[Future, CellSpec] = {}
     it = iter(cells)
 
@@ -61,22 +121,29 @@ def run_local(cells: Iterable[CellSpec], *, jobs: int, memory_mb: int, grace_s: 
                 break
         while pending:
             done, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            for fut in done:
-                spec = pending.pop(fut)
-                on_done(spec, fut.result())
+            finished = [(pending.pop(fut), fut.result()) for fut in done]
+            for _ in finished:
                 submit(pool)
+            for spec, row in finished:
+                if "plan" in row:  # only a plan is checked against the bound
+                    bounds.wait(spec)
+                on_done(spec, row)
     except BaseException:
+        bounds.close()
         kill_all()  # Ctrl-C: no orphan solver keeps running
         raise
     finally:
+        bounds.close()
         pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_ray(cells: Iterable[CellSpec], *, jobs: int | None, address: str | None,
-            memory_mb: int, grace_s: float, on_start: OnStart, on_done: OnDone) -> None:
+            memory_mb: int, grace_s: float, on_start: OnStart, on_done: OnDone,
+            book: BoundBook | None = None) -> None:
     """Run cells as Ray tasks (one CPU each); results come back to this process."""
     ray = require_ray()
     cells = list(cells)
+    bounds = BoundPrefetch(cells, book, memory_mb=memory_mb, grace_s=grace_s)
     started_here = not ray.is_initialized()
     if started_here:
         if address:
@@ -112,12 +179,15 @@ def run_ray(cells: Iterable[CellSpec], *, jobs: int | None, address: str | None,
                         status="killed", solver=spec.solver, seed=spec.seed,
                         time_limit_s=spec.time_limit_s, config=spec.config,
                         message=f"Ray task failed: {type(exc).__name__}: {exc}"[:500])
-                on_done(spec, row)
                 submit()
+                if "plan" in row:
+                    bounds.wait(spec)
+                on_done(spec, row)
     except BaseException:
         for ref in list(locals().get("refs", {})):
             ray.cancel(ref, force=True)
         raise
     finally:
+        bounds.close()
         if started_here:
             ray.shutdown()

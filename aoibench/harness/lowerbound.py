@@ -184,6 +184,15 @@ class BoundBook:
             self._known[inst.hash] = b
         return self._known[inst.hash]
 
+    def has(self, inst: Instance) -> bool:
+        """Whether the bound is known or stored (nothing is computed)."""
+        if inst.hash in self._known:
+            return True
+        b = read_bound(self.out, inst, self.budget) if self.out is not None else None
+        if b is not None:
+            self._known[inst.hash] = b
+        return b is not None
+
     def put(self, bound: StoredBound) -> None:
         """Use this value for its instance (tests; a bound known from elsewhere)."""
         self._known[bound.instance_hash] = bound

@@ -267,10 +267,10 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
                 on_done(spec, row)
         if opts.executor == "ray":
             run_ray(todo, jobs=opts.jobs, address=opts.address, memory_mb=opts.memory_mb,
-                    grace_s=opts.grace_s, on_start=display.start, on_done=on_done)
+                    grace_s=opts.grace_s, on_start=display.start, on_done=on_done, book=book)
         else:
             run_local(todo, jobs=opts.jobs or default_jobs(), memory_mb=opts.memory_mb,
-                      grace_s=opts.grace_s, on_start=display.start, on_done=on_done)
+                      grace_s=opts.grace_s, on_start=display.start, on_done=on_done, book=book)
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")
     return build_table(out, manifest["keys"], {inst.hash: inst for inst, _ in instances})
