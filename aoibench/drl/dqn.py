@@ -68,6 +68,7 @@ from aoibench.drl.training import (
     check_device,
     plan_of,
     plan_score,
+    plan_until,
     seeded_torch,
     torch_threads,
 )
@@ -94,7 +95,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "fast": {**PAPER, "head": "factored"},
 }
 JOINT_MAX_ACTIONS = 4096  # "auto" uses a joint head up to this many joint actions
-REPLAY_MAX_BYTES = 1 << 30  # a default replay never holds more than 1 GiB of observations
+MB = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -121,7 +122,12 @@ class DqnConfig:
     """Minibatch size; None = Table II: 64 for 1 UAV, 128 else."""
     buffer_size: int | None = None
     """Replay capacity in transitions; None = Table II (1e5 for 1 UAV, 1e6 else), capped at
-    total_steps and at 1 GiB of observations."""
+    total_steps and at `replay_mb` of observations."""
+    replay_mb: float = 1024.0
+    """Memory budget in MB of a default replay's observations (obs and next obs, float32, of
+    U x per-UAV features): 16 UAVs x 500 devices (195 kB an observation) get ~2700 transitions
+    in 1 GiB rather than 1e6 in 390 GB. Not part of a checkpoint's identity: the capacity it
+    gives is."""
     lr: float = 1e-3
     """Adam learning rate (Table II: 4e-4, `preset=paper`)."""
     gamma: float = 0.99
@@ -204,7 +210,7 @@ class DqnConfig:
         hidden = self.hidden or ((256, 256) if head == "shared" else table2)
         batch = self.batch_size or (64 if one else 128)
         buf = self.buffer_size or min(100_000 if one else 1_000_000,
-                                      REPLAY_MAX_BYTES // (8 * obs_dim(inst, self)))
+                                      int(self.replay_mb * MB) // (8 * obs_dim(inst, self)))
         if self.total_steps is not None:
             buf = min(buf, self.total_steps)
         scale = self.reward_scale or 1.0 / (10.0 * float(sum(inst.weights) or 1.0))
@@ -214,7 +220,7 @@ class DqnConfig:
     def identity(self) -> dict[str, Any]:
         """What a checkpoint must match: every field but where and how fast it runs."""
         d = asdict(self)
-        for k in ("device", "threads"):
+        for k in ("device", "threads", "replay_mb"):  # replay_mb: its buffer_size is kept
             d.pop(k)
         if d["hidden"] is not None:
             d["hidden"] = list(d["hidden"])
@@ -274,6 +280,28 @@ def obs_dim(inst: Instance, cfg: DqnConfig) -> int:
     if cfg.obs == "geo":
         return inst.n_uav * uav_feature_dim(inst)
     return Layout.of(inst).obs_dim
+
+
+def memory_bytes(inst: Instance, cfg: DqnConfig) -> int:
+    """Bytes a training run of a resolved config holds at its peak, from the sizes alone (no
+    table is built): the replay (obs, next obs, masks, actions), the per-instance geometry
+    (`features.geometry` and `problem.geometry.cover_geometry`, [C, D] tables, and the latter's
+    [n, n, D] work arrays while it is built), the per-step features of `num_envs` copies
+    (float64 [B, U, D, 6] stacks, a few alive at once) and a sampled minibatch in numpy and
+    torch. The interpreter and torch are `aoibench.solvers.drl_base.BASE_MB`."""
+    c, d, u = inst.n_cells, inst.n_devices, inst.n_uav
+    dim, k = obs_dim(inst, cfg), len(action_nvec(inst, cfg))
+    mask = int(sum(action_nvec(inst, cfg)))
+    per_transition = 8 * dim + mask + 8 * k + 8
+    replay = (cfg.buffer_size or 1) * per_transition
+    geometry = c * d * (1 + 8 + 24 + 16)  # cover; cover_geometry; features; its build arrays
+    b = cfg.num_envs
+    features = 4 * b * u * d * PER_DEVICE_F64 + (cfg.n_step + 2) * b * 4 * dim
+    batch = 2 * (cfg.batch_size or 128) * per_transition
+    return int(replay + geometry + features + batch)
+
+
+PER_DEVICE_F64 = 6 * 8  # bytes of one UAV's per-device features as the float64 stack builds them
 
 
 def observe(inst: Instance, cfg: DqnConfig, state: SimState) -> np.ndarray:
@@ -501,6 +529,8 @@ class _Trainer:
         self.plans = CurvePlans(cfg.keep_best)
         self.started = time.perf_counter()
         self.time_limit_s: float | None = None
+        self.eval_s = 0.0  # how long the last evaluation took: the final one is about as long
+        self.eval_vstep = -1  # the vector step of the last evaluation
 
     def _observe(self, state: SimState) -> None:
         self.state = state
@@ -605,10 +635,15 @@ class _Trainer:
 
     def evaluate(self, on_log: Callable[[dict[str, Any]], None] | None,
                  time_limit_s: float | None) -> dict[str, Any]:
-        """Score the greedy plan by re-simulation; keep the best weights; log a curve row."""
-        moves, sched = greedy_plan(self.inst, self.online, self.cfg)
+        """Score the greedy plan by re-simulation; keep the best weights; log a curve row. The
+        rollout stops at the time limit (`plan_until`: hover by the max-age rule from there),
+        so an evaluation on a large instance never runs past it."""
+        begin = time.perf_counter()
+        deadline = None if time_limit_s is None else self.t0 + time_limit_s
+        moves, sched, cut = plan_until(self.inst, greedy_policy(self.inst, self.online,
+                                                                self.cfg), deadline)
         score = plan_score(self.inst, "dqn", moves, sched)
-        self.plans.add(moves, sched, score)
+        self.plans.add(moves, sched, score, cut=cut)
         if score < self.best[0]:
             self.best = (score, {k: v.detach().cpu().clone()
                                  for k, v in self.online.state_dict().items()})
@@ -620,6 +655,7 @@ class _Trainer:
             "loss": self.loss, "episode_return": self.last_return, "greedy_weighted_aoi": score,
         }
         self.curve.append(row)
+        self.eval_s, self.eval_vstep = now - begin, self.vsteps
         if on_log is not None:  # with the best plan so far, as PPO's `on_eval` rows
             best_moves, best_schedule = self.plans.best()
             on_log(dict(row, best_weighted_aoi=self.best[0], total_steps=self.cfg.total_steps,
@@ -630,7 +666,9 @@ class _Trainer:
     def _stop_reason(self, time_limit_s: float | None) -> str | None:
         if self.cfg.total_steps is not None and self.env_steps >= self.cfg.total_steps:
             return "steps"
-        if time_limit_s is not None and time.perf_counter() - self.t0 >= time_limit_s:
+        # Stop one evaluation's time early: the final evaluation then ends within the limit.
+        if time_limit_s is not None \
+                and time.perf_counter() - self.t0 + self.eval_s >= time_limit_s:
             return "time_limit"
         return None
 
@@ -646,7 +684,12 @@ class _Trainer:
                     self.update()
             if self.vsteps % cfg.eval_every == 0:
                 self.evaluate(on_log, time_limit_s)
-        final = self.evaluate(on_log, time_limit_s)
+        out_of_time = time_limit_s is not None \
+            and time.perf_counter() - self.t0 >= time_limit_s
+        if out_of_time and self.eval_vstep == self.vsteps:
+            final = self.curve[-1]  # nothing trained since, and a rollout now would be all hover
+        else:
+            final = self.evaluate(on_log, time_limit_s)
         return self._result(stopped_by, final)
 
     def _result(self, stopped_by: str, final: dict[str, Any]) -> TrainResult[DqnConfig]:

@@ -57,6 +57,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -71,6 +72,7 @@ from aoibench.drl.training import (
     check_device,
     plan_of,
     plan_score,
+    plan_until,
     seeded_torch,
     torch_threads,
 )
@@ -83,6 +85,14 @@ if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
 SCHEDULES = ("rule", "learned")
 HEADS = ("mlp", "field")
 FEATURES = ("env", "geometry")
+DEFAULT_ENVS = 64  # copies when num_envs is None and they fit `rollout_mb`
+MIN_STEPS = 16  # a memory-shortened rollout keeps at least this many slots per copy
+MB = 1 << 20
+FIELD_ROW_BYTES = 400  # field head activations kept for backward, per UAV x device of a row
+#: An update pass over a sample costs about this many collection steps of it (forward and
+#: backward of the actor and critic against one no-grad forward, the features and the
+#: simulator; measured on 61x61 / 8 UAVs / 150 devices): it predicts an iteration's length.
+UPDATE_COST = 3.0
 
 
 @dataclass(frozen=True)
@@ -101,10 +111,19 @@ class PpoConfig:
     """With schedule="learned", mask schedules of devices the UAV does not cover."""
     total_steps: int | None = None
     """Cap on environment transitions (None: train until the time limit)."""
-    num_envs: int = 64
-    """Copies of the environment stepped together by one batched simulator call."""
+    num_envs: int | None = None
+    """Copies of the environment stepped together by one batched simulator call; None = 64,
+    fewer when even `MIN_STEPS` slots of 64 copies would not fit `rollout_mb`."""
     num_steps: int | None = None
-    """Slots per copy per rollout; None = the horizon T (one whole episode per copy)."""
+    """Slots per copy per rollout; None = the horizon T (one whole episode per copy), fewer
+    when num_envs x T transitions would not fit `rollout_mb` (the rollout then ends mid-episode
+    and GAE bootstraps from the critic, as CleanRL's)."""
+    rollout_mb: float = 2048.0
+    """Memory budget in MB of one rollout and its update: the stored transitions plus one
+    minibatch's copy and the field head's activations (~400 bytes per UAV x device a row). It
+    sizes num_steps / num_envs left at None: 16 UAVs x 500 devices (0.39 MB an observation)
+    would need 40 GB for 64 copies x 600 slots. Not part of a checkpoint's identity: the sizes
+    it gives are."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the actor and of the critic."""
     lr: float = 1e-3
@@ -147,8 +166,8 @@ class PpoConfig:
             if getattr(self, name) not in allowed:
                 raise InputError(f"unknown {name} {getattr(self, name)!r}; expected one of "
                                  f"{', '.join(allowed)}", field=name)
-        positive = ("num_envs", "update_epochs", "num_minibatches", "eval_every", "threads")
-        for name in (*positive, "num_steps", "total_steps"):
+        positive = ("update_epochs", "num_minibatches", "eval_every", "threads")
+        for name in (*positive, "num_envs", "num_steps", "total_steps"):
             v = getattr(self, name)
             if v is not None and v < 1:
                 raise InputError(f"{name} must be >= 1, got {v}", field=name)
@@ -163,22 +182,37 @@ class PpoConfig:
             raise InputError('head="field" needs features="geometry"', field="head")
         if not self.hidden or any(h < 1 for h in self.hidden):
             raise InputError("hidden must be a non-empty list of positive widths", field="hidden")
+        if not self.rollout_mb > 0:
+            raise InputError("rollout_mb must be > 0", field="rollout_mb")
 
     def resolve(self, inst: Instance) -> PpoConfig:
         """Check the values and fill the None fields for this instance."""
         self.check()
-        steps = self.num_steps or inst.horizon
-        if self.num_envs * steps < self.num_minibatches:
+        envs, steps = self._rollout_shape(inst)
+        if envs * steps < self.num_minibatches:
             raise InputError("num_envs * num_steps must be >= num_minibatches",
                              field="num_minibatches")
         scale = self.reward_scale or 1.0 / (10.0 * float(sum(inst.weights) or 1.0))
-        return replace(self, num_steps=int(steps), reward_scale=float(scale),
+        return replace(self, num_envs=int(envs), num_steps=int(steps), reward_scale=float(scale),
                        hidden=tuple(int(h) for h in self.hidden))
+
+    def _rollout_shape(self, inst: Instance) -> tuple[int, int]:
+        """(num_envs, num_steps): the given ones, else 64 copies x T slots shrunk to fit
+        `rollout_mb`, slots first (down to `MIN_STEPS`: more copies keep the batch diverse),
+        then copies (down to one)."""
+        envs = self.num_envs or DEFAULT_ENVS
+        steps = self.num_steps or inst.horizon
+        fit = int(self.rollout_mb * MB) // sample_bytes(inst, self)  # transitions that fit
+        if self.num_steps is None and envs * steps > fit:
+            steps = max(min(fit // envs, steps), min(MIN_STEPS, inst.horizon))
+        if self.num_envs is None and envs * steps > fit:
+            envs = max(fit // steps, 1)
+        return envs, steps
 
     def identity(self) -> dict[str, Any]:
         """What a checkpoint must match: every field but where and how fast it runs."""
         d = asdict(self)
-        for k in ("device", "threads"):
+        for k in ("device", "threads", "rollout_mb"):  # rollout_mb: the sizes it gave are kept
             d.pop(k)
         d["hidden"] = list(d["hidden"])
         return d
@@ -201,7 +235,8 @@ class PpoConfig:
 OPTION_TYPES: dict[str, type | tuple[type, ...]] = {
     "schedule": str, "features": str, "head": str, "mask_uncovered": bool,
     "total_steps": (int, type(None)),
-    "num_envs": int, "num_steps": (int, type(None)), "hidden": (list, tuple), "lr": float,
+    "num_envs": (int, type(None)), "num_steps": (int, type(None)), "rollout_mb": float,
+    "hidden": (list, tuple), "lr": float,
     "gamma": float, "gae_lambda": float, "update_epochs": int, "num_minibatches": int,
     "clip_coef": float, "ent_coef": float, "vf_coef": float, "max_grad_norm": float,
     "target_kl": (float, type(None)), "reward_scale": (float, type(None)), "eval_every": int,
@@ -222,6 +257,36 @@ def obs_dim(inst: Instance, cfg: PpoConfig) -> int:
     if cfg.head == "field":
         per_uav += inst.directions * inst.n_devices
     return base + per_uav * inst.n_uav
+
+
+def sample_bytes(inst: Instance, cfg: PpoConfig) -> int:
+    """Bytes one transition of a rollout costs at the update's peak: its stored observation,
+    mask, actions and scalars, plus its share of one minibatch (the gathered observations and,
+    with the field head, the activations autograd keeps: `FIELD_ROW_BYTES` per UAV x device)."""
+    dim = obs_dim(inst, cfg)
+    mask, k = sum(component_sizes(inst, cfg)), len(component_sizes(inst, cfg))
+    stored = 4 * dim + mask + 8 * k + 20
+    row = 4 * dim + (FIELD_ROW_BYTES * inst.n_uav * inst.n_devices if cfg.head == "field" else 0)
+    return int(stored + row // max(cfg.num_minibatches, 1)) + 1
+
+
+def memory_bytes(inst: Instance, cfg: PpoConfig) -> int:
+    """Bytes a training run of a resolved config holds at its peak, from the sizes alone (no
+    table is built): the rollout and its update (`sample_bytes`), the observer's tables
+    (float32 [C, D, 2] offsets and [C, M, D] field, and the float64 arrays they are made from
+    while they are built), the per-instance geometry ([C, D] tables and their build arrays) and
+    one collection step of `num_envs` copies. The interpreter and torch are
+    `aoibench.solvers.drl_base.BASE_MB`."""
+    c, d, m = inst.n_cells, inst.n_devices, inst.directions
+    envs, steps = cfg.num_envs or DEFAULT_ENVS, cfg.num_steps or inst.horizon
+    rollout = envs * steps * sample_bytes(inst, cfg)
+    geometry = c * d * (1 + 8 + 16 + 8)  # cover; cover_geometry; its build arrays; nearest
+    observer = 0
+    if cfg.features == "geometry":
+        fm = m if cfg.head == "field" else 0
+        observer = 4 * c * d * (2 + fm) + 8 * c * d * (3 + 2 * fm)
+    step = envs * (8 * obs_dim(inst, cfg) + FIELD_ROW_BYTES // 4 * inst.n_uav * d)
+    return int(rollout + geometry + observer + step)
 
 
 def nearest_cover_offsets(inst: Instance) -> np.ndarray:
@@ -270,9 +335,8 @@ def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.nda
     if cfg.features == "env":
         return lambda state: encode(inst, state)
     tb = inst.tables
-    offsets = nearest_cover_offsets(inst)
+    offsets, field = observer_tables(inst, cfg.head == "field")
     cheapest = float(max(tb.cost[:, :, 0].min(), 1))  # quanta of the cheapest slot anywhere
-    field = move_distance(inst) / max(inst.n - 1, 1) if cfg.head == "field" else None
 
     def observe(state: SimState) -> np.ndarray:
         b = state.batch
@@ -286,6 +350,19 @@ def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.nda
         return np.concatenate([encode(inst, state), *geo], axis=1).astype(np.float32)
 
     return observe
+
+
+@lru_cache(maxsize=4)
+def observer_tables(inst: Instance, field: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """(offsets [C, D, 2], field [C, M, D] or None) of `make_observer`, float32 and cached per
+    instance: every evaluation builds an observer, and on 101x101 / 500 devices the tables take
+    seconds and 0.2 GB (float32 holds the same values: observations are float32 in the end)."""
+    offsets = nearest_cover_offsets(inst).astype(np.float32)
+    table = (move_distance(inst) / max(inst.n - 1, 1)).astype(np.float32) if field else None
+    for a in (offsets, table):
+        if a is not None:
+            a.setflags(write=False)
+    return offsets, table
 
 
 def component_sizes(inst: Instance, cfg: PpoConfig) -> list[int]:
@@ -429,15 +506,23 @@ def start_states(inst: Instance, b: int, share: float, rng: np.random.Generator)
 
 def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.random.Generator,
             observe: Callable[[SimState], np.ndarray], ep_return: np.ndarray,
-            returns: list[float]) -> Rollout:
-    """Step every copy `num_steps` slots with the sampled policy (autoreset at the horizon)."""
+            returns: list[float], deadline: float | None = None) -> Rollout | None:
+    """Step every copy `num_steps` slots with the sampled policy (autoreset at the horizon).
+    With a `deadline` (a `time.perf_counter()` reading) it gives up, returning None, as soon as
+    the pace so far says the rollout and its update (`UPDATE_COST` per sample and epoch) would
+    end past it: on a large instance the first iteration alone can take a minute."""
     import torch
 
     inst, s, b = env.inst, cfg.num_steps or env.inst.horizon, env.num_envs
     sizes = component_sizes(inst, cfg)
     dim, k = obs_dim(inst, cfg), len(sizes)
     ro = Rollout.zeros(s, b, dim, sum(sizes), k)
+    begin = time.perf_counter()
     for t in range(s):
+        if deadline is not None and t > 0:
+            now = time.perf_counter()
+            if now + (now - begin) / t * (s - t + s * cfg.update_epochs * UPDATE_COST) > deadline:
+                return None
         state = env.state
         ro.obs[t], ro.mask[t] = observe(state), policy_mask(inst, cfg, state)
         with torch.no_grad():
@@ -478,8 +563,11 @@ def gae(ro: Rollout, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, sizes: list[int],
-           ro: Rollout, rng: np.random.Generator) -> dict[str, float]:
-    """`update_epochs` passes of the clipped PPO loss over shuffled minibatches."""
+           ro: Rollout, rng: np.random.Generator, deadline: float | None = None,
+           first_mb_s: float = 0.0) -> dict[str, float]:
+    """`update_epochs` passes of the clipped PPO loss over shuffled minibatches. With a
+    `deadline` the passes stop early, as with `target_kl`, before a minibatch that would end
+    past it (its length: the last one's, `first_mb_s` for the first)."""
     import torch
 
     adv, ret = gae(ro, cfg.gamma, cfg.gae_lambda)
@@ -489,18 +577,24 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
                          ("adv", adv), ("ret", ret))}
     mb = max(n // cfg.num_minibatches, 1)
     steps, kl, ent_mean = 0, 0.0, 0.0
+    mb_s, out_of_time = first_mb_s, False
     for _ in range(cfg.update_epochs):
         order = rng.permutation(n)
         for start in range(0, n - mb + 1, mb):
+            begin = time.perf_counter()
+            if deadline is not None and begin + mb_s > deadline:
+                out_of_time = True
+                break
             i = torch.as_tensor(order[start:start + mb])
-            logp = masked_log_probs(agent.logits(flat["obs"][i]), flat["mask"][i], sizes)
+            obs = flat["obs"][i]  # gathered once: a minibatch of large observations is big
+            logp = masked_log_probs(agent.logits(obs), flat["mask"][i], sizes)
             new_lp, ent = logp_entropy(logp, flat["mask"][i], sizes, flat["act"][i])
             log_ratio = new_lp - flat["logp"][i]
             ratio = log_ratio.exp()
             a = flat["adv"][i]
             a = (a - a.mean()) / (a.std() + 1e-8)
             pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef))
-            v_loss = 0.5 * ((agent.value(flat["obs"][i]) - flat["ret"][i]) ** 2).mean()
+            v_loss = 0.5 * ((agent.value(obs) - flat["ret"][i]) ** 2).mean()
             loss = pg.mean() - cfg.ent_coef * ent.mean() + cfg.vf_coef * v_loss
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -510,7 +604,8 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
             with torch.no_grad():
                 kl = float(((ratio - 1) - log_ratio).mean())
                 ent_mean = float(ent.mean())
-        if cfg.target_kl is not None and kl > cfg.target_kl:
+            mb_s = time.perf_counter() - begin
+        if out_of_time or (cfg.target_kl is not None and kl > cfg.target_kl):
             break
     return {"updates": steps, "approx_kl": kl, "entropy": ent_mean}
 
@@ -567,11 +662,16 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
 
     plans = CurvePlans(cfg.keep_best)  # the plan of every anytime point
 
+    deadline = None if time_limit_s is None else t0 + time_limit_s
+    eval_s = 0.0  # how long the last evaluation took: the final one is about as long
+
     def evaluate_now() -> None:
-        nonlocal best
-        moves, sched = greedy_plan(inst, agent, cfg)
+        nonlocal best, eval_s
+        begin = time.perf_counter()
+        # Stopped at the time limit (hover by the max-age rule from there): never past it.
+        moves, sched, cut = plan_until(inst, greedy_policy(inst, agent, cfg), deadline)
         score = plan_score(inst, "ppo", moves, sched)
-        plans.add(moves, sched, score)
+        plans.add(moves, sched, score, cut=cut)
         if score < best[0]:
             best = (score, {k: v.detach().clone() for k, v in agent.state_dict().items()})
         now = time.perf_counter()
@@ -581,6 +681,7 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
                "entropy": info["entropy"], "approx_kl": info["approx_kl"],
                "greedy_weighted_aoi": score, "best_weighted_aoi": best[0]}
         curve.append(row)
+        eval_s = now - begin
         if on_eval is not None:  # with the best plan so far
             best_moves, best_schedule = plans.best()
             on_eval(dict(row, best_moves=best_moves, best_schedule=best_schedule))
@@ -590,12 +691,20 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
         # An iteration is coarse (a whole rollout and its update epochs), so stop before one
         # that would end past the limit rather than after: the solver's reserve stays whole.
         begin = time.perf_counter()
-        if time_limit_s is not None and begin - t0 + last_iter_s > time_limit_s:
+        if time_limit_s is not None and begin - t0 + last_iter_s + eval_s > time_limit_s:
             stopped_by = "time_limit"
             break
-        ro = collect(env, agent, cfg, rng, observe, ep_return, returns)
+        # The iteration must leave room for the evaluation after it (on a large instance both
+        # are seconds): the rollout gives up early when its pace says it would not.
+        until = None if deadline is None else deadline - eval_s
+        ro = collect(env, agent, cfg, rng, observe, ep_return, returns, until)
+        if ro is None:
+            stopped_by = "time_limit"
+            break
+        collect_s = time.perf_counter() - begin
         env_steps += per_iter
-        info = update(agent, opt, cfg, sizes, ro, rng)
+        info = update(agent, opt, cfg, sizes, ro, rng, until,
+                      first_mb_s=collect_s * UPDATE_COST / cfg.num_minibatches)
         updates += int(info["updates"])
         it += 1
         if it % cfg.eval_every == 0:

@@ -10,6 +10,7 @@ module loads without it.
 from __future__ import annotations
 
 import csv
+import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -18,7 +19,17 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from aoibench.problem import InputError, Instance, SimState, evaluate, make_plan, rollout
+from aoibench.problem import (
+    InputError,
+    Instance,
+    SimState,
+    evaluate,
+    initial_state,
+    make_plan,
+    rollout,
+    step,
+)
+from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 C = TypeVar("C")
 
@@ -82,6 +93,31 @@ def plan_of(inst: Instance, policy: Policy) -> tuple[np.ndarray, np.ndarray]:
     return moves[0], sched[0]
 
 
+def plan_until(inst: Instance, policy: Policy, deadline: float | None
+               ) -> tuple[np.ndarray, np.ndarray, int | None]:
+    """`plan_of`, stopped at `deadline` (a `time.perf_counter()` reading; None: never): from the
+    first slot that starts past it the UAVs hover and serve by the max-age rule (two table
+    lookups a slot, where the policy's features can cost milliseconds on a large instance), so a
+    plan is always in hand by then. Returns (moves, schedule, the 1-based slot the policy
+    stopped at, or None when it planned every slot)."""
+    state = initial_state(inst, 1)
+    t_max, u = inst.horizon, inst.n_uav
+    moves = np.zeros((t_max, u), dtype=np.int64)
+    sched = np.zeros_like(moves)
+    cut: int | None = None
+    for t in range(t_max):
+        if cut is None and deadline is not None and time.perf_counter() >= deadline:
+            cut = t + 1
+        if cut is None:
+            m, w = policy(state)
+        else:  # hover (move 0) and serve the covered device of largest theta * A
+            m = np.zeros((1, u), dtype=np.int64)
+            w = schedule_by_index(inst, state, weighted_age(inst, state))
+        moves[t], sched[t] = m[0], w[0]
+        state, _ = step(inst, state, m, w)
+    return moves, sched, cut
+
+
 def plan_score(inst: Instance, solver: str, moves: np.ndarray, sched: np.ndarray) -> float:
     """weighted_aoi of a plan, re-simulated by the scorer (the MDP is deterministic, so this
     is the plan's true score)."""
@@ -109,12 +145,17 @@ class CurvePlans:
         self.plan_of: list[int] = []
         self._index: dict[bytes, int] = {}
         self._best: tuple[float, int] = (float("inf"), -1)
+        #: Per distinct plan, the slot its rollout was stopped at by the time limit (None: the
+        #: policy planned every slot; `plan_until`).
+        self.cut: list[int | None] = []
 
-    def add(self, moves: np.ndarray, sched: np.ndarray, score: float) -> None:
+    def add(self, moves: np.ndarray, sched: np.ndarray, score: float,
+            cut: int | None = None) -> None:
         key = moves.astype(np.int64).tobytes() + b"|" + sched.astype(np.int64).tobytes()
         if key not in self._index:
             self._index[key] = len(self.plans)
             self.plans.append([moves.astype(int).tolist(), sched.astype(int).tolist()])
+            self.cut.append(cut)
         idx = self._index[key]
         if score < self._best[0]:
             self._best = (float(score), idx)
@@ -127,7 +168,8 @@ class CurvePlans:
         return np.asarray(moves, dtype=np.int64), np.asarray(sched, dtype=np.int64)
 
     def stats(self) -> dict[str, Any]:
-        return {"anytime_plans": self.plans, "anytime_plan": self.plan_of}
+        return {"anytime_plans": self.plans, "anytime_plan": self.plan_of,
+                "anytime_plans_cut": self.cut}
 
 
 def write_curve(path: str | Path, curve: list[dict[str, Any]], fields: Sequence[str]) -> None:

@@ -74,6 +74,21 @@ class NotApplicable(Exception):
     """Raised by a solver that does not apply to an instance (the harness records `n/a`)."""
 
 
+def memory_refusal(solver: Solver, inst: Instance, limit_mb: float) -> str | None:
+    """Why `solver` must not run on `inst` under an address-space limit of `limit_mb` MB (its
+    `memory_mb` estimate is over it), or None (it fits, it gives no estimate, or no limit: 0).
+    Asked before the solve, so that an instance too large is refused with its size, never
+    killed for memory halfway."""
+    if not limit_mb or limit_mb <= 0:
+        return None
+    need = solver.memory_mb(inst)
+    if need is None or need <= limit_mb:
+        return None
+    return (f"{solver.name} needs ~{need / 1024:.1f} GB on {inst.name} (grid {inst.n}x{inst.n}, "
+            f"{inst.n_uav} UAVs, {inst.n_devices} devices, T={inst.horizon}), over the "
+            f"{limit_mb / 1024:g} GB cell memory limit")
+
+
 @dataclass(frozen=True)
 class SolveResult:
     """A solver's answer: the plan, its status and metadata (bound, gap, objective, ...)."""
@@ -152,6 +167,13 @@ class Solver:
 
     def applicable(self, inst: Instance) -> str | None:
         """Why this solver does not apply to `inst`, or None when it does."""
+        return None
+
+    def memory_mb(self, inst: Instance) -> float | None:
+        """Estimated peak address space in MB of a solve of `inst`, computed from the sizes in
+        milliseconds (nothing is built), or None when the solver gives no estimate. The
+        harness refuses a cell whose estimate is over its memory limit (`memory_refusal`):
+        `n/a` in a run, exit 2 from `aoibench solve`."""
         return None
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None

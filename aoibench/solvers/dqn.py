@@ -55,13 +55,6 @@ class Dqn(DrlSolver):
         except (TypeError, ValueError) as exc:
             raise InputError(str(exc), field=f"--option {cls.name}") from None
 
-    def applicable(self, inst: Instance) -> str | None:
-        try:
-            self.make_config(inst)
-        except InputError as exc:
-            return str(exc)
-        return None
-
     def make_config(self, inst: Instance) -> Any:
         from aoibench.drl.dqn import DqnConfig
 
@@ -80,6 +73,16 @@ class Dqn(DrlSolver):
         from aoibench.drl.dqn import greedy_plan, load_net
 
         return greedy_plan(inst, load_net(inst, cfg, state_dict), cfg)
+
+    def greedy_policy(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]) -> Any:
+        from aoibench.drl.dqn import greedy_policy, load_net
+
+        return greedy_policy(inst, load_net(inst, cfg, state_dict), cfg)
+
+    def memory_bytes(self, inst: Instance, cfg: Any) -> int | None:
+        from aoibench.drl.dqn import memory_bytes
+
+        return memory_bytes(inst, cfg)
 
     def extra_meta(self, cfg: Any) -> dict[str, Any]:
         return {"head": cfg.head, "obs": cfg.obs}

@@ -18,7 +18,18 @@ A solve, for every learner:
    `total_steps`): the budget (the time limit, `DEFAULT_BUDGET_S` without one) less
    `reserve_s(budget)` = 0.5 s + 10 %, kept for the last evaluation, saving and reloading the
    checkpoint, the greedy rollout and the harness's re-simulation.
-5. The plan is the greedy rollout of the checkpoint's weights. The anytime trace is the one
+5. The plan is the greedy rollout of the checkpoint's weights, stopped at `finish_s(budget)`
+   before the budget ends (`aoibench.drl.training.plan_until`: from there the UAVs hover and
+   serve by the max-age rule). A rollout cut so is replaced by the plan the trainer's last
+   evaluation kept when that one is whole (the same weights' plan); a plan still cut short is
+   returned with status `timeout` and a message naming the slot. So on an instance too large
+   to train in the budget (a rollout of 101x101 / 16 UAVs / 500 devices takes seconds) the
+   solve still answers within its limit, with the untrained or hovering plan.
+6. Memory: `memory_mb` estimates the peak from the sizes (the algorithm's `memory_bytes` plus
+   `BASE_MB`); `applicable` refuses an instance whose estimate is over the cell's memory limit
+   (`cell_memory_mb`), so it is `n/a`, never killed for memory halfway. The replay (DQN) and
+   the rollout (PPO) are sized to their configs' memory budgets (`replay_mb`, `rollout_mb`).
+   The anytime trace is the one
    stored with the checkpoint, one plan per evaluation (`AnytimeTrace.record_plan`: seconds
    since the training solve started, the plan held then, i.e. the best so far with
    `keep_best`, and its score), so the harness re-simulates every point. A cache hit returns
@@ -43,6 +54,33 @@ from aoibench.solvers.base import Solver, SolveResult
 DEFAULT_BUDGET_S = 60.0  # training budget when the harness gives no time limit
 RESERVE_FIXED_S = 0.5  # seconds every solve keeps back from training ...
 RESERVE_SHARE = 0.10  # ... plus this share of its budget
+FINISH_FIXED_S = 0.25  # the final rollout stops this long before the budget ends ...
+FINISH_SHARE = 0.02  # ... plus this share of it (building the plan and the meta, returning)
+#: MB of address space a DRL solve has before its own arrays: the interpreter with numpy and
+#: torch loaded (~650 MB of address space measured) and the instance's tables, with room for
+#: the allocator's arenas and torch's threads.
+BASE_MB = 1200.0
+MB = 1 << 20
+
+
+def finish_s(budget_s: float) -> float:
+    """Seconds before the end of the budget at which the final rollout stops planning."""
+    return FINISH_FIXED_S + FINISH_SHARE * budget_s
+
+
+def cell_memory_mb() -> float:
+    """The memory limit a solve is held to, in MB: this process's address-space limit
+    (RLIMIT_AS, which the harness sets on every cell process) when there is one, else the
+    harness's default cell limit (8 GB), so that a solve run in-process (a test, a notebook)
+    is refused where its cell would be, rather than growing until the machine kills it."""
+    import resource
+
+    from aoibench.harness.options import DEFAULT_MEMORY_MB
+
+    soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    if soft == resource.RLIM_INFINITY or soft <= 0:
+        return float(DEFAULT_MEMORY_MB)
+    return soft / MB
 
 
 def reserve_s(budget_s: float) -> float:
@@ -100,6 +138,40 @@ class DrlSolver(Solver):
         """(moves [T, U], schedule [T, U]) of the greedy rollout of these weights."""
         raise NotImplementedError
 
+    def greedy_policy(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]) -> Any:
+        """The closed-loop greedy policy of these weights (state -> (moves, schedule)), which
+        the solve rolls out against its deadline. Default: None, and the solve calls
+        `greedy_plan` instead (a subclass of an older release)."""
+        return None
+
+    def memory_bytes(self, inst: Instance, cfg: Any) -> int | None:
+        """Peak bytes of the algorithm's own arrays for this resolved config (replay, rollout,
+        tables), from the sizes alone; None: no estimate."""
+        return None
+
+    def memory_mb(self, inst: Instance) -> float | None:
+        """`BASE_MB` plus the algorithm's `memory_bytes`, in MB (None without an estimate or
+        when the options do not resolve: `applicable` says why)."""
+        from aoibench.problem import InputError
+
+        try:
+            need = self.memory_bytes(inst, self.make_config(inst))
+        except InputError:
+            return None
+        return None if need is None else BASE_MB + need / MB
+
+    def applicable(self, inst: Instance) -> str | None:
+        """Options that do not resolve for `inst` (the message), or an estimated peak memory
+        over the cell's limit (`memory_refusal` against `cell_memory_mb`); None otherwise."""
+        from aoibench.problem import InputError
+        from aoibench.solvers.base import memory_refusal
+
+        try:
+            self.make_config(inst)
+        except InputError as exc:
+            return str(exc)
+        return memory_refusal(self, inst, cell_memory_mb())
+
     def extra_meta(self, cfg: Any) -> dict[str, Any]:
         """Algorithm-specific meta fields (head, observation, ...)."""
         return {}
@@ -117,7 +189,7 @@ class DrlSolver(Solver):
         t0 = time.perf_counter()
         warm_torch()
         from aoibench.drl.checkpoint import load_model_checkpoint
-        from aoibench.drl.training import check_device, torch_threads
+        from aoibench.drl.training import check_device
 
         cfg = self.make_config(inst)
         check_device(cfg.device)
@@ -132,10 +204,10 @@ class DrlSolver(Solver):
         # The rollout under the trainer's thread setting: as fast as its evaluations were (the
         # default thread count makes these tiny nets many times slower on a busy machine), and
         # the same arithmetic, so the plan scores what the last stored evaluation said.
-        with torch_threads(cfg.threads):
-            moves, sched = self.greedy_plan(inst, cfg, ck["state_dict"])
         st = ck.get("stats", {})
-        meta = {
+        moves, sched, cut = self._final_plan(inst, cfg, ck["state_dict"], st,
+                                             t0 + budget - finish_s(budget))
+        meta: dict[str, Any] = {
             "checkpoint": str(path), "cached": cached, "schedule": cfg.schedule,
             "learned": "moves" if cfg.schedule == "rule" else "moves and schedule",
             **self.extra_meta(cfg),
@@ -146,8 +218,41 @@ class DrlSolver(Solver):
             "env_steps_per_s": st.get("env_steps_per_s"),
             "updates_per_s": st.get("updates_per_s"),
         }
-        return SolveResult(make_plan(inst, self.name, moves, sched), status="feasible",
+        status = "feasible"
+        if cut is not None:
+            status = "timeout"
+            what = "the untrained policy" if not st.get("updates") else "the policy"
+            meta["rollout_cut_at"] = cut
+            meta["message"] = (f"time limit: {what} planned slots 1-{cut - 1} of "
+                               f"{inst.horizon}; the UAVs hover from slot {cut} on, serving "
+                               f"by the max-age rule")
+        return SolveResult(make_plan(inst, self.name, moves, sched), status=status,
                            meta=meta, anytime=self.anytime_points(inst, st))
+
+    def _final_plan(self, inst: Instance, cfg: Any, state_dict: dict[str, Any],
+                    stats: dict[str, Any], deadline: float
+                    ) -> tuple[np.ndarray, np.ndarray, int | None]:
+        """(moves, schedule, slot the rollout was cut at or None): the greedy rollout of the
+        weights until `deadline`; when it is cut, the plan of the trace's last point instead
+        if that one is whole or was cut later (it is these weights' plan: the trainer kept
+        the weights of the evaluation it kept)."""
+        from aoibench.drl.training import plan_until, torch_threads
+
+        with torch_threads(cfg.threads):
+            policy = self.greedy_policy(inst, cfg, state_dict)
+            if policy is None:
+                moves, sched = self.greedy_plan(inst, cfg, state_dict)
+                return moves, sched, None
+            moves, sched, cut = plan_until(inst, policy, deadline)
+        plans, plan_of = stats.get("anytime_plans"), stats.get("anytime_plan")
+        if cut is None or not plans or not plan_of:
+            return moves, sched, cut
+        i = plan_of[-1]
+        cuts = stats.get("anytime_plans_cut") or [None] * len(plans)
+        if cuts[i] is None or cuts[i] > cut:
+            m, w = plans[i]
+            return np.asarray(m, dtype=np.int64), np.asarray(w, dtype=np.int64), cuts[i]
+        return moves, sched, cut
 
     def anytime_points(self, inst: Instance, stats: dict[str, Any]) -> tuple[Any, ...]:
         """The stored trace as plans: each evaluation's time, kept plan and the score training

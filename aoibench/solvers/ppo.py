@@ -55,13 +55,6 @@ class Ppo(DrlSolver):
             raise InputError(exc.detail,
                              field=f"--option {cls.name}.{exc.field}") from None
 
-    def applicable(self, inst: Instance) -> str | None:
-        try:
-            self.make_config(inst)
-        except InputError as exc:
-            return str(exc)
-        return None
-
     def make_config(self, inst: Instance) -> Any:
         from aoibench.drl.ppo import PpoConfig
 
@@ -78,6 +71,16 @@ class Ppo(DrlSolver):
         from aoibench.drl.ppo import greedy_plan, load_agent
 
         return greedy_plan(inst, load_agent(inst, cfg, state_dict), cfg)
+
+    def greedy_policy(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]) -> Any:
+        from aoibench.drl.ppo import greedy_policy, load_agent
+
+        return greedy_policy(inst, load_agent(inst, cfg, state_dict), cfg)
+
+    def memory_bytes(self, inst: Instance, cfg: Any) -> int | None:
+        from aoibench.drl.ppo import memory_bytes
+
+        return memory_bytes(inst, cfg)
 
     def extra_meta(self, cfg: Any) -> dict[str, Any]:
         return {"head": cfg.head, "features": cfg.features}
