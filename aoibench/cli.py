@@ -41,11 +41,18 @@ def _print_json(obj: Any) -> None:
 
 @app.command()
 def validate(files: Annotated[list[Path], typer.Argument(help="instance YAML files")]) -> None:
-    """Check instance files; print a one-line summary of each."""
+    """Check instance files; print a one-line summary of each, and a warning line for each
+    device no UAV can ever serve (beyond every battery or the horizon: still a valid
+    instance, exit 0)."""
+    from aoibench.problem.reach import unreachable_devices
+
     bad = 0
     for f in files:
         try:
-            out.print(load_instance(f).summary(), highlight=False, soft_wrap=True)
+            inst = load_instance(f)
+            out.print(inst.summary(), highlight=False, soft_wrap=True)
+            for _, why in unreachable_devices(inst):
+                out.print(f"warning: {inst.name}: {why}", highlight=False, soft_wrap=True)
         except InputError as exc:
             err.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
             bad += 1
@@ -139,6 +146,7 @@ def solve(
         inst = sources[0][0]
         (cell,) = plan_cells(sources, [solver], seeds=1, time_limit_s=time_limit,
                              options=parse_options(option or [], [solver]))
+        _refuse_oversize(cell.solver, cell.config, inst, memory_limit)
         raw = run_isolated(replace(cell, seed=seed).to_json(), memory_mb=memory_limit,
                            grace_s=grace)
         # The same reading of the child's answer as a run's (a deadline kill is `overtime`).
@@ -171,6 +179,17 @@ def solve(
     # error, overtime (stopped at the deadline), killed; `n/a` is an answer, not a failure.
     if row["status"] != "n/a" and (row["status"] not in PLAN_STATUSES or "plan" not in row):
         raise typer.Exit(1)
+
+
+def _refuse_oversize(name: str, config: dict[str, Any], inst: Any, memory_mb: int) -> None:
+    """InputError (exit 2) when the solver's memory estimate for `inst` is over the cell limit:
+    an instance too large is bad input, refused with its size before any process starts."""
+    from aoibench.solvers.base import memory_refusal
+    from aoibench.solvers.registry import make_solver
+
+    why = memory_refusal(make_solver(name, **config), inst, memory_mb)
+    if why is not None:
+        raise InputError(why, field="--memory-limit")
 
 
 def _one_solver(name: str | None, from_files: list[str], field: str) -> str:

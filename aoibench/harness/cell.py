@@ -106,6 +106,7 @@ def run_cell(
                            message=f"the solver's anytime trace does not check out: {exc}")
         row = replace(
             base, status=res.status, wall_s=wall, meta=dict(res.meta), plan=plan.to_json(),
+            message=str(res.meta.get("message", "")),  # e.g. why a plan is a `timeout`
             scores={**score.to_json(), **extra_metrics(inst, simulate_plan(inst, plan))},
             anytime=trace.points, anytime_plans=trace.plans, anytime_plan=trace.plan_of,
             warnings=tuple(trace.warnings),

@@ -125,15 +125,19 @@ def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str]
     return CampaignPlan(cells, [c for c in cells if c.key not in cached_keys], cached, stale)
 
 
-def not_applicable(spec: CellSpec) -> CellRow | None:
-    """The `n/a` row of a cell whose solver does not apply to its instance, found in the parent
-    without starting a process (so a solver that does not apply costs nothing); None when it
-    applies, or when asking raises (then the cell process records what happens)."""
+def not_applicable(spec: CellSpec, memory_mb: float = 0) -> CellRow | None:
+    """The `n/a` row of a cell whose solver does not apply to its instance, or whose estimated
+    memory is over the cell limit `memory_mb` (`memory_refusal`; 0: no limit), found in the
+    parent without starting a process (so a solver that does not apply costs nothing, and an
+    instance too large is refused with its size rather than killed); None when it applies, or
+    when asking raises (then the cell process records what happens)."""
+    from aoibench.solvers.base import memory_refusal
     from aoibench.solvers.registry import make_solver
 
     t0 = time.perf_counter()
     try:
-        reason = make_solver(spec.solver, **spec.config).applicable(spec.instance.load())
+        solver, inst = make_solver(spec.solver, **spec.config), spec.instance.load()
+        reason = solver.applicable(inst) or memory_refusal(solver, inst, memory_mb)
     except Exception:  # noqa: BLE001 - the isolated cell process reports it properly
         return None
     if reason is None:
@@ -259,7 +263,7 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
     with display.progress:
         todo = []
         for spec in plan.todo:  # cells whose solver does not apply: n/a, no process
-            row = not_applicable(spec)
+            row = not_applicable(spec, opts.memory_mb)
             if row is None:
                 todo.append(spec)
             else:
