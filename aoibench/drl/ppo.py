@@ -118,7 +118,7 @@ class PpoConfig:
     """Slots per copy per rollout; None = the horizon T (one whole episode per copy), fewer
     when num_envs x T transitions would not fit `rollout_mb` (the rollout then ends mid-episode
     and GAE bootstraps from the critic, as CleanRL's)."""
-    rollout_mb: float = 2048.0
+    rollout_mb: float = 3072.0
     """Memory budget in MB of one rollout and its update: the stored transitions plus one
     minibatch's copy and the field head's activations (~400 bytes per UAV x device a row). It
     sizes num_steps / num_envs left at None: 16 UAVs x 500 devices (0.39 MB an observation)
@@ -519,9 +519,12 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
     ro = Rollout.zeros(s, b, dim, sum(sizes), k)
     begin = time.perf_counter()
     for t in range(s):
-        if deadline is not None and t > 0:
+        if t == 1:  # the pace is taken from the second step on: the first one warms up
+            begin = time.perf_counter()
+        if deadline is not None and t > 1:
             now = time.perf_counter()
-            if now + (now - begin) / t * (s - t + s * cfg.update_epochs * UPDATE_COST) > deadline:
+            pace = (now - begin) / (t - 1)
+            if now + pace * (s - t + s * cfg.update_epochs * UPDATE_COST) > deadline:
                 return None
         state = env.state
         ro.obs[t], ro.mask[t] = observe(state), policy_mask(inst, cfg, state)

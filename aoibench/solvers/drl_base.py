@@ -219,13 +219,21 @@ class DrlSolver(Solver):
             "updates_per_s": st.get("updates_per_s"),
         }
         status = "feasible"
+        # Not one gradient step within the budget (a large instance's first PPO iteration is
+        # predicted to end past it, or the DQN never reached learning_starts): the plan is a
+        # placeholder, the untrained policy's, and says so.
+        untrained = not st.get("updates") and st.get("stopped_by") == "time_limit"
+        what = "the untrained policy" if untrained else "the policy"
         if cut is not None:
             status = "timeout"
-            what = "the untrained policy" if not st.get("updates") else "the policy"
             meta["rollout_cut_at"] = cut
-            meta["message"] = (f"time limit: {what} planned slots 1-{cut - 1} of "
-                               f"{inst.horizon}; the UAVs hover from slot {cut} on, serving "
-                               f"by the max-age rule")
+            done = f"planned slots 1-{cut - 1}" if cut > 1 else "planned no slot"
+            meta["message"] = (f"time limit: {what} {done} of {inst.horizon}; the UAVs hover "
+                               f"from slot {cut} on, serving by the max-age rule")
+        elif untrained:
+            status = "timeout"
+            meta["message"] = ("time limit: no training step fit in the budget; the plan is "
+                               "the untrained policy's greedy rollout")
         return SolveResult(make_plan(inst, self.name, moves, sched), status=status,
                            meta=meta, anytime=self.anytime_points(inst, st))
 
