@@ -71,6 +71,16 @@ def test_an_instance_over_the_memory_limit_is_refused_in_milliseconds(solver):
                                                          default_name="b")) is None
 
 
+def test_the_cell_limit_comes_from_the_cell(monkeypatch):
+    from aoibench.solvers.registry import make_solver
+
+    inst = parse_instance(OVERSIZE, default_name="oversize")
+    monkeypatch.setenv("AOIBENCH_CELL_MEMORY_MB", "0")  # --memory-limit 0: no limit, no refusal
+    assert make_solver("dqn").applicable(inst) is None
+    monkeypatch.setenv("AOIBENCH_CELL_MEMORY_MB", "4096")
+    assert "over the 4 GB cell memory limit" in make_solver("dqn").applicable(inst)
+
+
 def test_a_run_records_n_a_for_an_oversize_instance(tmp_path):
     from aoibench.harness.cells import load_sources, plan_cells
     from aoibench.harness.runner import not_applicable

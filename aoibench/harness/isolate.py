@@ -145,6 +145,8 @@ def _child(spec_path: str, out_path: str) -> int:
     _exit_with_parent()
     spec = json.loads(Path(spec_path).read_text(encoding="utf-8"))
     memory_mb = int(spec.get("memory_mb") or 0)
+    # The limit the solvers' own size checks hold to (`drl_base.cell_memory_mb`; 0: none).
+    os.environ["AOIBENCH_CELL_MEMORY_MB"] = str(memory_mb)
     if memory_mb > 0:
         import resource
 

@@ -61,6 +61,7 @@ FINISH_SHARE = 0.02  # ... plus this share of it (building the plan and the meta
 #: the allocator's arenas and torch's threads.
 BASE_MB = 1200.0
 MB = 1 << 20
+CELL_MEMORY_ENV = "AOIBENCH_CELL_MEMORY_MB"  # the cell's --memory-limit, set by the cell process
 
 
 def finish_s(budget_s: float) -> float:
@@ -69,14 +70,22 @@ def finish_s(budget_s: float) -> float:
 
 
 def cell_memory_mb() -> float:
-    """The memory limit a solve is held to, in MB: this process's address-space limit
-    (RLIMIT_AS, which the harness sets on every cell process) when there is one, else the
-    harness's default cell limit (8 GB), so that a solve run in-process (a test, a notebook)
-    is refused where its cell would be, rather than growing until the machine kills it."""
+    """The memory limit a solve is held to, in MB (0: none): the cell's `--memory-limit`, which
+    a cell process finds in $AOIBENCH_CELL_MEMORY_MB (`aoibench.harness.isolate`), else this
+    process's address-space limit (RLIMIT_AS) when there is one, else the harness's default
+    cell limit (8 GB), so that a solve run in-process (a test, a notebook) is refused where
+    its cell would be, rather than growing until the machine kills it."""
+    import os
     import resource
 
     from aoibench.harness.options import DEFAULT_MEMORY_MB
 
+    given = os.environ.get(CELL_MEMORY_ENV)
+    if given is not None:
+        try:
+            return max(float(given), 0.0)
+        except ValueError:
+            pass
     soft, _ = resource.getrlimit(resource.RLIMIT_AS)
     if soft == resource.RLIM_INFINITY or soft <= 0:
         return float(DEFAULT_MEMORY_MB)
