@@ -112,7 +112,11 @@ def exact_relaxation(weights: np.ndarray, n_uav: int, horizon: int, aoi_max: int
 
 
 def _exact_fits(d: int, n_uav: int, horizon: int, aoi_max: int) -> bool:
-    states = float(min(horizon, aoi_max)) ** d
+    base = min(horizon, aoi_max)
+    # Far over by logarithms first: base ** d overflows a float on 500 devices (600 ** 500).
+    if base > 1 and d * math.log(base) > math.log(EXACT_STATES) + 1.0:
+        return False
+    states = float(base) ** d
     return states <= EXACT_STATES and math.comb(d, min(n_uav, d)) <= EXACT_COMBOS
 
 
