@@ -104,15 +104,22 @@ def plan_until(inst: Instance, policy: Policy, deadline: float | None
     t_max, u = inst.horizon, inst.n_uav
     moves = np.zeros((t_max, u), dtype=np.int64)
     sched = np.zeros_like(moves)
+    hover = np.zeros((1, u), dtype=np.int64)
+
+    def rule(s: SimState) -> np.ndarray:  # serve the covered device of largest theta * A
+        return schedule_by_index(inst, s, weighted_age(inst, s))
+
+    slot_s = 0.0
+    if deadline is not None:  # what a hover slot costs: the tail after the cut must fit too
+        begin = time.perf_counter()
+        step(inst, state, hover, rule(state))
+        slot_s = 1.5 * (time.perf_counter() - begin)
     cut: int | None = None
     for t in range(t_max):
-        if cut is None and deadline is not None and time.perf_counter() >= deadline:
+        if cut is None and deadline is not None \
+                and time.perf_counter() + (t_max - t) * slot_s >= deadline:
             cut = t + 1
-        if cut is None:
-            m, w = policy(state)
-        else:  # hover (move 0) and serve the covered device of largest theta * A
-            m = np.zeros((1, u), dtype=np.int64)
-            w = schedule_by_index(inst, state, weighted_age(inst, state))
+        m, w = policy(state) if cut is None else (hover, rule(state))
         moves[t], sched[t] = m[0], w[0]
         state, _ = step(inst, state, m, w)
     return moves, sched, cut
