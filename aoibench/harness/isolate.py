@@ -615,6 +615,8 @@ def _run_cell(spec: dict[str, Any], out_path: str) -> int:
     """The child: limit its own memory, load the instance, solve, score, write the row."""
     _exit_with_parent()
     memory_mb = int(spec.get("memory_mb") or 0)
+    # The limit the solvers' own size checks hold to (`drl_base.cell_memory_mb`; 0: none).
+    os.environ["AOIBENCH_CELL_MEMORY_MB"] = str(memory_mb)
     if memory_mb > 0:
         import resource
 
