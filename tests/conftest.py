@@ -37,3 +37,7 @@ def pytest_configure(config) -> None:
     import tempfile
 
     os.environ["AOIBENCH_CACHE"] = tempfile.mkdtemp(prefix="aoibench-test-cache-")
+    # Runs in the tests compute their bounds with a small budget: any budget gives a valid
+    # bound (weak duality), and the checks against it are the same; tests of the bound itself
+    # give their own budgets.
+    os.environ.setdefault("AOIBENCH_BOUND", "2,100")

@@ -181,8 +181,10 @@ def test_the_run_stores_one_bound_and_verify_recomputes_it(done):
     out, _ = done
     (bound,) = (out / "bounds").glob("*.json")
     stored = json.loads(bound.read_text())
-    assert stored["budget"] == {"seconds": 20.0, "iters": 3000}
-    assert stored["instance_hash"] in bound.name and "20s-3000it" in bound.name
+    from aoibench.harness.lowerbound import RUN_BOUND  # the suite's (conftest: AOIBENCH_BOUND)
+
+    assert stored["budget"] == RUN_BOUND.to_json()
+    assert stored["instance_hash"] in bound.name and RUN_BOUND.tag in bound.name
     for c in (out / "cells").glob("*.json"):
         cell = json.loads(c.read_text())
         assert cell["best_bound"] == stored["weighted_aoi"]
@@ -194,7 +196,7 @@ def test_the_run_stores_one_bound_and_verify_recomputes_it(done):
     after = {k: v for k, v in _snapshot(out).items() if not k.startswith("rep/")}
     assert after == before
     md = (out / "rep" / "report.md").read_text()
-    assert "20 s / 3000 subgradient steps" in md
+    assert RUN_BOUND.describe() in md
     # a stored bound that is not what its steps give is caught
     bound.write_text(json.dumps({**stored, "weighted_aoi": stored["weighted_aoi"] * 0.9}))
     proc = aoibench("verify", out)

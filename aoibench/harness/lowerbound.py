@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -52,8 +53,30 @@ class BoundBudget:
         return BoundBudget(float(d["seconds"]), int(d["iters"]))
 
 
-#: The budget of `aoibench run`, `aoibench solve` and `aoibench bound` (one budget everywhere).
-RUN_BOUND = BoundBudget(20.0, 3000)
+#: `AOIBENCH_BOUND=SECONDS,STEPS` sets the run's bound budget (a campaign of cheap cells, or a
+#: test suite, may want a cheaper one: any budget gives a valid bound, a bigger one a tighter).
+BOUND_ENV = "AOIBENCH_BOUND"
+DEFAULT_BOUND = BoundBudget(20.0, 3000)
+
+
+def _env_budget() -> BoundBudget:
+    text = os.environ.get(BOUND_ENV, "").strip()
+    if not text:
+        return DEFAULT_BOUND
+    try:
+        seconds, steps = text.split(",")
+        budget = BoundBudget(float(seconds), int(steps))
+    except ValueError:
+        raise SystemExit(f"{BOUND_ENV}={text!r}: expected SECONDS,STEPS (e.g. 20,3000)"
+                         ) from None
+    if not (budget.seconds > 0 and budget.iters >= 0 and math.isfinite(budget.seconds)):
+        raise SystemExit(f"{BOUND_ENV}={text!r}: seconds must be > 0 and steps >= 0")
+    return budget
+
+
+#: The budget of `aoibench run` and `aoibench solve` (one budget everywhere; 20 s / 3000
+#: subgradient steps unless `AOIBENCH_BOUND` says otherwise).
+RUN_BOUND = _env_budget()
 
 
 @dataclass(frozen=True)
