@@ -189,7 +189,7 @@ def iqm_ci(x: np.ndarray) -> str:
     if len(x) < 2:
         return "-"
     e = iqm_interval([x], reps=4000)
-    return f"{e.point:.3f} [{e.low:.3f}, {e.high:.3f}]"
+    return f"{e.point:.3f} [{e.lo:.3f}, {e.hi:.3f}]"
 
 
 def summary_table(r: pd.DataFrame, s: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
