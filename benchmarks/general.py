@@ -192,7 +192,8 @@ def iqm_ci(x: np.ndarray) -> str:
     return f"{e.point:.3f} [{e.lo:.3f}, {e.hi:.3f}]"
 
 
-def summary_table(r: pd.DataFrame, s: pd.DataFrame, labels: list[str]) -> pd.DataFrame:
+def summary_table(r: pd.DataFrame, s: pd.DataFrame, labels: list[str],
+                  loads: dict[str, float] | None = None) -> pd.DataFrame:
     out = []
     for lab in labels:
         if lab not in r:
@@ -209,6 +210,7 @@ def summary_table(r: pd.DataFrame, s: pd.DataFrame, labels: list[str]) -> pd.Dat
             "beats each planner (min share)": f"{min(beats_each.values()):.0%}"
             if beats_each else "-",
             "median s": round(float(s[lab].reindex(x.index).median()), 3) if lab in s else None,
+            "load (median)": (loads or {}).get(lab),
         })
     return pd.DataFrame(out)
 
@@ -264,7 +266,9 @@ def write_report(out: Path, rows: Rows, load_note: str) -> None:
             continue
         s = seconds(df, set_name)
         labels = general + [x[0] for x in SUBSET_RUNS[1:] + DRL_RUNS]
-        lines += [f"## {title}", "", md(summary_table(r, s, labels)), ""]
+        d = df[df["set"] == set_name]
+        loads = {k: round(float(v), 2) for k, v in d.groupby("label")["load"].median().items()}
+        lines += [f"## {title}", "", md(summary_table(r, s, labels, loads)), ""]
         n_strong, n_ok = random_walk_check(r, "ppo-general 1 s")
         lines += [f"Where the best planner is at least 25% below the random walk ({n_strong} "
                   f"instances), `ppo-general` at 1 s is too on {n_ok}.", ""]
@@ -275,7 +279,8 @@ def write_report(out: Path, rows: Rows, load_note: str) -> None:
             if any(x[0] in r for x in DRL_RUNS):
                 lines += ["### Against the per-instance DRL (each trained 30 s on the "
                           "instance)", "",
-                          md(summary_table(sub, s, [*general, *[x[0] for x in DRL_RUNS]])), ""]
+                          md(summary_table(sub, s, [*general, *[x[0] for x in DRL_RUNS]],
+                                           loads)), ""]
         if set_name in ("hard", "paper"):
             cols = [c for c in ["best_planner", "best_classical", "ppo-general greedy",
                                 "ppo-general 1 s", "ppo-general 10 s"] if c in r]

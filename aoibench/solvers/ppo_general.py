@@ -58,10 +58,11 @@ class PpoGeneral(Solver):
     and moves mapped together, the plan mapped back and re-simulated on the original
     instance); "sample" (default) then draws sampled rollouts of all 8 symmetries until the
     time limit (POMO-style multi-start), keeping the best re-simulated plan. A round of
-    rollouts starts only when the previous round's duration says it fits in the budget (less
-    0.2 s and 10 %), so the solver returns within its limit. `anytime` has one point per
-    improvement. Options: `checkpoint` (a path; default the shipped one), `search`,
-    `symmetries` (1 or 8). An instance outside the training ranges still gets a plan, and the
+    rollouts starts only when the previous round's duration says it fits in 90 % of the budget
+    less 0.05 s, and the greedy round itself hovers the UAVs for the slots left once 95 % of
+    the budget is gone (status `timeout`), so the solver returns within its limit. `anytime`
+    has one point per improvement. Options: `checkpoint` (a path; default the shipped one),
+    `search`, `symmetries` (1 or 8). An instance outside the training ranges still gets a plan, and the
     meta field `message` says what is out of distribution.
     """
 
@@ -69,6 +70,9 @@ class PpoGeneral(Solver):
     summary: ClassVar[str] = ("one PPO policy trained over a distribution; greedy, symmetries "
                               "and sampled rollouts, no per-instance training")
     uses_seed: ClassVar[bool] = True
+    #: How many sampled rounds fit depends on the machine's speed, so the plan of the default
+    #: search can differ between runs; `search="greedy"` (and "symmetry") is deterministic.
+    deterministic: ClassVar[bool] = False
     family: ClassVar[str] = "drl"
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
         "checkpoint": str, "search": str, "symmetries": int}
