@@ -62,8 +62,8 @@ class PpoGeneral(Solver):
     less 0.05 s, and the greedy round itself hovers the UAVs for the slots left once 95 % of
     the budget is gone (status `timeout`), so the solver returns within its limit. `anytime`
     has one point per improvement. Options: `checkpoint` (a path; default the shipped one),
-    `search`, `symmetries` (1 or 8). An instance outside the training ranges still gets a plan, and the
-    meta field `message` says what is out of distribution.
+    `search`, `symmetries` (1 or 8). An instance outside the training ranges still gets a
+    plan, and the meta field `message` says what is out of distribution.
     """
 
     name: ClassVar[str] = "ppo-general"
