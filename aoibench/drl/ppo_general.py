@@ -159,15 +159,16 @@ class _Rows:
 def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAttention,
          rng: np.random.Generator | None, buffers: list[Buffer] | None = None,
          reward_scale: float = 1.0, deadline: float | None = None,
-         stats: dict[str, Any] | None = None
-         ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+         stats: dict[str, Any] | None = None, abort: bool = False
+         ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
     """Play every instance from its state to its horizon, all in one forward per slot; return
     each one's plan (moves, schedule [B, T, U]) and weighted AoI [B] as simulated (the score
     of the plan on the instance played, from its initial state). With `buffers`, record what
     PPO needs. Past `deadline` (a `time.perf_counter()` reading) the network is no longer
     asked: every UAV hovers for the remaining slots (still scheduled by the rule), so a plan
     comes back in time; `stats["stopped_at"]` is then the first slot the network did not
-    decide (None when it decided all)."""
+    decide (None when it decided all). With `abort`, a play past its deadline returns None
+    at once instead (a search round that no longer fits is worth nothing)."""
     stopped_at = None
     states = list(states)
     plans = [(np.zeros((s.batch, i.horizon, i.n_uav), np.int64),
@@ -176,6 +177,8 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
     for t in range(max(i.horizon for i in insts)):
         live = [k for k, i in enumerate(insts) if t < i.horizon]
         late = deadline is not None and time.perf_counter() > deadline and buffers is None
+        if late and abort:
+            return None
         if late and stopped_at is None:
             stopped_at = t
         toks = [observe(insts[k], states[k]) for k in live] if not late else [

@@ -59,8 +59,9 @@ class PpoGeneral(Solver):
     instance); "sample" (default) then draws sampled rollouts of all 8 symmetries until the
     time limit (POMO-style multi-start), keeping the best re-simulated plan. A round of
     rollouts starts only when the previous round's duration says it fits in 90 % of the budget
-    less 0.05 s, and the greedy round itself hovers the UAVs for the slots left once 95 % of
-    the budget is gone (status `timeout`), so the solver returns within its limit. `anytime`
+    less 0.05 s and is dropped if it runs past 90 %, and the greedy round itself hovers the
+    UAVs for the slots left once 80 % of the budget is gone (status `timeout`), so the solver
+    returns within its limit. `anytime`
     has one point per improvement. Options: `checkpoint` (a path; default the shipped one),
     `search`, `symmetries` (1 or 8). An instance outside the training ranges still gets a
     plan, and the meta field `message` says what is out of distribution.
@@ -139,14 +140,17 @@ class PpoGeneral(Solver):
                 best.update(score=float(wa[k]), moves=moves[k], sched=sched[k])
                 trace.record_plan(moves[k], sched[k], float(wa[k]))
 
-        def run(syms: list[int], copies: int, sampled: bool, hard: float | None = None
-                ) -> float:
-            """Play `copies` rollouts of each symmetry; return the seconds it took."""
+        def run(syms: list[int], copies: int, sampled: bool, hard: float, abort: bool = True
+                ) -> float | None:
+            """Play `copies` rollouts of each symmetry; return the seconds it took (None: the
+            round passed `hard` and was dropped)."""
             start = time.perf_counter()
             mapped = [map_instance(inst, g) for g in syms]
             states = [initial_state(m, copies) for m in mapped]
             plans = play(mapped, states, net, rng if sampled else None, deadline=hard,
-                         stats=played)
+                         stats=played, abort=abort)
+            if plans is None:
+                return None
             for (m, w, wa), g in zip(plans, syms, strict=True):
                 # A plan played on a mapped instance is mapped back and re-simulated here.
                 consider(unmap_moves(m, g), w, wa if g == 0 else None)
@@ -155,19 +159,22 @@ class PpoGeneral(Solver):
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # one core per solve; small nets gain nothing from more
         try:
-            # Round 0, always: the greedy plan of the instance itself. Later rounds start only
-            # when the last round's time, scaled by the instances they play, still fits.
-            # Its deadline is the limit itself (less the reserve for the harness): past it the
-            # UAVs hover for the remaining slots and the status says `timeout`.
-            one = run([0], 1, False, hard=t0 + 0.95 * budget)
+            # Round 0, always: the greedy plan of the instance itself. Past 80 % of the budget
+            # the UAVs hover for the slots left (status `timeout`), so a plan is back in time.
+            # Later rounds start only when the last round's time, scaled by the instances they
+            # play, still fits, and one that runs past 90 % is dropped.
+            one = run([0], 1, False, hard=t0 + 0.8 * budget, abort=False)
+            rounds["greedy"] += 1
             round_s.append(one)
             stopped_at = played.get("stopped_at")
-            rounds["greedy"] += 1
+            drop = t0 + 0.9 * budget
             more = time.perf_counter() + 1.2 * one * (n_sym - 1) < deadline
             if stopped_at is None and n_sym > 1 and more:
-                round_s.append(run(list(range(1, n_sym)), 1, False))
-                rounds["symmetry"] += 1
-            if search == "sample" and stopped_at is None:
+                took = run(list(range(1, n_sym)), 1, False, hard=drop)
+                if took is not None:
+                    round_s.append(took)
+                    rounds["symmetry"] += 1
+            if search == "sample" and stopped_at is None and (n_sym == 1 or rounds["symmetry"]):
                 # Copies per symmetry start small and double while a round takes under a
                 # quarter of the time left (the token budget caps memory on big instances).
                 size = inst.n_uav * max(inst.n_devices, 1)
@@ -175,12 +182,15 @@ class PpoGeneral(Solver):
                 copies = min(2, cap)
                 guess = 1.2 * max(round_s) * n_sym / max(n_sym - 1, 1) * 1.5
                 while time.perf_counter() + guess < deadline:
-                    round_s.append(run(list(range(n_sym)), copies, True))
+                    took = run(list(range(n_sym)), copies, True, hard=drop)
+                    if took is None:
+                        break
+                    round_s.append(took)
                     rounds["sample"] += 1
-                    grow = 2 if 4 * round_s[-1] < deadline - time.perf_counter() else 1
+                    grow = 2 if 4 * took < deadline - time.perf_counter() else 1
                     grow = min(grow, cap // copies) or 1
                     copies *= grow
-                    guess = 1.2 * round_s[-1] * grow
+                    guess = 1.2 * took * grow
         finally:
             torch.set_num_threads(threads)
         msg = out_of_distribution(inst, blob.get("run", {}).get("distribution", {}))
