@@ -168,7 +168,9 @@ class PpoGeneral(Solver):
             round_s.append(one)
             stopped_at = played.get("stopped_at")
             drop = t0 + 0.9 * budget
-            more = time.perf_counter() + 1.2 * one * (n_sym - 1) < deadline
+            # Seven instances in one batch cost about four greedy rounds; a guess that is too
+            # low only costs a dropped round.
+            more = time.perf_counter() + 0.6 * one * (n_sym - 1) < deadline
             if stopped_at is None and n_sym > 1 and more:
                 took = run(list(range(1, n_sym)), 1, False, hard=drop)
                 if took is not None:
@@ -180,7 +182,7 @@ class PpoGeneral(Solver):
                 size = inst.n_uav * max(inst.n_devices, 1)
                 cap = max(1, min(64, TOKEN_BUDGET // (size * n_sym)))
                 copies = min(2, cap)
-                guess = 1.2 * max(round_s) * n_sym / max(n_sym - 1, 1) * 1.5
+                guess = max(round_s) * n_sym / max(n_sym - 1, 1)
                 while time.perf_counter() + guess < deadline:
                     took = run(list(range(n_sym)), copies, True, hard=drop)
                     if took is None:
@@ -190,7 +192,7 @@ class PpoGeneral(Solver):
                     grow = 2 if 4 * took < deadline - time.perf_counter() else 1
                     grow = min(grow, cap // copies) or 1
                     copies *= grow
-                    guess = 1.2 * took * grow
+                    guess = 0.9 * took * grow
         finally:
             torch.set_num_threads(threads)
         msg = out_of_distribution(inst, blob.get("run", {}).get("distribution", {}))
