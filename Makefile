@@ -32,12 +32,10 @@ paper: venv
 	$(BIN)/aoibench run instances/paper/*.yaml $(PAPER_ARGS) --out results/paper
 	@echo "report: results/paper/report/report.md"
 
-## What CI runs: the fast suite (two workers, one test file each at a time), then a small
-## budget of the slow tests. Slow tests marked `ci` as well are the budget CI runs; exit code 5
-## means none selected.
+## What CI runs: the fast suite and the small budget of slow tests (those marked `ci` as well)
+## in one session on two workers, one test file each at a time.
 test: venv
-	$(PYTEST) -q -n 2 --dist loadfile
-	$(PYTEST) -q -m "slow and ci" || [ $$? -eq 5 ]
+	$(PYTEST) -q -n 2 --dist loadfile -m "not slow or ci"
 
 test-fast: venv
 	$(PYTEST) -q

@@ -66,6 +66,7 @@ def test_exact_relaxation_of_one_device_one_uav() -> None:
     assert exact_relaxation(np.array([2.0]), 1, 7, 30) == pytest.approx(14.0)
 
 
+@pytest.mark.slow  # the bound at scale: tests/test_bounds_scale.py in the fast tier
 def test_large_instance_uses_a_valid_lagrangian_bound(make_instance) -> None:
     inst = make_instance(
         grid={"size": 11, "cell_m": 100}, horizon=120, uav={"count": 4},
@@ -100,7 +101,9 @@ def test_cell_records_the_bound_and_its_certified_gap() -> None:
     row = solve_cell(inst, "greedy-max-age")
     assert row["status"] == "feasible"
     assert row["best_bound"] == pytest.approx(lower_bound(inst, time_limit_s=20).weighted_aoi)
-    assert row["bound_budget"] == {"seconds": 20.0, "iters": 3000}
+    from aoibench.harness.lowerbound import RUN_BOUND  # the suite's (conftest: AOIBENCH_BOUND)
+
+    assert row["bound_budget"] == RUN_BOUND.to_json()
     assert row["certified_gap"] == pytest.approx(row["weighted_aoi"] / row["best_bound"])
     assert row["certified_gap"] >= 1.0
 

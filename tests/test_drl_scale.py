@@ -135,7 +135,7 @@ linear_geometry = pytest.mark.skipif(
 
 
 @linear_geometry
-@pytest.mark.parametrize("solver", ["dqn", "ppo"])
+@pytest.mark.parametrize("solver", [pytest.param("dqn", marks=pytest.mark.slow), "ppo"])
 def test_a_large_instance_gets_a_plan_within_the_limit(tmp_path, solver):
     """61x61 / 8 UAVs / 150 devices / T=200 with 10 s, in a cell process under the 8 GB limit:
     a plan (trained a little, or the untrained one with status timeout), never `overtime` or

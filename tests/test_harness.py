@@ -96,7 +96,9 @@ def test_misbehaving_solvers_are_recorded_and_the_rest_completes(tmp_path, small
     assert len(list((out / "plans").glob("*.json"))) == 6
     assert "anytime point(s) without a plan dropped" in proc.stderr
     # one bound per instance, stored by the run under its hash and budget
-    assert len(list((out / "bounds").glob("*__20s-3000it.json"))) == 2
+    from aoibench.harness.lowerbound import RUN_BOUND  # the suite's (conftest: AOIBENCH_BOUND)
+
+    assert len(list((out / "bounds").glob(f"*__{RUN_BOUND.tag}.json"))) == 2
 
 
 def _table(out: Path) -> pd.DataFrame:
