@@ -133,6 +133,9 @@ def solve(rows: Rows, set_name: str, inst: Instance, label: str, solver: str,
 def run_parts(parts: Iterable[str], sets: dict[str, list[Instance]], rows: Rows, subset: int,
               drl_subset: int) -> None:
     parts = set(parts)
+    if "general" in parts:  # imports and the checkpoint's first load are not solving
+        warm = sets["paper"][0] if sets.get("paper") else next(iter(sets.values()))[0]
+        make_solver("ppo-general", search="greedy").solve(warm, time_limit_s=60)
     for name, insts in sets.items():
         if "classical" in parts:
             for inst in insts:
