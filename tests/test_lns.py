@@ -20,10 +20,10 @@ def test_lns_is_at_least_as_good_as_every_heuristic_and_stops_at_its_limit() -> 
     inst = load_instance(HARD)
     heur = {n: evaluate(inst, make_solver(n).solve(inst).plan).weighted_aoi for n in STARTS}
     t0 = time.perf_counter()
-    res = Lns().solve(inst, seed=0, time_limit_s=8.0)
+    res = Lns().solve(inst, seed=0, time_limit_s=4.0)
     wall = time.perf_counter() - t0
     assert res.status == "feasible"
-    assert wall < 8.0 + 3.0  # one window past the limit at most
+    assert wall < 4.0 + 3.0  # one window past the limit at most
     score = evaluate(inst, res.plan).weighted_aoi
     assert score <= min(heur.values()) + 1e-9
     assert res.meta["start"] == min(heur, key=heur.get)

@@ -48,7 +48,7 @@ def test_beats_the_random_walk_on_unseen_grids_and_fleets(n: int, u: int, d: int
                                                           dirs: int) -> None:
     inst = unseen(n, u, d, dirs)
     inst.tables  # noqa: B018 - set-up is the loader's work, not the solver's
-    res = PpoGeneral().solve(inst, seed=0, time_limit_s=3)  # greedy + symmetries + samples
+    res = PpoGeneral().solve(inst, seed=0, time_limit_s=1.5)  # greedy + symmetries + samples
     ours = evaluate(inst, res.plan).weighted_aoi
     walks = [evaluate(inst, RandomWalk().solve(inst, seed=s).plan).weighted_aoi
              for s in range(3)]
@@ -65,7 +65,7 @@ def test_greedy_is_deterministic_and_search_never_worse() -> None:
     sym = PpoGeneral(search="symmetry").solve(inst, seed=0, time_limit_s=60)
     assert sym.meta["rounds"] == {"greedy": 1, "symmetry": 1, "sample": 0}
     assert not sym.meta["out_of_distribution"]
-    c = PpoGeneral(search="sample").solve(inst, seed=0, time_limit_s=6)
+    c = PpoGeneral(search="sample").solve(inst, seed=0, time_limit_s=3)
     greedy = evaluate(inst, a.plan).weighted_aoi
     assert evaluate(inst, sym.plan).weighted_aoi <= greedy + 1e-9
     searched = evaluate(inst, c.plan).weighted_aoi
@@ -164,7 +164,7 @@ def test_short_training_improves_on_its_untrained_score(tmp_path: Path) -> None:
             "splits": {**TINY["splits"], "validation": {"seed": 2, "count": 6}}}
     dist = parse_distribution(spec, source="small")
     cfg = GeneralConfig(instances=4, copies=8, val_count=6, eval_every_s=1e9)
-    res = train(dist, tmp_path / "m.pt", cfg, seed=0, time_limit_s=25)
+    res = train(dist, tmp_path / "m.pt", cfg, seed=0, time_limit_s=20)
     first, last = res.curve[0]["val_weighted_aoi"], res.curve[-1]["val_weighted_aoi"]
     assert last < 0.9 * first, (first, last)
     assert np.isfinite(res.stats["env_steps_per_s"])
