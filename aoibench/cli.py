@@ -83,6 +83,13 @@ def evaluate_cmd(
     )
 
 
+SolverOptions = Annotated[
+    list[str] | None,
+    typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
+]
+MemoryLimit = Annotated[
+    int, typer.Option("--memory-limit", help="address-space limit in MB (0: none)")
+]
 SolverFiles = Annotated[
     list[Path] | None,
     typer.Option("--solver-file", help="a Python file defining one Solver subclass, used "
@@ -115,13 +122,8 @@ def solve(
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     solver_file: SolverFiles = None,
-    option: Annotated[
-        list[str] | None,
-        typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
-    ] = None,
-    memory_limit: Annotated[
-        int, typer.Option("--memory-limit", help="address-space limit in MB (0: none)")
-    ] = D.DEFAULT_MEMORY_MB,
+    option: SolverOptions = None,
+    memory_limit: MemoryLimit = D.DEFAULT_MEMORY_MB,
     grace: Annotated[
         float, typer.Option(help="seconds past the time limit before the solver is stopped")
     ] = D.DEFAULT_GRACE_S,
@@ -219,13 +221,8 @@ def check_cmd(
                                  "stopped; a solve that returns more than 10% + 1 s late "
                                  "fails either way")
     ] = D.DEFAULT_CHECK_GRACE_S,
-    option: Annotated[
-        list[str] | None,
-        typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
-    ] = None,
-    memory_limit: Annotated[
-        int, typer.Option("--memory-limit", help="address-space limit in MB (0: none)")
-    ] = D.DEFAULT_MEMORY_MB,
+    option: SolverOptions = None,
+    memory_limit: MemoryLimit = D.DEFAULT_MEMORY_MB,
 ) -> None:
     """Check that a solver follows the interface: id, summary and family; on each instance,
     in its own process, a valid plan of the right shape within the time limit, no score of its
@@ -327,10 +324,7 @@ def run(
     report: Annotated[
         bool, typer.Option(help="write the report into OUT/report/ at the end")
     ] = True,
-    option: Annotated[
-        list[str] | None,
-        typer.Option("--option", help="solver option SOLVER.KEY=VALUE (repeatable)"),
-    ] = None,
+    option: SolverOptions = None,
     wait: Annotated[
         bool, typer.Option("--wait", help="wait for another run on OUT to finish (else exit 2)")
     ] = False,

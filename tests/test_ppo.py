@@ -209,7 +209,7 @@ def test_offsets_lead_to_a_nearest_covering_cell(directions: int) -> None:
 
 
 def test_random_starts_vary_cells_and_ages_only() -> None:
-    from aoibench.drl.ppo import start_states
+    from aoibench.drl.training import start_states
 
     inst = inst_of(uavs=2)
     base = initial_state(inst, 200)

@@ -9,7 +9,8 @@
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -101,3 +102,16 @@ class Rollout:
                    np.zeros((s, b, n_comp), np.int64), np.zeros((s, b), np.float32),
                    np.zeros((s, b), np.float32), np.zeros((s, b), np.float32),
                    np.zeros((s, b), np.float32), np.zeros(b, np.float32))
+
+
+@dataclass
+class TokenRollout:
+    """What the distribution PPO's `play` records of one instance's copies, one entry per slot
+    (token batches differ in their device count between instances, so they are not stacked)."""
+
+    tokens: list[Any] = field(default_factory=list)  # aoibench.drl.tokens.Tokens of B*U rows
+    action: list[np.ndarray] = field(default_factory=list)  # [B*U]
+    logp: list[np.ndarray] = field(default_factory=list)  # [B*U]
+    value: list[np.ndarray] = field(default_factory=list)  # [B*U]
+    reward: list[np.ndarray] = field(default_factory=list)  # [B]
+

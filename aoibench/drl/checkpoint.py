@@ -155,13 +155,9 @@ def save_model_checkpoint(path: str | Path, inst: Instance, *, fmt: str,
     return p
 
 
-def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None = None,
-                          identity: dict[str, Any] | None = None, kind: str = "",
-                          code: str | None = None) -> dict[str, Any]:
-    """Read a checkpoint of format `fmt` (`weights_only=True`); with `inst` / `identity` /
-    `code` given, refuse one made for another instance, another config or by other code (another
-    code fingerprint) with an `InputError` naming the difference. Returns the stored dict
-    (state_dict, config, instance_hash, seed, stats, code, ...)."""
+def read_checkpoint_file(path: str | Path, *, fmt: str, kind: str = "") -> dict[str, Any]:
+    """The plain-data dict of a checkpoint of format `fmt` (`torch.load(weights_only=True)`);
+    `InputError` naming the file when it is missing, unreadable or of another format."""
     import torch
 
     src = str(path)
@@ -174,6 +170,18 @@ def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None =
                          source=src) from None
     if not isinstance(blob, dict) or blob.get("format") != fmt:
         raise InputError(f"not an {fmt} checkpoint", source=src)
+    return blob
+
+
+def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None = None,
+                          identity: dict[str, Any] | None = None, kind: str = "",
+                          code: str | None = None) -> dict[str, Any]:
+    """Read a checkpoint of format `fmt` (`weights_only=True`); with `inst` / `identity` /
+    `code` given, refuse one made for another instance, another config or by other code (another
+    code fingerprint) with an `InputError` naming the difference. Returns the stored dict
+    (state_dict, config, instance_hash, seed, stats, code, ...)."""
+    src = str(path)
+    blob = read_checkpoint_file(path, fmt=fmt, kind=kind)
     if inst is not None and blob.get("instance_hash") != inst.hash:
         raise InputError(
             f"checkpoint was trained on instance {blob.get('instance_name')!r} "

@@ -70,13 +70,15 @@ from aoibench.drl.training import (
     TrainResult,
     anytime_of,
     check_device,
+    gumbel_argmax,
     plan_of,
     plan_score,
     plan_until,
     seeded_torch,
+    start_states,
     torch_threads,
 )
-from aoibench.problem import InputError, Instance, SimState, geometry, initial_state
+from aoibench.problem import InputError, Instance, SimState, geometry
 from aoibench.problem.geometry import nearest_cover_straight
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 
@@ -426,12 +428,7 @@ def logp_entropy(logp: list[torch.Tensor], mask: torch.Tensor, sizes: list[int],
 def sample(logp: list[torch.Tensor], rng: np.random.Generator | None) -> np.ndarray:
     """[B, K] actions: Gumbel-max with numpy noise (argmax when `rng` is None). A masked action
     has log-probability -inf and is never chosen."""
-    out = []
-    for p in logp:
-        x = p.detach().cpu().numpy()
-        if rng is not None:
-            x = x - np.log(-np.log(rng.random(x.shape) + 1e-300) + 1e-300)
-        out.append(x.argmax(axis=1))
+    out = [gumbel_argmax(p.detach().cpu().numpy(), rng) for p in logp]
     return np.stack(out, axis=1).astype(np.int64)
 
 
@@ -475,19 +472,6 @@ def greedy_score(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig) -> floa
 
 CURVE_FIELDS = ("iteration", "env_steps", "updates", "wall_s", "solve_wall_s", "episode_return",
                 "entropy", "approx_kl", "greedy_weighted_aoi", "best_weighted_aoi")
-
-
-def start_states(inst: Instance, b: int, share: float, rng: np.random.Generator) -> SimState:
-    """B initial states; a `share` of them (drawn per copy) at a uniformly random cell with ages
-    uniform in 1..aoi_max (full battery, flying, slot 1 as in every episode)."""
-    state = initial_state(inst, b)
-    if share <= 0:
-        return state
-    pick = rng.random(b) < share
-    cells = rng.integers(0, inst.n * inst.n, size=state.pos.shape)
-    ages = rng.integers(1, inst.aoi_max + 1, size=state.age.shape)
-    return SimState(pos=np.where(pick[:, None], cells, state.pos), energy=state.energy,
-                    mode=state.mode, age=np.where(pick[:, None], ages, state.age), t=1)
 
 
 def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.random.Generator,

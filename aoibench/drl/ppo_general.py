@@ -46,7 +46,9 @@ import numpy as np
 import torch
 
 from aoibench.drl.attention import DeviceAttention, NetConfig, build
-from aoibench.drl.tokens import MOVES, Tokens, observe, stack
+from aoibench.drl.buffers import TokenRollout
+from aoibench.drl.tokens import MOVES, observe, stack
+from aoibench.drl.training import gumbel_argmax, start_states
 from aoibench.fileio import atomic_write_text, atomic_write_with
 from aoibench.problem import InputError, Instance, SimState, initial_state, step
 from aoibench.problem.distribution import Distribution, content_hash
@@ -117,36 +119,10 @@ class GeneralConfig:
         return d
 
 
-@dataclass
-class Buffer:
-    """What `play` records of one instance's copies: [T, ...] per slot."""
-
-    tokens: list[Tokens] = field(default_factory=list)
-    action: list[np.ndarray] = field(default_factory=list)  # [B*U]
-    logp: list[np.ndarray] = field(default_factory=list)  # [B*U]
-    value: list[np.ndarray] = field(default_factory=list)  # [B*U]
-    reward: list[np.ndarray] = field(default_factory=list)  # [B]
-
-
-def start_states(inst: Instance, b: int, share: float, rng: np.random.Generator) -> SimState:
-    """B initial states; a `share` of them at a random cell with random ages (full battery)."""
-    state = initial_state(inst, b)
-    if share <= 0:
-        return state
-    pick = rng.random(b) < share
-    cells = rng.integers(0, inst.n_cells, size=state.pos.shape)
-    ages = rng.integers(1, inst.aoi_max + 1, size=state.age.shape)
-    return SimState(pos=np.where(pick[:, None], cells, state.pos), energy=state.energy,
-                    mode=state.mode, age=np.where(pick[:, None], ages, state.age), t=1)
-
-
 def choose(logits: torch.Tensor, rng: np.random.Generator | None) -> np.ndarray:
     """Moves [N]: argmax (rng None) or a sample by Gumbel-max with numpy noise; a masked move
     (logit -inf) is never chosen."""
-    x = torch.log_softmax(logits, dim=1).numpy()
-    if rng is not None:
-        x = x - np.log(-np.log(rng.random(x.shape) + 1e-300) + 1e-300)
-    return x.argmax(axis=1)
+    return gumbel_argmax(torch.log_softmax(logits, dim=1).numpy(), rng)
 
 
 @dataclass(frozen=True)
@@ -157,7 +133,7 @@ class _Rows:
 
 
 def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAttention,
-         rng: np.random.Generator | None, buffers: list[Buffer] | None = None,
+         rng: np.random.Generator | None, buffers: list[TokenRollout] | None = None,
          reward_scale: float = 1.0, deadline: float | None = None,
          stats: dict[str, Any] | None = None, abort: bool = False
          ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
@@ -216,7 +192,7 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
     return plans
 
 
-def gae(buf: Buffer, n_uav: int, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
+def gae(buf: TokenRollout, n_uav: int, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
     """(advantages, returns) [T * B * U] of one instance's copies; the episode ends at T."""
     val = np.stack(buf.value)  # [T, B*U]
     rew = np.repeat(np.stack(buf.reward), n_uav, axis=1)  # the team reward, per UAV
@@ -231,7 +207,7 @@ def gae(buf: Buffer, n_uav: int, gamma: float, lam: float) -> tuple[np.ndarray, 
 
 
 def update(net: DeviceAttention, opt: torch.optim.Optimizer, cfg: GeneralConfig,
-           insts: Sequence[Instance], buffers: list[Buffer], rng: np.random.Generator
+           insts: Sequence[Instance], buffers: list[TokenRollout], rng: np.random.Generator
            ) -> dict[str, float]:
     """`epochs` passes of the clipped PPO loss over shuffled minibatches of every row."""
     tok = stack([t for b in buffers for t in b.tokens])
@@ -300,16 +276,10 @@ def save(path: Path, blob: dict[str, Any]) -> None:
 def load(path: str | Path, net_cfg: NetConfig | None = None) -> dict[str, Any]:
     """A checkpoint of this format; with `net_cfg`, refuse one of another network or layout
     with a message that says how to retrain."""
+    from aoibench.drl.checkpoint import read_checkpoint_file
+
     src = str(path)
-    try:
-        blob = torch.load(src, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise InputError("checkpoint not found", source=src) from None
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is bad input
-        raise InputError(f"not a readable checkpoint ({type(exc).__name__})", source=src
-                         ) from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise InputError(f"not an {FORMAT} checkpoint", source=src)
+    blob = read_checkpoint_file(path, fmt=FORMAT)
     if net_cfg is not None and blob.get("net") != net_cfg.identity():
         raise InputError(
             f"checkpoint has network/layout {blob.get('net')}, this code reads "
@@ -435,7 +405,7 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
                                  f"({per_iter} transitions: {cfg.instances} instances x "
                                  f"{cfg.copies} copies x their horizons)", field="--steps")
             break
-        bufs = [Buffer() for _ in insts]
+        bufs = [TokenRollout() for _ in insts]
         states = [start_states(i, cfg.copies, cfg.random_starts, rng) for i in insts]
         play(insts, states, net, rng, bufs, cfg.reward_scale)
         info = update(net, opt, cfg, insts, bufs, rng)

@@ -187,3 +187,29 @@ def write_curve(path: str | Path, curve: list[dict[str, Any]], fields: Sequence[
         w = csv.DictWriter(f, fieldnames=list(fields), extrasaction="ignore")
         w.writeheader()
         w.writerows(curve)
+
+
+# ---------------------------------------------------------------------------------------------
+# Exploring starts and sampling, shared by the PPOs
+
+
+def start_states(inst: Instance, b: int, share: float, rng: np.random.Generator) -> SimState:
+    """B initial states; a `share` of them (drawn per copy) at a uniformly random cell with ages
+    uniform in 1..aoi_max (full battery, flying, slot 1 as in every episode)."""
+    state = initial_state(inst, b)
+    if share <= 0:
+        return state
+    pick = rng.random(b) < share
+    cells = rng.integers(0, inst.n_cells, size=state.pos.shape)
+    ages = rng.integers(1, inst.aoi_max + 1, size=state.age.shape)
+    return SimState(pos=np.where(pick[:, None], cells, state.pos), energy=state.energy,
+                    mode=state.mode, age=np.where(pick[:, None], ages, state.age), t=1)
+
+
+def gumbel_argmax(logp: np.ndarray, rng: np.random.Generator | None) -> np.ndarray:
+    """Row-wise argmax of log-probabilities [N, K], with Gumbel noise from `rng` a sample of the
+    categorical (None: the greedy choice); a masked action (-inf) is never chosen."""
+    if rng is not None:
+        logp = logp - np.log(-np.log(rng.random(logp.shape) + 1e-300) + 1e-300)
+    return logp.argmax(axis=1)
+
