@@ -573,6 +573,9 @@ def generate(
         str, typer.Option(help="device weights: a number or 'random' (1..5) (comma list)")
     ] = "1",
     seeds: Annotated[int, typer.Option(help="device placements per combination: s0..sN-1")] = 1,
+    depots: Annotated[str, typer.Option(
+        help="depot layouts: corners and/or spread (a lattice over the area) (comma list)")
+    ] = "corners",
     distribution: Annotated[Path | None, typer.Option(
         help="write instances of this distribution file (or shipped name) instead")] = None,
     split: Annotated[str, typer.Option(help="with --distribution: train, validation or test")
@@ -603,7 +606,7 @@ def generate(
         else:
             specs = parse_specs(grid=grid, uavs=uavs, devices=devices, radius=radius,
                                 horizon=horizon, directions=directions, battery=battery,
-                                weights=weights, seeds=seeds)
+                                weights=weights, seeds=seeds, depots=depots)
             paths = write_instances(specs, out_dir)
     except Exception as exc:  # noqa: BLE001
         _fail(exc)

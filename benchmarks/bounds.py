@@ -19,15 +19,21 @@ process, so the peak memory is its own.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import statistics
+import sys
 import time
 from pathlib import Path
 
 import yaml
 
-from aoibench.harness.cell import solve_cell
-from aoibench.problem import load_instance
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+
+from aoibench.harness.cell import solve_cell  # noqa: E402
+from aoibench.problem import load_instance  # noqa: E402
 from aoibench.problem.bounds import lower_bound
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -113,7 +119,6 @@ print(json.dumps({"instance": inst.name, "budget_s": budget, "bound_s": wall,
 
 def scale(solvers: str | None, as_json: bool) -> None:
     import subprocess
-    import sys
     import tempfile
 
     rows = []
@@ -151,9 +156,16 @@ def main() -> None:
     ap.add_argument("--scale-solvers", default=None,
                     help="planners whose plans check the scale bounds ('' for none; default "
                          "greedy-max-age and random-walk at 51 x 51, random-walk at 101 x 101)")
+    ap.add_argument("--allow-load", action="store_true",
+                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
     args = ap.parse_args()
+    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
+    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
+        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
     if args.scale:
         scale(args.scale_solvers, args.json)
+        print(load_line([start, os.getloadavg()[0]], args.allow_load),
+              file=sys.stderr if args.json else sys.stdout)
         return
     files = args.files or sorted((ROOT / "instances" / "hard").glob("*.yaml"))
     files = files + variants(files, args.variants)
@@ -173,10 +185,13 @@ def main() -> None:
                   flush=True)
     ratios = [r["ratio"] for r in rows if r["ratio"]]
     summary = {"max_ratio": max(ratios), "geomean_ratio": statistics.geometric_mean(ratios)}
+    loads = [start, os.getloadavg()[0]]
     if args.json:
-        print(json.dumps({"rows": rows, "summary": summary}, indent=1))
+        print(json.dumps({"rows": rows, "summary": summary, "load_1m": loads,
+                          "allow_load": args.allow_load}, indent=1))
     else:
         print(f"max ratio {summary['max_ratio']:.3f}, geomean {summary['geomean_ratio']:.3f}")
+        print(load_line(loads, args.allow_load))
 
 
 if __name__ == "__main__":

@@ -10,12 +10,14 @@ reported apart) and the process's peak RSS.
     .venv/bin/python benchmarks/planner_speed.py --sizes 51x51-9 --solvers tour --json
 
 Targets: <= 1 s on 51x51 / U 8 / D 100 / T 300; <= 10 s and <= 2 GB on 101x101 / U 16 /
-D 500 / T 600 (5 and 9 directions). Run it on an idle machine; note `uptime` beside figures.
+D 500 / T 600 (5 and 9 directions). Refuses to start above a load average of 1.5 unless
+`--allow-load` (the output then says so) and prints the load beside the figures.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -24,6 +26,9 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import MAX_LOAD, load_line, machine_load  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLVERS = ("greedy-max-age", "max-weight", "whittle", "tour")
@@ -78,10 +83,15 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=None)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--one", nargs=2, metavar=("SIZE", "SOLVER"), help=argparse.SUPPRESS)
+    ap.add_argument("--allow-load", action="store_true",
+                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
     args = ap.parse_args()
     if args.one:
         print(json.dumps(one(*args.one, args.time_limit)))
         return
+    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
+    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
+        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
     rows = []
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for size in args.sizes.split(","):
@@ -96,11 +106,12 @@ def main() -> None:
                 print(f"{row['size']:10} {row['solver']:15} tables {row['tables_s']:6.2f} s  "
                       f"solve {row['solve_s']:7.2f} s  peak {row['peak_rss_mib']:7.1f} MiB  "
                       f"{row['status']:8} w_aoi {row['weighted_aoi']:9.2f}", flush=True)
-    load = os.getloadavg()
+    loads = [start, os.getloadavg()[0]]
     if args.json:
-        print(json.dumps({"rows": rows, "loadavg": load}, indent=1))
+        print(json.dumps({"rows": rows, "load_1m": loads, "allow_load": args.allow_load},
+                         indent=1))
     else:
-        print(f"load average during the run: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+        print(load_line(loads, args.allow_load))
 
 
 if __name__ == "__main__":

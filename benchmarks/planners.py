@@ -11,12 +11,18 @@ random-walk's weighted AoI (mean over `--seeds` seeds), overrides and mean final
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import statistics
+import sys
 from pathlib import Path
 
-from aoibench.harness.cell import solve_cell
-from aoibench.problem import load_instance
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+
+from aoibench.harness.cell import solve_cell  # noqa: E402
+from aoibench.problem import load_instance  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLVERS = ("greedy-max-age", "max-weight", "whittle", "tour")
@@ -30,7 +36,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5, help="random-walk seeds to average")
     ap.add_argument("--time-limit", type=float, default=None)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--allow-load", action="store_true",
+                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
     args = ap.parse_args()
+    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
+    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
+        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
     files = args.files or sorted((ROOT / "instances" / "hard").glob("*.yaml"))
 
     rows = []
@@ -56,9 +67,11 @@ def main() -> None:
         }
         for n in names
     }
+    loads = [start, os.getloadavg()[0]]
     if args.json:
         print(json.dumps({"baseline": BASELINE, "baseline_seeds": args.seeds, "rows": rows,
-                          "summary": summary}, indent=1))
+                          "summary": summary, "load_1m": loads, "allow_load": args.allow_load},
+                         indent=1))
         return
     print(f"{'instance':34} {'solver':15} {'wall_s':>7} {'w_aoi':>9} {'/rw':>6} "
           f"{'overr':>5} {'energy':>6}")
@@ -69,6 +82,7 @@ def main() -> None:
           f"(random-walk: mean of {args.seeds} seeds)")
     for n, v in summary.items():
         print(f"{n:15} {v['geomean_ratio_to_random_walk']:11.3f} {v['max_wall_s']:10.2f}")
+    print(load_line(loads, args.allow_load))
 
 
 def _row(inst: str, solver: str, aoi: float, base: float, wall: float, r: dict) -> dict:

@@ -1,76 +1,170 @@
-"""Scaling study: each solver's wall time and normalised score against instance size, where
-each stops applying, and the simulator's UAV-slots/s at those sizes.
+"""Scaling study: each solver's wall time, peak memory and quality against the size of the
+instance, where each stops applying, and the simulator's UAV-slots/s on every rung.
 
-A ladder of instances from `aoibench generate` (radius 250 m, default battery, 9 directions)
-grows every dimension together, from 5x5 / 1 UAV / 3 devices / T=20 up to 51x51 / 8 UAVs /
-100 devices / T=300. Each solver runs once per rung through the harness (`aoibench run`, every
-plan re-simulated) with a short budget; a cell without a plan is drawn at the top of its panel
-with its status (n/a: the solver does not apply; timeout / killed: it ran past the budget or
-out of memory). Size is `n^2 x U x T` (cells x UAVs x slots), a log axis.
+A ladder of instances from `aoibench generate` grows every dimension together, from 5x5 / 1 UAV
+/ 3 devices / T 20 to 101x101 / 16 UAVs / 500 devices / T 600, plus a 201x201 / 32 UAVs / 2,000
+devices / T 1,000 rung for the simulator, the random walk and the greedy family. Every rung
+spreads its depots over the area (`--depots spread`: one per block, so no UAV starts far from
+its part of the grid), gives a battery of 4·T quanta (a UAV can cross the area and back many
+times; hovering the whole horizon, 5 quanta a slot, cannot), a 250 m coverage radius, weights
+1..5 and 9 directions. Each solver runs once per rung through the harness (`aoibench run`, one
+cell at a time, every plan re-simulated, the run's bound stored per instance): the cell's wall
+time and its process's peak RSS (`peak_rss_mib`) against the work n²·U·T·D on log-log axes,
+with the slope fitted over the rungs where the solver answered before its limit (an anytime
+solver that uses its whole budget has no size slope to fit), and its weighted AoI against the
+best plan of the rung, the random walk and the bound.
 
-    nice .venv/bin/python benchmarks/scaling.py                 # run, then write the report
-    nice .venv/bin/python benchmarks/scaling.py --skip-run      # redraw from results/scaling
+    .venv/bin/python benchmarks/scaling.py                  # run (resumable), then the report
+    .venv/bin/python benchmarks/scaling.py --skip-run       # redraw from results/scaling
+    .venv/bin/python benchmarks/scaling.py --rungs 5,11 --report /tmp/s   # a quick look
 
-Writes reports/scaling/README.md, scaling.png and scaling.csv.
+Refuses to start above a load average of 1.5 unless `--allow-load` (the report then says so).
+Writes reports/scaling/README.md, scaling.png, scaling.csv and simulator.csv.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from simulator import rate  # benchmarks/simulator.py: the same throughput loop
 
-from aoibench.fileio import atomic_write_text
-from aoibench.problem import load_instance
-from aoibench.problem.generate import GenSpec, write_instances
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+
+from aoibench.fileio import atomic_write_text  # noqa: E402
+from aoibench.problem.generate import GenSpec, write_instances  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-SOLVERS = "random-walk,greedy-max-age,max-weight,whittle,tour,dp,milp,cpsat,dqn"
-#: (grid side, UAVs, devices, horizon) of each rung.
+SOLVERS = ("random-walk", "greedy-max-age", "max-weight", "whittle", "tour", "lns", "dp", "milp",
+           "cpsat", "dqn", "ppo", "ppo-general")
+#: The solvers of the 201x201 rung (issue 16: the simulator, the random walk, the greedy family).
+BIG_SOLVERS = ("random-walk", "greedy-max-age", "max-weight", "whittle")
+#: (grid side, UAVs, devices, horizon) of each rung; the last one runs BIG_SOLVERS only.
 LADDER = ((5, 1, 3, 20), (11, 2, 10, 60), (21, 3, 25, 100), (31, 4, 50, 150),
-          (41, 6, 75, 200), (51, 8, 100, 300))
+          (51, 8, 100, 300), (71, 12, 250, 450), (101, 16, 500, 600), (201, 32, 2000, 1000))
+BIG_GRID = 201
+RUNS = ("ladder", "big")  # results folders under --out: the rungs, and the 201x201 rung
+TRAJECTORY_BYTES = 2 << 30  # the simulator's full-trajectory batch is the largest within 2 GiB
+BOUND_BUDGET = "60,3000"  # AOIBENCH_BOUND of the run: seconds, subgradient steps
 
 
-def ladder_specs() -> list[GenSpec]:
+def ladder_specs(grids: set[int] | None = None) -> list[GenSpec]:
     return [GenSpec(grid=n, uavs=u, devices=d, radius_m=250.0, horizon=t, directions=9,
-                    battery=200, weights="1", seed=0) for n, u, d, t in LADDER]
+                    battery=4 * t, weights="random", seed=0, depots="spread")
+            for n, u, d, t in LADDER if grids is None or n in grids]
 
 
-def run_cells(files: list[Path], out: Path, time_limit: float, jobs: int) -> None:
-    """Every solver on every rung through the harness (resumable: cached cells are kept)."""
-    cmd = [sys.executable, "-m", "aoibench", "run", *map(str, files), "--solvers", SOLVERS,
-           "--time-limit", f"{time_limit:g}", "--grace", "10", "--memory-limit", "4096",
-           "--jobs", str(jobs), "--no-report", "--out", str(out)]
+def work(s: GenSpec) -> int:
+    """The x axis: n²·U·T·D (cells x UAVs x slots x devices)."""
+    return s.grid ** 2 * s.uavs * s.horizon * s.devices
+
+
+class LoadSampler:
+    """The 1-minute load average every 15 s while the run goes on (the figures' conditions)."""
+
+    def __init__(self) -> None:
+        self.values = [os.getloadavg()[0]]
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(15.0):
+            self.values.append(os.getloadavg()[0])
+
+    def __enter__(self) -> LoadSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.values.append(os.getloadavg()[0])
+
+
+def run_cells(files: list[Path], solvers: tuple[str, ...], out: Path, time_limit: float) -> None:
+    """The solvers on the rungs through the harness, one cell at a time (resumable: cached
+    cells are kept), under the cells' 8 GB memory limit."""
+    cmd = [sys.executable, "-m", "aoibench", "run", *map(str, files), "--solvers",
+           ",".join(solvers), "--time-limit", f"{time_limit:g}", "--grace", "10",
+           "--memory-limit", "8192", "--jobs", "1", "--no-report", "--out", str(out)]
     print(" ".join(cmd), flush=True)
-    subprocess.run(cmd, check=True, cwd=ROOT)
+    env = {**os.environ, "AOIBENCH_BOUND": BOUND_BUDGET}
+    subprocess.run(cmd, check=True, cwd=ROOT, env=env)
 
 
-def sim_rate(path: Path, seconds: float) -> tuple[float, float]:
-    """UAV-slots/s of the simulator on random plans: one copy, and a batch of 256 copies."""
+def sim_rates(spec: GenSpec, path: Path, seconds: float) -> dict[str, float]:
+    """UAV-slots/s of the simulator on random plans: one plan and the largest full-trajectory
+    batch within 2 GiB (at most 256; `simulate_batch`), and 256 plans scored without keeping
+    the trajectory (`weighted_aoi_batch`). Both go through the same `step`."""
+    from aoibench.problem import load_instance, simulate_batch, weighted_aoi_batch
+
     inst = load_instance(path)
+    inst.tables  # noqa: B018 (built once, outside the clock)
     rng = np.random.default_rng(0)
-    return rate(inst, 1, seconds, rng), rate(inst, 256, seconds, rng)
+    # per copy: the stacked states and events, and the list they are stacked from
+    per_copy = 2 * (spec.horizon + 1) * (9 * spec.devices + 40 * spec.uavs)
+    traj_batch = int(max(1, min(256, TRAJECTORY_BYTES // per_copy)))
+
+    def rate(fn, batch: int) -> float:
+        t, u = inst.horizon, inst.n_uav
+        moves = rng.integers(0, inst.directions, size=(batch, t, u))
+        sched = rng.integers(0, inst.n_devices + 1, size=(batch, t, u))
+        fn(inst, moves[:1], sched[:1])  # warm-up
+        done, t0 = 0, time.perf_counter()
+        while (elapsed := time.perf_counter() - t0) < seconds or done == 0:
+            fn(inst, moves, sched)
+            done += batch * t * u
+        return done / elapsed
+
+    return {"single": rate(simulate_batch, 1), "trajectory_batch": traj_batch,
+            "trajectory": rate(simulate_batch, traj_batch),
+            "scores_256": rate(weighted_aoi_batch, 256)}
 
 
 def table(out: Path, specs: list[GenSpec]) -> pd.DataFrame:
-    t = pd.read_parquet(out / "results.parquet")
-    size = {s.name: s.grid ** 2 * s.uavs * s.horizon for s in specs}
-    t = t[t["instance"].isin(size)].copy()
-    t["size"] = t["instance"].map(size)
-    best = t[t["weighted_aoi"].notna()].groupby("instance")["weighted_aoi"].min()
-    t["normalised"] = t["weighted_aoi"] / t["instance"].map(best)
-    cols = ["instance", "size", "grid", "n_uav", "n_devices", "horizon", "solver", "seed",
-            "status", "wall_s", "time_limit_s", "weighted_aoi", "normalised", "message"]
-    return t[cols].sort_values(["size", "solver"]).reset_index(drop=True)
+    """The cells of both runs (each run's table holds its own cells), with the ratios."""
+    t = pd.concat([pd.read_parquet(out / part / "results.parquet") for part in RUNS
+                   if (out / part / "results.parquet").exists()], ignore_index=True)
+    by_name = {s.name: s for s in specs}
+    t = t[t["instance"].isin(by_name)].copy()
+    t["work"] = t["instance"].map(lambda n: work(by_name[n]))
+    t["rung"] = t["instance"].map(lambda n: f"{by_name[n].grid}²·U{by_name[n].uavs}"
+                                            f"·D{by_name[n].devices}·T{by_name[n].horizon}")
+    has = t["weighted_aoi"].notna()
+    best = t[has].groupby("instance")["weighted_aoi"].min()
+    rw = t[has & (t["solver"] == "random-walk")].groupby("instance")["weighted_aoi"].min()
+    bound = t.groupby("instance")["best_bound"].max()
+    t["vs_best"] = t["weighted_aoi"] / t["instance"].map(best)
+    t["vs_random_walk"] = t["weighted_aoi"] / t["instance"].map(rw)
+    t["vs_bound"] = t["weighted_aoi"] / t["instance"].map(bound)
+    cols = ["rung", "instance", "work", "grid", "n_uav", "n_devices", "horizon", "solver",
+            "status", "wall_s", "time_limit_s", "peak_rss_mib", "weighted_aoi", "vs_best",
+            "vs_random_walk", "vs_bound", "best_bound", "bound_budget", "message"]
+    return t[cols].sort_values(["work", "solver"]).reset_index(drop=True)
 
 
-STATUS_MARK = {"n/a": ("s", "n/a: does not apply"), "timeout": ("X", "timeout: past budget"),
+def slopes(t: pd.DataFrame, column: str) -> dict[str, float]:
+    """Per solver, the log-log slope of `column` against the work over the rungs where it
+    answered with a plan before 60% of its limit (at least three rungs, else no slope)."""
+    out = {}
+    for s, g in t.groupby("solver", sort=False):
+        ok = g[g["weighted_aoi"].notna() & (g["wall_s"] < 0.6 * g["time_limit_s"])
+               & (g[column] > 0)]
+        if len(ok) >= 3:
+            out[s] = float(np.polyfit(np.log(ok["work"].astype(float)),
+                                      np.log(ok[column].astype(float)), 1)[0])
+    return out
+
+
+STATUS_MARK = {"n/a": ("s", "n/a: does not apply"), "timeout": ("X", "timeout: cut at its limit"),
+               "overtime": ("P", "overtime: killed at the deadline"),
                "killed": ("v", "killed: memory / crash"), "error": ("D", "error")}
 
 
@@ -80,58 +174,104 @@ def figure(t: pd.DataFrame, sim: pd.DataFrame, path: Path, time_limit: float) ->
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 2, figsize=(14, 10))
-    (wall, score), (where, thr) = axes
+    fig, axes = plt.subplots(3, 2, figsize=(15, 16))
+    (wall, rss), (score, gap), (where, thr) = axes
     solvers = list(dict.fromkeys(t["solver"]))
-    sizes = sorted(t["size"].unique())
-    cmap = plt.get_cmap("tab10")
+    works = sorted(t["work"].unique())
+    rung_of = dict(zip(t["work"], t["rung"], strict=False))
+    sw, sr = slopes(t, "wall_s"), slopes(t, "peak_rss_mib")
+    cmap = plt.get_cmap("tab20")
     for k, s in enumerate(solvers):
-        g = t[t["solver"] == s].sort_values("size")
+        g = t[t["solver"] == s].sort_values("work")
         ok = g[g["weighted_aoi"].notna()]
-        c = cmap(k % 10)
-        wall.plot(ok["size"], ok["wall_s"].clip(lower=1e-3), "o-", color=c, label=s)
+        c = cmap(k % 20)
+        lw = f" (slope {sw[s]:.2f})" if s in sw else ""
+        lr = f" (slope {sr[s]:.2f})" if s in sr else ""
+        wall.plot(ok["work"], ok["wall_s"].clip(lower=1e-3), "o-", color=c, label=s + lw)
         bad = g[g["weighted_aoi"].isna()]
-        wall.scatter(bad["size"], bad["wall_s"].clip(lower=1e-3), marker="x", color=c)
-        score.plot(ok["size"], ok["normalised"], "o-", color=c, label=s)
+        wall.scatter(bad["work"], bad["wall_s"].clip(lower=1e-3), marker="x", color=c)
+        m = g[g["peak_rss_mib"].notna()]
+        rss.plot(m["work"], m["peak_rss_mib"], "o-", color=c, label=s + lr)
+        score.plot(ok["work"], ok["vs_best"], "o-", color=c, label=s)
         for _, r in g.iterrows():
-            m = "o" if pd.notna(r["weighted_aoi"]) else STATUS_MARK.get(r["status"], ("$?$",))[0]
-            where.scatter([sizes.index(r["size"])], [k], marker=m, s=70, color=c)
-    wall.set(xscale="log", yscale="log", xlabel="size n²·U·T", ylabel="wall s",
-             title=f"solver wall time (budget {time_limit:g} s per cell; x: no plan)")
-    wall.legend(fontsize=7)
-    score.set(xscale="log", yscale="log", xlabel="size n²·U·T",
-              ylabel="weighted AoI ÷ best known on that rung (1 = best)",
-              title="normalised score (cells with a plan)")
-    where.set(yticks=range(len(solvers)), yticklabels=solvers, xticks=range(len(sizes)),
-              xticklabels=[f"{n}²·U{u}\nT{h}" for n, u, _, h in LADDER[:len(sizes)]],
-              title="where each solver applies (o: plan)", xlim=(-0.5, len(sizes) - 0.5))
-    for m, label in [("o", "plan"), *STATUS_MARK.values()]:
-        where.scatter([], [], marker=m, color="grey", label=label)
+            mk = "o" if pd.notna(r["weighted_aoi"]) else STATUS_MARK.get(r["status"], ("$?$",))[0]
+            where.scatter([works.index(r["work"])], [k], marker=mk, s=70, color=c)
+    wall.axhline(time_limit, color="grey", ls=":", lw=1)
+    wall.set(xscale="log", yscale="log", xlabel="work n²·U·T·D", ylabel="wall s",
+             title=f"solver wall time (limit {time_limit:g} s, dotted; x: no plan); slope "
+                   "fitted where it answered before 60% of its limit")
+    rss.set(xscale="log", yscale="log", xlabel="work n²·U·T·D", ylabel="peak RSS MiB",
+            title="peak memory of the cell's process (aoibench preloaded)")
+    score.set(xscale="log", xlabel="work n²·U·T·D", yscale="log",
+              ylabel="weighted AoI ÷ best plan on that rung (1 = best)",
+              title="quality (cells with a plan)")
+    for ax in (wall, rss, score):
+        ax.legend(fontsize=7, ncol=2)
+    per = rung_quality(t)
+    x = per["work"].astype(float)
+    gap.plot(x, per["best_vs_bound"], "o-", label="best plan ÷ bound (≥ 1)")
+    gap.plot(x, per["random_walk_vs_best"], "s-", label="random walk ÷ best plan")
+    gap.set(xscale="log", xlabel="work n²·U·T·D", ylabel="ratio",
+            title="per rung: the best plan against the bound and the random walk")
+    gap.legend(fontsize=8)
+    where.set(yticks=range(len(solvers)), yticklabels=solvers, xticks=range(len(works)),
+              xticklabels=[rung_of[w].replace("·", "\n", 1) for w in works],
+              title="where each solver applies (o: plan)", xlim=(-0.5, len(works) - 0.5))
+    where.tick_params(axis="x", labelsize=7)
+    for mk, label in [("o", "plan"), *STATUS_MARK.values()]:
+        where.scatter([], [], marker=mk, color="grey", label=label)
     where.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
-    thr.plot(sim["size"], sim["single"], "o-", label="one plan")
-    thr.plot(sim["size"], sim["batched"], "s-", label="batch of 256")
-    thr.set(xscale="log", yscale="log", xlabel="size n²·U·T", ylabel="UAV-slots / s",
-            title="simulator throughput (random plans)")
-    thr.legend(fontsize=7)
+    thr.plot(sim["work"], sim["single"], "o-", label="one plan")
+    thr.plot(sim["work"], sim["trajectory"], "s-", label="full trajectory, batch ≤ 256 in 2 GiB")
+    thr.plot(sim["work"], sim["scores_256"], "^-", label="scores only, batch 256")
+    thr.axhline(1e6, color="grey", ls=":", lw=1)
+    thr.set(xscale="log", yscale="log", xlabel="work n²·U·T·D", ylabel="UAV-slots / s",
+            title="simulator throughput (random plans; dotted: 1 M)")
+    thr.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def rung_quality(t: pd.DataFrame) -> pd.DataFrame:
+    rows = []
+    for _, g in t.groupby("instance", sort=False):
+        ok = g[g["weighted_aoi"].notna()]
+        if not len(ok):
+            continue
+        b = ok.loc[ok["weighted_aoi"].idxmin()]
+        rw = ok[ok["solver"] == "random-walk"]["weighted_aoi"]
+        bound = g["best_bound"].max()
+        budgets = sorted({x for x in g["bound_budget"] if x})
+        rows.append({"rung": b["rung"], "work": b["work"], "best solver": b["solver"],
+                     "best weighted AoI": round(float(b["weighted_aoi"]), 2),
+                     "random_walk_vs_best": (float(rw.min() / b["weighted_aoi"])
+                                             if len(rw) else np.nan),
+                     "bound": round(float(bound), 2) if pd.notna(bound) else np.nan,
+                     "best_vs_bound": (float(b["weighted_aoi"] / bound)
+                                       if pd.notna(bound) and bound > 0 else np.nan),
+                     "bound budget": ", ".join(budgets)})
+    return pd.DataFrame(rows)
 
 
 def limits(t: pd.DataFrame) -> list[str]:
     """Per solver: the largest rung it gave a plan on and the first one it did not."""
     lines = []
     for s, g in t.groupby("solver", sort=False):
-        g = g.sort_values("size")
+        g = g.sort_values("work")
         ok = g[g["weighted_aoi"].notna()]
         bad = g[g["weighted_aoi"].isna()]
-        last = ok["instance"].iloc[-1] if len(ok) else "none"
+        last = ok["rung"].iloc[-1] if len(ok) else "none"
         if len(bad):
             r = bad.iloc[0]
-            why = f"first without a plan: `{r['instance']}` ({r['status']}: {r['message'][:90]})"
+            why = (f"without a plan on {', '.join(bad['rung'])}; first: {r['status']}: "
+                   f"{r['message'][:110]}")
         else:
-            why = "a plan on every rung"
-        lines.append(f"- **{s}**: largest with a plan `{last}`; {why}")
+            why = "a plan on every rung it ran"
+        cut = g[g["status"] == "timeout"]
+        if len(cut):
+            why += f"; cut at its limit with a plan on {', '.join(cut['rung'])}"
+        lines.append(f"- **{s}**: largest with a plan {last}; {why}")
     return lines
 
 
@@ -143,41 +283,66 @@ def _md(df: pd.DataFrame) -> str:
     return "\n".join(rows)
 
 
-def readme(t: pd.DataFrame, sim: pd.DataFrame, time_limit: float, took_s: float | None) -> str:
+def readme(t: pd.DataFrame, sim: pd.DataFrame, time_limit: float, took_s: float | None,
+           loads: list[float], allowed: bool) -> str:
     def cell(r: pd.Series) -> str:
-        what = f"{r['normalised']:.3f}" if pd.notna(r["normalised"]) else r["status"]
-        return f"{what} ({r['wall_s']:.1f} s)"
+        rss = f", {r['peak_rss_mib']:.0f} MiB" if pd.notna(r["peak_rss_mib"]) else ""
+        what = f"{r['vs_best']:.3f}" if pd.notna(r["vs_best"]) else r["status"]
+        if pd.notna(r["vs_best"]) and r["status"] == "timeout":
+            what += " (cut)"
+        return f"{what} ({r['wall_s']:.1f} s{rss})"
 
     cells = (t.assign(cell=t.apply(cell, axis=1))
-             .pivot(index="instance", columns="solver", values="cell")
-             .reindex(list(dict.fromkeys(t["instance"]))).reset_index())
-    simt = sim.assign(single=sim["single"].map("{:,.0f}".format),
-                      batched=sim["batched"].map("{:,.0f}".format))
+             .pivot(index="rung", columns="solver", values="cell")
+             .reindex(list(dict.fromkeys(t["rung"]))).reset_index().fillna("–"))
+    per = rung_quality(t)
+    perq = per.assign(
+        random_walk_vs_best=per["random_walk_vs_best"].map("{:.3f}".format),
+        best_vs_bound=per["best_vs_bound"].map(lambda x: "–" if pd.isna(x) else f"{x:.3f}"),
+    ).rename(columns={"random_walk_vs_best": "random walk ÷ best",
+                      "best_vs_bound": "best ÷ bound"}).drop(columns=["work"])
+    sw, sr = slopes(t, "wall_s"), slopes(t, "peak_rss_mib")
+    slope_rows = pd.DataFrame([{"solver": s, "wall-time slope": f"{sw[s]:.2f}" if s in sw else "–",
+                                "peak-RSS slope": f"{sr[s]:.2f}" if s in sr else "–"}
+                               for s in dict.fromkeys(t["solver"])])
+    simt = sim.assign(**{c: sim[c].map("{:,.0f}".format)
+                         for c in ("single", "trajectory", "scores_256")})
+    simt = simt[["rung", "work", "single", "trajectory_batch", "trajectory", "scores_256"]].rename(
+        columns={"single": "one plan", "trajectory_batch": "batch (trajectory)",
+                 "trajectory": "full trajectory", "scores_256": "scores only, batch 256"})
     rungs = ", ".join(f"{n}x{n}/U{u}/D{d}/T{h}" for n, u, d, h in LADDER)
     took = f" The run took {took_s / 60:.1f} min of wall time." if took_s else ""
     return "\n\n".join([
         "# Scaling: cost and quality against instance size",
-        f"Regenerate: `nice .venv/bin/python benchmarks/scaling.py` (instances from "
-        f"`aoibench.problem.generate`, cells through `aoibench run --time-limit "
-        f"{time_limit:g} --grace 10 --memory-limit 4096`, one seed each).{took} Rungs "
-        f"(grid/UAVs/devices/horizon, radius 250 m, 200-quanta battery, 9 directions): "
-        f"{rungs}. Size on the x axes is n²·U·T. The machine is 2 cores shared with other "
-        "work, so wall times (and the simulator rates) are upper and lower figures "
-        "respectively. Best known is the best plan any solver found on that rung: where only "
-        "the random walk has a plan (the largest rung) it scores 1 by definition. DQN trains "
-        "within the cell budget only: its "
-        f"score is what {time_limit:g} s of training buys, not what it can reach.",
+        f"Regenerate: `.venv/bin/python benchmarks/scaling.py` (instances from `aoibench "
+        f"generate --depots spread --weights random --battery 4T`, cells through `aoibench run "
+        f"--time-limit {time_limit:g} --grace 10 --memory-limit 8192 --jobs 1`, one seed, the "
+        f"run's bound at AOIBENCH_BOUND={BOUND_BUDGET} (seconds, steps)).{took} Rungs "
+        f"(grid/UAVs/devices/horizon; radius 250 m, a battery of 4·T quanta, depots spread "
+        f"over the area, 9 directions): {rungs}; the {BIG_GRID}x{BIG_GRID} rung runs "
+        f"{', '.join(BIG_SOLVERS)} only. Work on the x axes is n²·U·T·D. One cell at a time, "
+        f"one core per solve. " + load_line(loads, allowed),
+        "Best is the best plan any solver found on that rung. `dqn` and `ppo` train on the "
+        f"instance within the cell's {time_limit:g} s (what that budget buys, not what they "
+        "can reach); `ppo-general` is the shipped policy trained on small instances "
+        "(`uav-mixed`), never on these.",
         "![scaling](scaling.png)",
+        "## Per rung: the best plan against the bound and the random walk",
+        _md(perq),
         "## Where each solver stops applying",
         "\n".join(limits(t)),
-        "## Normalised score (weighted AoI ÷ best plan found on that rung; 1 = best) and "
-        "wall time",
+        "## Weighted AoI ÷ best plan on the rung (1 = best), wall time and peak RSS",
         _md(cells),
-        "## Simulator throughput (random plans, `simulate_batch`)",
-        _md(simt[["instance", "size", "single", "batched"]].rename(
-            columns={"single": "UAV-slots/s, one plan",
-                     "batched": "UAV-slots/s, batch of 256"})),
-        "Raw cells: `scaling.csv`.",
+        "## Fitted log-log slopes against n²·U·T·D",
+        "Over the rungs where the solver answered with a plan before 60% of its limit (three "
+        "at least); an anytime solver that spends its budget has none.",
+        _md(slope_rows),
+        "## Simulator throughput (random plans, UAV-slots/s, one core)",
+        "`simulate_batch` keeps every state (memory O(B·T·D): the batch is the largest "
+        "within 2 GiB, at most 256); `weighted_aoi_batch` scores the same steps without "
+        "keeping them.",
+        _md(simt),
+        "Raw cells: `scaling.csv`; simulator rates: `simulator.csv`.",
     ]) + "\n"
 
 
@@ -185,30 +350,46 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "scaling")
     ap.add_argument("--report", type=Path, default=ROOT / "reports" / "scaling")
-    ap.add_argument("--time-limit", type=float, default=20.0)
-    ap.add_argument("--jobs", type=int, default=1)
-    ap.add_argument("--sim-seconds", type=float, default=1.0)
+    ap.add_argument("--time-limit", type=float, default=30.0)
+    ap.add_argument("--rungs", default=None, help="grid sides of the rungs to run (comma list)")
+    ap.add_argument("--sim-seconds", type=float, default=2.0)
     ap.add_argument("--skip-run", action="store_true", help="redraw from an earlier run")
+    ap.add_argument("--allow-load", action="store_true",
+                    help=f"run even above a load average of {MAX_LOAD} (the report says so)")
     args = ap.parse_args()
-    specs = ladder_specs()
+    grids = {int(x) for x in args.rungs.split(",")} if args.rungs else None
+    specs = ladder_specs(grids)
     files = write_instances(specs, args.out / "instances")
-    t0 = time.perf_counter()
+    took_file, load_file = args.out / "scaling-run-seconds.txt", args.out / "scaling-load.txt"
     if not args.skip_run:
-        run_cells(files, args.out, args.time_limit, args.jobs)
-    took_file = args.out / "scaling-run-seconds.txt"
-    if not args.skip_run:
+        machine_load(args.allow_load)
+        t0 = time.perf_counter()
+        with LoadSampler() as sampler:
+            small = [f for s, f in zip(specs, files, strict=True) if s.grid != BIG_GRID]
+            big = [f for s, f in zip(specs, files, strict=True) if s.grid == BIG_GRID]
+            if small:
+                run_cells(small, SOLVERS, args.out / RUNS[0], args.time_limit)
+            if big:
+                run_cells(big, BIG_SOLVERS, args.out / RUNS[1], args.time_limit)
+            sim = pd.DataFrame([{"rung": f"{s.grid}²·U{s.uavs}·D{s.devices}·T{s.horizon}",
+                                 "work": work(s), **sim_rates(s, f, args.sim_seconds)}
+                                for s, f in zip(specs, files, strict=True)])
         atomic_write_text(took_file, f"{time.perf_counter() - t0:.1f}\n")
+        atomic_write_text(load_file, " ".join(f"{x:.2f}" for x in sampler.values)
+                          + f"\n{args.allow_load}\n")
+        sim.to_csv(args.out / "simulator.csv", index=False)
     took = float(took_file.read_text()) if took_file.exists() else None
+    load_text = load_file.read_text().split("\n") if load_file.exists() else ["", "False"]
+    loads = [float(x) for x in load_text[0].split()]
+    sim = pd.read_csv(args.out / "simulator.csv")
+    sim = sim[sim["work"].isin({work(s) for s in specs})]
     t = table(args.out, specs)
-    sim = pd.DataFrame([
-        {"instance": s.name, "size": s.grid ** 2 * s.uavs * s.horizon,
-         **dict(zip(("single", "batched"), sim_rate(f, args.sim_seconds), strict=True))}
-        for s, f in zip(specs, files, strict=True)])
     args.report.mkdir(parents=True, exist_ok=True)
     t.to_csv(args.report / "scaling.csv", index=False)
     sim.to_csv(args.report / "simulator.csv", index=False)
     figure(t, sim, args.report / "scaling.png", args.time_limit)
-    atomic_write_text(args.report / "README.md", readme(t, sim, args.time_limit, took))
+    atomic_write_text(args.report / "README.md",
+                      readme(t, sim, args.time_limit, took, loads, load_text[1] == "True"))
     print(f"wrote {args.report}/README.md, scaling.png, scaling.csv, simulator.csv")
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -62,10 +63,13 @@ def test_a_script_refuses_a_loaded_machine_unless_allowed(tmp_path):
     assert allowed.returncode == 0 and "(--allow-load)" in allowed.stdout
 
 
-@pytest.mark.parametrize("script", ["dqn", "ppo", "simulator", "exact"])
+SCRIPTS = sorted(p.stem for p in (ROOT / "benchmarks").glob("*.py") if p.stem != "common")
+
+
+@pytest.mark.parametrize("script", SCRIPTS)
 def test_every_script_takes_allow_load(script):
     text = (ROOT / "benchmarks" / f"{script}.py").read_text()
-    assert "machine_load(args.allow_load)" in text and '"--allow-load"' in text
+    assert re.search(r"machine_load\(\w+\.allow_load\)", text) and '"--allow-load"' in text
 
 
 def test_the_dqn_readme_states_the_measured_load(tmp_path):

@@ -57,7 +57,7 @@ def test_every_option_takes_a_list(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("option", "value"), [
     ("--grid", "0"), ("--uavs", "x"), ("--devices", "5,-1"), ("--radius", "nan"),
     ("--horizon", "10,,20"), ("--directions", "7"), ("--battery", "0"), ("--weights", "0"),
-    ("--weights", "heavy"), ("--seeds", "0"), ("--devices", "200"),
+    ("--weights", "heavy"), ("--seeds", "0"), ("--devices", "200"), ("--depots", "ring"),
 ])
 def test_bad_value_exits_2_naming_the_option_and_writes_nothing(
         tmp_path: Path, option: str, value: str) -> None:
@@ -68,6 +68,21 @@ def test_bad_value_exits_2_naming_the_option_and_writes_nothing(
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert option in r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_spread_depots_cover_the_area_one_block_per_uav(tmp_path: Path) -> None:
+    r = _generate("--grid", "101", "--uavs", "16", "--devices", "50", "--depots", "corners,spread",
+                  "--out", "o", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    spread = load_instance(tmp_path / "o" / "gen-101x101-u16-d50-r250-t60-9dir-spread-s0.yaml")
+    corners = load_instance(tmp_path / "o" / "gen-101x101-u16-d50-r250-t60-9dir-s0.yaml")
+    assert len(corners.depots) == 4
+    # 4 x 4 lattice at the centres of 25-cell blocks: every cell within 13 moves of a depot
+    assert len(spread.depots) == 16 and {i for i, _ in spread.depots} == {12, 37, 63, 88}
+    assert int(spread.tables.home.max()) <= 13 < int(corners.tables.home.max())
+    # the 16 UAVs start on 16 different depots, devices never on one
+    assert len(set(spread.tables.start_cell.tolist())) == 16
+    assert not set(spread.device_cells) & set(spread.depots)
 
 
 def test_out_that_is_a_file_exits_2(tmp_path: Path) -> None:

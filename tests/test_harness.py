@@ -67,6 +67,8 @@ def test_misbehaving_solvers_are_recorded_and_the_rest_completes(tmp_path, small
         for seed in (0, 1):  # random-walk uses its seed: both seeds ran and scored
             r = by[(inst, "random-walk", seed)]
             assert r.status == "feasible" and r.weighted_aoi > 0 and r.time_limit_s == 1.0
+            # the cell process's own peak memory, far below the 1024 MB limit
+            assert 1 < r.peak_rss_mib < 1024
         # uses_seed is False for the misbehaving ones: seed 0 only
         assert (inst, "test-sleeps", 1) not in by
         assert by[(inst, "test-raises", 0)].status == "error"

@@ -119,3 +119,23 @@ def test_weights_in_the_objective(make_instance):
     # A1 = 1,1,1 ; A2 = 1,2,3 -> (2*3 + 0.5*6) / 3
     assert s.weighted_aoi == pytest.approx((2 * 3 + 0.5 * 6) / 3)
     assert s.mean_aoi == pytest.approx(s.weighted_aoi / 2.5)
+
+
+@pytest.mark.parametrize("data", [
+    {"grid": {"size": 6}, "uav": {"count": 2}, "devices": {"count": 4, "weights": [1, 2, 3, 4]},
+     **LOWBAT},
+    {"grid": {"size": 9}, "directions": 5, "uav": {"count": 3}, "devices": {"count": 7}},
+])
+def test_weighted_aoi_batch_equals_evaluate_bit_for_bit(make_instance, data):
+    from aoibench.problem import weighted_aoi_batch
+
+    inst = make_instance(**data)
+    rng = np.random.default_rng(3)
+    shape = (33, inst.horizon, inst.n_uav)
+    moves = rng.integers(0, inst.directions, size=shape)
+    sched = rng.integers(0, inst.n_devices + 1, size=shape)
+    got = weighted_aoi_batch(inst, moves, sched)
+    want = [evaluate(inst, make_plan(inst, "t", moves[b], sched[b])).weighted_aoi
+            for b in range(shape[0])]
+    assert got.tolist() == want  # exactly: the same steps and the same sum
+    assert len(set(want)) > 1  # the plans differ, so the test could fail

@@ -633,6 +633,11 @@ def _run_cell(spec: dict[str, Any], out_path: str) -> int:
                      solver_file=cell.solver_file)
     if row["status"] == "killed" and memory_mb > 0:
         row["message"] = f"out of memory (limit {memory_mb} MB): {row['message']}"
+    # A forked child's high-water mark starts at its RSS at the fork, so this is the cell's own
+    # peak (the preloaded server's pages it shares included), what the memory limit is held to.
+    import resource
+
+    row["peak_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
     _write_result(out_path, json.dumps(row, default=str) + "\n")
     return 0
 

@@ -61,6 +61,8 @@ class CellRow:
     best_bound: float | None = None
     certified_gap: float | None = None
     bound_budget: dict[str, Any] | None = None  # BoundBudget.to_json() of best_bound
+    # the cell process's peak resident memory (MiB; the isolated child's own, set by it)
+    peak_rss_mib: float | None = None
     # what went wrong or is worth knowing
     warnings: tuple[str, ...] = ()
     traceback: str | None = None
@@ -89,7 +91,7 @@ class CellRow:
         out: dict[str, Any] = {}
         for k, v in d.items():
             if v is None and k in ("plan", "traceback", "stderr", "best_bound",
-                                   "certified_gap", "bound_budget"):
+                                   "certified_gap", "bound_budget", "peak_rss_mib"):
                 continue
             if k in ("anytime", "anytime_plans", "anytime_plan") and self.plan is None:
                 continue

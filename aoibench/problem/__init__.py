@@ -15,6 +15,7 @@ from aoibench.problem.simulator import (
     rollout,
     simulate_batch,
     step,
+    weighted_aoi_batch,
 )
 
 __all__ = [
@@ -40,6 +41,7 @@ __all__ = [
     "rollout",
     "scores_from_trajectory",
     "simulate_batch",
+    "weighted_aoi_batch",
     "step",
     "validate_plan",
     "write_plan",

@@ -30,6 +30,7 @@ Cell = tuple[int, int]
 
 MAX_FILE_BYTES = 1 << 20  # an instance is a few hundred bytes; refuse anything over 1 MiB
 MAX_YAML_EVENTS = 200_000  # bounds the parse of a hostile file before any object is built
+COVER_BLOCK = 256  # devices per block of the coverage table (bounds its float temporaries)
 
 # Moves of docs/problem.md §2 as (di, dj): i = column (x), j = row (y).
 MOVE_NAMES = ("hover", "N", "S", "E", "W", "NE", "NW", "SE", "SW")
@@ -186,30 +187,28 @@ def _build_tables(inst: Instance) -> Tables:
     ratio = inst.quanta / inst.battery_j
     e_fly = ratio * physics.rotor_power_w(inst.speed_mps, inst.rotor)
     e_hover = ratio * physics.rotor_power_w(0.0, inst.rotor)
-    relay = np.array(
-        [
-            ratio * physics.relay_energy_j(x, y, inst.altitude_m, inst.radio)
-            for x, y in cell_xy
-        ]
-    )
+    # Element-wise the float operations of `physics.relay_energy_j` / `ceil_quanta`, in their
+    # order (x**2 of a float and of an array are both the correctly rounded square), without a
+    # Python call per cell.
+    relay = ratio * physics.relay_energy_j(cell_xy[:, 0], cell_xy[:, 1], inst.altitude_m,
+                                           inst.radio)
     cost = np.empty((nc, 2, 2), dtype=np.int64)
-    for k in range(nc):
-        for moved, e_f in ((0, e_hover), (1, e_fly)):
-            cost[k, moved, 0] = physics.ceil_quanta(e_f)
-            cost[k, moved, 1] = physics.ceil_quanta(e_f + relay[k])
+    for moved, e_f in ((0, e_hover), (1, e_fly)):
+        cost[:, moved, 0] = physics.ceil_quanta(e_f)
+        cost[:, moved, 1] = np.ceil(e_f + relay - physics.CEIL_TOL).astype(np.int64)
     c_fly = physics.ceil_quanta(e_fly + float(relay.max()))
     reserve = home * c_fly
 
     dev_cell = np.array([inst.cell_index(c) for c in inst.device_cells], dtype=np.int64)
-    if len(dev_cell):
-        # dx^2 + dy^2 summed in that order, as the sum over the last axis of dxy^2 did
-        dx = cell_xy[:, 0, None] - cell_xy[dev_cell, 0][None, :]
-        dy = cell_xy[:, 1, None] - cell_xy[dev_cell, 1][None, :]
-        hdist = np.sqrt(dx**2 + dy**2)
-        radius = np.asarray(inst.coverage_radius_m)
-        cover = hdist <= radius[None, :] + physics.COVER_TOL
-    else:
-        cover = np.zeros((nc, 0), dtype=bool)
+    cover = np.zeros((nc, len(dev_cell)), dtype=bool)
+    radius = np.asarray(inst.coverage_radius_m, dtype=np.float64)
+    # In blocks of devices: [C, D] float temporaries would be GBs on a city grid. Per element
+    # the same arithmetic (dx^2 + dy^2 in that order, then the root), so the same booleans.
+    for lo in range(0, len(dev_cell), COVER_BLOCK):
+        sl = slice(lo, lo + COVER_BLOCK)
+        dx = cell_xy[:, 0, None] - cell_xy[dev_cell[sl], 0][None, :]
+        dy = cell_xy[:, 1, None] - cell_xy[dev_cell[sl], 1][None, :]
+        cover[:, sl] = np.sqrt(dx**2 + dy**2) <= radius[None, sl] + physics.COVER_TOL
 
     start_cell = depot_cell[np.asarray(inst.start_depots, dtype=np.int64)]
     arrays = dict(

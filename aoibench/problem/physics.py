@@ -1,13 +1,19 @@
 """Physics of P1 (docs/problem.md §3): rotor power, energy quanta, relay energy, coverage radius.
 
-Pure functions of plain numbers; the instance model calls them once per instance to build its
-per-slot cost and coverage tables, so nothing here is on the simulator's hot path.
+Pure functions of plain numbers (of numpy arrays element-wise); the instance model calls them
+once per instance to build its per-slot cost and coverage tables, so nothing here is on the
+simulator's hot path.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypeVar
+
+import numpy as np
+
+FloatOrArray = TypeVar("FloatOrArray", float, np.ndarray)
 
 # ceil() is taken with this tolerance below the integer (docs/problem.md §3), so that a cost that is
 # an integer up to rounding noise is not charged one quantum more.
@@ -72,8 +78,10 @@ def snr_factor(radio: Radio) -> float:
     return 2.0 ** (radio.packet_bits / radio.bandwidth_hz) - 1.0
 
 
-def relay_energy_j(x_m: float, y_m: float, altitude_m: float, radio: Radio) -> float:
-    """Energy E_u of Eq. (3) to relay one packet from a UAV above (x, y) to the BS at (0, 0)."""
+def relay_energy_j(x_m: FloatOrArray, y_m: FloatOrArray, altitude_m: float, radio: Radio
+                   ) -> FloatOrArray:
+    """Energy E_u of Eq. (3) to relay one packet from a UAV above (x, y) to the BS at (0, 0);
+    element-wise for arrays of positions."""
     beta0 = db_to_linear(radio.beta0_db)
     gain = beta0 / ((altitude_m - radio.bs_height_m) ** 2 + x_m**2 + y_m**2)
     return dbm_to_watt(radio.noise_dbm) / gain * snr_factor(radio)

@@ -184,6 +184,20 @@ def simulate_batch(inst: Instance, moves: np.ndarray, schedule: np.ndarray) -> T
     )
 
 
+def weighted_aoi_batch(inst: Instance, moves: np.ndarray, schedule: np.ndarray) -> np.ndarray:
+    """The weighted AoI (docs/problem.md §5) of B plans [B, T, U], equal to `evaluate`'s, without
+    keeping the trajectory: memory O(B·(T + U + D)) instead of `simulate_batch`'s O(B·T·D),
+    which on a city grid is GBs for a batch of a few hundred plans. The same `step`."""
+    moves = np.asarray(moves, dtype=np.int64)
+    schedule = np.asarray(schedule, dtype=np.int64)
+    b, horizon, _ = moves.shape
+    state = initial_state(inst, b)
+    per_slot = np.empty((b, horizon))
+    for t in range(horizon):
+        state, info = step(inst, state, moves[:, t], schedule[:, t])
+        per_slot[:, t] = info.weighted_age
+    return per_slot.sum(axis=1) / horizon  # the sum `scores_from_trajectory` takes
+
 Policy = Callable[[SimState], tuple[np.ndarray, np.ndarray]]
 
 
