@@ -220,3 +220,41 @@ def test_random_starts_vary_cells_and_ages_only() -> None:
     assert rnd.age.min() >= 1 and rnd.age.max() <= inst.aoi_max
     assert start_states(inst, 5, 0.0, np.random.default_rng(0)).pos.tolist() == \
         base.pos[:5].tolist()
+
+
+def test_a_rollout_past_its_deadline_is_cut_where_its_update_still_fits(monkeypatch) -> None:
+    import aoibench.drl.ppo as ppo_mod
+    from aoibench.drl.ppo import MIN_CUT_STEPS, UPDATE_COST
+
+    class Clock:  # one second per reading: the pace is one second a slot, whatever the machine
+        def __init__(self) -> None:
+            self.now = 0.0
+
+        def perf_counter(self) -> float:
+            self.now += 1.0
+            return self.now
+
+    inst = parse_instance({"name": "cut", "grid": {"size": 7}, "horizon": 80,
+                           "devices": {"count": 4, "seed": 1}})
+    cfg = PpoConfig(num_envs=16, hidden=(8,)).resolve(inst)
+    agent = build_agent(inst, cfg)
+
+    def run(deadline: float | None):
+        monkeypatch.setattr(ppo_mod, "time", Clock())
+        env = VecUAVEnv(inst, cfg.num_envs)
+        env.reset(seed=0)
+        return collect(env, agent, cfg, np.random.default_rng(0), make_observer(inst, cfg),
+                       np.zeros(16), [], deadline)
+
+    learn = cfg.update_epochs * UPDATE_COST  # seconds of update per collected slot
+    s = inst.horizon
+    assert run(None).rew.shape[0] == s
+    assert run(1.0 + s * (1 + learn)).rew.shape[0] == s  # the whole rollout and update fit
+    assert run(MIN_CUT_STEPS * learn) is None  # not even MIN_CUT_STEPS slots and their update
+    # cut at the last slot t whose update still fits: t + 1 + learn * (t + 1) <= deadline
+    deadline = 500.0
+    cut = run(deadline)
+    t = int((deadline - 1 - learn) // (1 + learn))
+    assert cut is not None and MIN_CUT_STEPS <= cut.rew.shape[0] == t + 1 < s
+    assert cut.obs.shape[0] == cut.act.shape[0] == cut.rew.shape[0]
+    assert not cut.done.any() and np.abs(cut.last_val).sum() > 0  # bootstrapped by the critic

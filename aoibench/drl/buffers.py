@@ -103,6 +103,11 @@ class Rollout:
                    np.zeros((s, b), np.float32), np.zeros((s, b), np.float32),
                    np.zeros((s, b), np.float32), np.zeros(b, np.float32))
 
+    def head(self, steps: int) -> Rollout:
+        """The first `steps` slots (a rollout cut short; `last_val` is set by the caller)."""
+        return Rollout(self.obs[:steps], self.mask[:steps], self.act[:steps], self.logp[:steps],
+                       self.val[:steps], self.rew[:steps], self.done[:steps], self.last_val)
+
 
 @dataclass
 class TokenRollout:

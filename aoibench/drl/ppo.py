@@ -96,6 +96,7 @@ FIELD_ROW_BYTES = 400  # field head activations kept for backward, per UAV x dev
 #: backward of the actor and critic against one no-grad forward, the features and the
 #: simulator; measured on 61x61 / 8 UAVs / 150 devices): it predicts an iteration's length.
 UPDATE_COST = 3.0
+MIN_CUT_STEPS = 8  # a rollout cut short at its deadline keeps at least this many slots
 
 
 @dataclass(frozen=True)
@@ -478,9 +479,11 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
             observe: Callable[[SimState], np.ndarray], ep_return: np.ndarray,
             returns: list[float], deadline: float | None = None) -> Rollout | None:
     """Step every copy `num_steps` slots with the sampled policy (autoreset at the horizon).
-    With a `deadline` (a `time.perf_counter()` reading) it gives up, returning None, as soon as
-    the pace so far says the rollout and its update (`UPDATE_COST` per sample and epoch) would
-    end past it: on a large instance the first iteration alone can take a minute."""
+    With a `deadline` (a `time.perf_counter()` reading), when the pace so far says the rollout
+    and its update (`UPDATE_COST` per sample and epoch) would end past it (on a large instance
+    the first iteration alone can take a minute), it ends the rollout early at the last slot
+    whose update still fits, bootstrapped by the critic as a rollout that ends mid-episode
+    does; it gives up, returning None, when fewer than `MIN_CUT_STEPS` slots would fit."""
     import torch
 
     inst, s, b = env.inst, cfg.num_steps or env.inst.horizon, env.num_envs
@@ -494,8 +497,15 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
         if deadline is not None and t > 1:
             now = time.perf_counter()
             pace = (now - begin) / (t - 1)
-            if now + pace * (s - t + s * cfg.update_epochs * UPDATE_COST) > deadline:
-                return None
+            learn = pace * cfg.update_epochs * UPDATE_COST  # per collected slot
+            if now + pace * (s - t) + learn * s > deadline:  # the whole rollout would not fit
+                least = max(MIN_CUT_STEPS, -(-cfg.num_minibatches // b))
+                if t < least:
+                    if now + pace * (least - t) + learn * least > deadline:
+                        return None  # not even the shortest rollout worth an update
+                elif now + pace + learn * (t + 1) > deadline:  # not one slot more: cut here
+                    ro = ro.head(t)
+                    break
         state = env.state
         ro.obs[t], ro.mask[t] = observe(state), policy_mask(inst, cfg, state)
         with torch.no_grad():
@@ -675,7 +685,7 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
             stopped_by = "time_limit"
             break
         collect_s = time.perf_counter() - begin
-        env_steps += per_iter
+        env_steps += ro.rew.size  # fewer than per_iter when the deadline cut the rollout
         info = update(agent, opt, cfg, sizes, ro, rng, until,
                       first_mb_s=collect_s * UPDATE_COST / cfg.num_minibatches)
         updates += int(info["updates"])

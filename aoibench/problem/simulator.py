@@ -19,6 +19,11 @@ import numpy as np
 from aoibench.problem.instance import Instance
 
 FLYING, RETURNING, LANDED = 0, 1, 2
+#: Ages are small integers (at most `aoi_max` <= 1e6). int32, because x86's AVX2 has no SIMD
+#: int64 minimum or int64-to-float conversion: the [B, D] age work of a slot, which dominates
+#: on instances with many devices, runs several times faster. The weighted age sums the same
+#: float64 values, so scores are bit-identical to int64 ages; any integer dtype works in `step`.
+AGE_DTYPE = np.int32
 
 
 @dataclass(frozen=True, eq=False)
@@ -28,7 +33,7 @@ class SimState:
     pos: np.ndarray  # [B, U] int64
     energy: np.ndarray  # [B, U] int64
     mode: np.ndarray  # [B, U] int8
-    age: np.ndarray  # [B, D] int64
+    age: np.ndarray  # [B, D] integer (AGE_DTYPE from `initial_state`)
     t: int = 1
 
     @property
@@ -58,7 +63,7 @@ def initial_state(inst: Instance, batch: int = 1) -> SimState:
         pos=np.broadcast_to(t.start_cell, (batch, u)).copy(),
         energy=np.full((batch, u), inst.quanta, dtype=np.int64),
         mode=np.zeros((batch, u), dtype=np.int8),
-        age=np.ones((batch, d), dtype=np.int64),
+        age=np.ones((batch, d), dtype=AGE_DTYPE),
         t=1,
     )
 
@@ -112,7 +117,10 @@ def step(
     weighted_age = state.age @ tb.weights
     new_mode = np.where(returning, RETURNING, mode)
     new_mode = np.where(lands, LANDED, new_mode).astype(np.int8)
-    new_age = np.where(delivered, 1, np.minimum(state.age + 1, inst.aoi_max))
+    # In place on one new array: [B, D] temporaries are the slot's main cost with many devices.
+    new_age = state.age + 1
+    np.minimum(new_age, inst.aoi_max, out=new_age)
+    new_age[delivered] = 1
     new_state = SimState(
         pos=np.where(acting, nxt, pos),
         energy=energy - cost,
