@@ -230,3 +230,30 @@ def test_bound_command_refuses_a_bad_budget(aoibench_cmd) -> None:
     proc = subprocess.run([*aoibench_cmd, "bound", str(TINY[0]), "--time-limit", "0"],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "--time-limit" in proc.stderr + proc.stdout
+
+
+def test_batched_bounds_are_the_bounds_one_by_one(make_instance) -> None:
+    """compute_bounds steps small instances together (bounds.fleet_bounds, relaxation_r_values):
+    every value, step count and method is compute_bound's exactly (the stored bounds of a
+    batch recompute one by one in `aoibench verify`)."""
+    from dataclasses import replace
+
+    from aoibench.harness.lowerbound import BoundBudget, compute_bound, compute_bounds
+    from aoibench.problem.bounds import relaxation_r, relaxation_r_values
+
+    insts = [load_instance(p) for p in TINY]
+    insts += [
+        make_instance(name="many", grid={"size": 5}, horizon=24, directions=9,
+                      uav={"count": 2}, devices={"count": 11, "seed": 3}),
+        make_instance(name="short", grid={"size": 6}, horizon=30, directions=5,
+                      uav={"count": 1}, devices={"count": 6, "seed": 1},
+                      energy={"battery_j": 2500.0, "quanta": 50}),
+        make_instance(name="none", grid={"size": 4}, horizon=12, devices={"count": 0}),
+    ]
+    budget = BoundBudget(1e6, 400)  # no clock cut: the steps decide
+    batched = compute_bounds(insts, budget)
+    for inst, b in zip(insts, batched, strict=True):
+        one = compute_bound(inst, budget)
+        assert replace(b, seconds=0.0) == replace(one, seconds=0.0), inst.name
+    assert relaxation_r_values(insts) == [float(relaxation_r(i).weighted_aoi or 0.0)
+                                          for i in insts]

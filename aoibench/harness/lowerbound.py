@@ -143,6 +143,63 @@ def compute_bound(inst: Instance, budget: BoundBudget = RUN_BOUND) -> StoredBoun
                        round(time.perf_counter() - t0, 3))
 
 
+def compute_bounds(insts: list[Instance], budget: BoundBudget = RUN_BOUND
+                   ) -> list[StoredBound]:
+    """`compute_bound` of each instance; the fleet bounds of small ones are stepped together
+    (`bounds.fleet_bounds`: the same values and step counts as one by one, in a fraction of
+    the time), up to BATCH_MAX_ENTRIES working entries at once, under one clock: every
+    instance's relaxation R first, then its fleet bound within what is left of the budget."""
+    import time
+
+    from aoibench.problem.bounds import (
+        BATCH_MAX_ENTRIES,
+        FLEET_MAX_ENTRIES,
+        fleet_bounds,
+        fleet_size,
+        relaxation_r_values,
+    )
+
+    t0 = time.perf_counter()
+    r_values = relaxation_r_values(insts)
+    left = max(0.5, budget.seconds - (time.perf_counter() - t0))
+    fleets: dict[int, tuple[float | None, int, bool]] = {}
+    batch: list[int] = []
+    size = 0
+
+    def flush() -> None:
+        for i, (value, steps, cut) in zip(batch, fleet_bounds(
+                [insts[i] for i in batch], left, budget.iters), strict=True):
+            fleets[i] = (max(0.0, value / insts[i].horizon), int(steps), bool(cut))
+        batch.clear()
+
+    for i, inst in enumerate(insts):
+        if inst.n_devices == 0:
+            fleets[i] = (None, 0, False)
+            continue
+        n = fleet_size(inst)
+        if n > FLEET_MAX_ENTRIES:
+            fleets[i] = (None, 0, False)
+        elif n > BATCH_MAX_ENTRIES:  # large: alone (numpy's overhead is not what it costs)
+            fleets[i] = _fleet(inst, left, budget.iters)
+        else:
+            if size + n > BATCH_MAX_ENTRIES:
+                flush()
+                size = 0
+            batch.append(i)
+            size += n
+    if batch:
+        flush()
+    out = []
+    for i, inst in enumerate(insts):
+        fleet, steps, cut = fleets[i]
+        best, method = r_values[i], "relaxation-R"
+        if fleet is not None and fleet > best:
+            best, method = fleet, "fleet-lagrangian"
+        out.append(StoredBound(inst.hash, budget, best, method, r_values[i], fleet, steps, cut,
+                               round(time.perf_counter() - t0, 3)))
+    return out
+
+
 def recompute(inst: Instance, stored: StoredBound) -> float:
     """The stored bound's value again, from its step count and without a clock (what
     `aoibench verify` checks a stored bound with)."""

@@ -606,3 +606,272 @@ def lower_bound(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
                key=lambda b: b.weighted_aoi)
     return LowerBound(float(best.weighted_aoi), kadota, f"{best.method} ({best.detail})",
                       best.exact and best.method == "relaxation-R", bounds)
+
+
+
+# ---------------------------------------------------------------------------------------------
+# The fleet bound of many small instances at once
+
+#: Most working-array entries (`fleet_size`, summed) of the instances `fleet_bounds` steps
+#: together (larger instances are not dominated by numpy's per-call overhead: each runs alone).
+BATCH_MAX_ENTRIES = 400_000
+
+
+def fleet_bounds(insts: list[Instance], time_limit_s: float | list[float] = 30.0,
+                 iters: int = FLEET_STEPS) -> list[tuple[float, int, bool]]:
+    """`fleet_bound(inst, time_limit_s, iters)` (no target, no start) of every instance, the
+    ascents stepped together. A small instance spends most of a step on numpy's per-call
+    overhead, so the device DPs of instances of one horizon and A_max run as one stacked
+    `_segment_dp` (its rows are independent) and their UAV DPs on one graph of all their
+    cells; each instance's steps are the same floating-point operations as alone, so its value
+    and step count are `fleet_bound`'s (tests/test_bounds.py checks equality). Only the clock
+    is shared: an instance is cut when the batch's time would pass its limit."""
+    t0 = time.perf_counter()
+    limits = ([float(time_limit_s)] * len(insts) if isinstance(time_limit_s, (int, float))
+              else [float(x) for x in time_limit_s])
+    out: list[tuple[float, int, bool]] = [(-math.inf, 0, False)] * len(insts)
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, inst in enumerate(insts):
+        groups.setdefault((inst.horizon, inst.aoi_max), []).append(i)
+    for idx in groups.values():
+        res = _fleet_batch([insts[i] for i in idx], [limits[i] for i in idx], iters, t0)
+        for i, r in zip(idx, res, strict=True):
+            out[i] = r
+    return out
+
+
+class _Stack:
+    """The instances of a batch as one problem: device rows `rows[j]:rows[j+1]` and cells
+    `cells[j]:cells[j+1]` belong to member j. Extra move columns repeat move 0 (argmax keeps
+    the first maximum, so a duplicate never changes a chosen move) and extra cover columns
+    name the zero row (as an instance's own padding does)."""
+
+    def __init__(self, insts: list[Instance], fds: list[FleetData]) -> None:
+        self.n = len(insts)
+        self.rows = np.concatenate([[0], np.cumsum([i.n_devices for i in insts])]).astype(int)
+        cells = np.concatenate([[0], np.cumsum([i.n_cells for i in insts])]).astype(int)
+        d, nc = int(self.rows[-1]), int(cells[-1])
+        self.theta = np.concatenate([np.asarray(i.weights, dtype=np.float64) for i in insts])
+        self.thetas = [self.theta[self.rows[j]:self.rows[j + 1]] for j in range(self.n)]
+        self.ok = np.concatenate([fd.device_ok for fd in fds])
+        vmax = max(fd.move_next.shape[1] for fd in fds)
+        kmax = max(fd.cover_idx.shape[1] for fd in fds)
+        self.move_next = np.empty((nc, vmax), dtype=np.int64)
+        self.cover_idx = np.full((nc, kmax), d, dtype=np.int64)
+        useful, starts, counts, self.owner = [], [], [], []
+        for j, fd in enumerate(fds):
+            a, b = int(cells[j]), int(cells[j + 1])
+            mv = fd.move_next + a
+            self.move_next[a:b, : mv.shape[1]] = mv
+            self.move_next[a:b, mv.shape[1]:] = mv[:, :1]
+            ci = fd.cover_idx
+            self.cover_idx[a:b, : ci.shape[1]] = np.where(ci >= insts[j].n_devices, d,
+                                                          ci + self.rows[j])
+            useful.append(fd.useful + a)
+            starts.extend(int(s) + a for s in fd.starts)
+            counts.extend(float(c) for c in fd.start_count)
+            self.owner.extend([j] * len(fd.starts))
+        self.move_t = np.ascontiguousarray(self.move_next.T)  # [V, C]
+        self.useful = np.concatenate(useful)
+        self.starts = np.array(starts, dtype=np.int64)
+        self.counts = np.array(counts)
+        self.tm = max(fd.t_deliver for fd in fds)
+        self.ta = max(fd.t_active for fd in fds)
+        slots = np.arange(self.ta + 2)[:, None]
+        last_active = np.concatenate([fd.last_active for fd in fds])
+        last_deliver = np.concatenate([fd.last_deliver for fd in fds])
+        self.deliver = (slots >= 1) & (slots <= last_deliver[None, :])  # [ta + 2, C]
+        # where(active, x, -inf) as an addition: -inf + a finite continuation is -inf
+        self.penalty = np.where(slots <= last_active[None, :], 0.0, -np.inf)
+
+    def uav(self, lam: np.ndarray, horizon: int) -> tuple[list[float], np.ndarray]:
+        """`_uav_subproblem` of every member: its path sums (in its starts' order) and the
+        deliveries z [rows, T]. Past a member's own last active slot its cells are -inf where
+        alone the DP starts from 0: the continuation max(., 0) is 0 either way, and a path
+        stops there either way."""
+        d = lam.shape[0]
+        nc = self.cover_idx.shape[0]
+        ta, tm = self.ta, self.tm
+        reward = np.zeros((ta + 2, nc))
+        best_dev = np.full((ta + 2, nc), d, dtype=np.int64)
+        useful = self.useful
+        if tm >= 1 and useful.size:
+            idx = self.cover_idx[useful]
+            padded = np.vstack([lam[:, : tm + 1], np.zeros((1, tm + 1))])
+            r = padded[:, 1: tm + 1][idx]  # [useful cells, K, tm]
+            k = r.argmax(axis=1)
+            reward[1: tm + 1, useful] = np.take_along_axis(r, k[:, None, :], axis=1)[:, 0, :].T
+            best_dev[1: tm + 1, useful] = np.take_along_axis(idx, k, axis=1).T
+            reward = np.where(self.deliver, reward, 0.0)
+        rp = reward + self.penalty
+        values = np.zeros((ta + 2, nc))
+        mv, mvt = self.move_next, self.move_t
+        for t in range(ta, 0, -1):  # max over moves down the rows: exact, and vectorised
+            values[t] = rp[t] + np.maximum(values[t + 1][mvt].max(axis=0), 0.0)
+        z = np.zeros((d, horizon))
+        totals = [0.0] * self.n
+        if ta < 1:
+            return totals, z
+        v1 = values[1, self.starts]
+        for j, i in enumerate(self.owner):  # in each member's starts' order, as alone
+            if math.isfinite(v1[j]):
+                totals[i] += float(self.counts[j]) * float(v1[j])
+        c = self.starts.copy()
+        alive = np.isfinite(v1)
+        path_t, path_c, path_n = [], [], []
+        ar = np.arange(len(c))
+        for t in range(1, ta + 1):
+            got = alive & (reward[t, c] > 0)
+            path_t.append(np.full(int(got.sum()), t))
+            path_c.append(c[got])
+            path_n.append(self.counts[got])
+            nxt = values[t + 1][mv[c]]  # [starts, V]: the first maximum, as alone
+            v = nxt.argmax(axis=1)
+            alive &= nxt[ar, v] > 0.0
+            if not alive.any():
+                break
+            c = np.where(alive, mv[c, v], c)
+        tt, cc = np.concatenate(path_t), np.concatenate(path_c)
+        np.add.at(z, (best_dev[tt, cc], tt), np.concatenate(path_n))
+        return totals, z
+
+
+def _fleet_batch(insts: list[Instance], limits: list[float], iters: int, t0: float
+                 ) -> list[tuple[float, int, bool]]:
+    """`fleet_bounds` of instances sharing a horizon and A_max (clock started at `t0`); the
+    stack is rebuilt on the instances still stepping once a third of it has stopped."""
+    n = len(insts)
+    horizon, amax = insts[0].horizon, insts[0].aoi_max
+    fds = [fleet_data(inst) for inst in insts]
+    seg = _segment_cost(horizon, amax)
+    lams = [np.zeros((inst.n_devices, horizon)) for inst in insts]
+    best = [-math.inf] * n
+    beta, stall, done = [1.0] * n, [0] * n, [0] * n
+    upper = [math.inf] * n
+    history: list[list[float]] = [[] for _ in range(n)]
+    result: list[tuple[float, int, bool] | None] = [None] * n
+    live = list(range(n))
+    members: list[int] = []
+    stack: _Stack | None = None
+    lam = np.zeros((0, horizon))
+    slots_h = np.arange(horizon)
+    last = time.perf_counter()
+    for step in range(1, iters + 1):
+        if stack is None or 3 * len(live) <= 2 * len(members):
+            if stack is not None:  # keep the multipliers of the members still stepping
+                for j, i in enumerate(members):
+                    lams[i] = lam[stack.rows[j]:stack.rows[j + 1]]
+            members = list(live)
+            stack = _Stack([insts[i] for i in members], [fds[i] for i in members])
+            lam = np.concatenate([lams[i] for i in members])
+        g0, x = _segment_dp(stack.theta, np.where(stack.ok, lam, np.inf), seg, horizon, amax)
+        totals, z = stack.uav(lam, horizon)
+        # _schedule_value of each member's deliveries (integer ages: exact when stacked)
+        marks = np.where(z > 0, slots_h[None, :], 0)
+        marks[:, 0] = 0
+        ages = np.minimum(slots_h[None, :] + 1 - np.maximum.accumulate(marks, axis=1), amax)
+        agesum = ages.sum(axis=1)
+        sub_all = x.astype(np.float64) - z
+        sub_all = np.where((lam <= 0) & (sub_all < 0), 0.0, sub_all)
+        sub_all[~stack.ok] = 0.0
+        now = time.perf_counter()
+        step_s, last = now - last, now
+        still = []
+        for j, i in enumerate(members):
+            if result[i] is not None:
+                continue
+            a, b = int(stack.rows[j]), int(stack.rows[j + 1])
+            done[i] = step
+            value = float(g0[a:b].sum()) - totals[j]
+            upper[i] = min(upper[i], float(stack.thetas[j] @ agesum[a:b]))
+            bi = best[i]
+            if bi == -math.inf or value > bi + 1e-9 * max(1.0, abs(bi)):
+                best[i], stall[i] = value, 0
+            else:
+                stall[i] += 1
+                if stall[i] >= 10:
+                    beta[i], stall[i] = beta[i] * 0.7, 0
+            bi = best[i]
+            if now - t0 + 1.5 * step_s > limits[i]:  # the next step may end past the budget
+                result[i] = (bi, step, True)
+                continue
+            history[i].append(bi)
+            if bi >= upper[i] - 1e-9 * max(1.0, abs(upper[i])):
+                result[i] = (bi, step, False)
+                continue
+            if step > STALL_STEPS and bi - history[i][-STALL_STEPS] <= 1e-5 * max(1.0, abs(bi)):
+                result[i] = (bi, step, False)
+                continue
+            sub = sub_all[a:b]
+            norm = float((sub * sub).sum())
+            if norm == 0 or beta[i] < 1e-6:
+                result[i] = (bi, step, False)
+                continue
+            goal = bi * 1.05 + 1.0
+            if upper[i] > bi:
+                goal = min(goal, upper[i])
+            lam[a:b] = np.maximum(0.0, lam[a:b] + beta[i] * (goal - value) / norm * sub)
+            still.append(i)
+        live = still
+        if not live:
+            break
+    return [r if r is not None else (best[i], done[i], False) for i, r in enumerate(result)]
+
+
+def relaxation_r_values(insts: list[Instance]) -> list[float]:
+    """`relaxation_r(inst).weighted_aoi` of every instance; those that use R's Lagrangian
+    (each a few hundred tiny DPs) step together, one stacked `_segment_dp` per step for the
+    instances of one horizon and A_max, with every other operation as alone (same values)."""
+    out: list[float] = [0.0] * len(insts)
+    groups: dict[tuple[int, int], list[int]] = {}
+    for i, inst in enumerate(insts):
+        u, d, horizon, amax = inst.n_uav, inst.n_devices, inst.horizon, inst.aoi_max
+        if d == 0 or u >= d or _exact_fits(d, u, horizon, amax):
+            out[i] = float(relaxation_r(inst).weighted_aoi or 0.0)
+        else:
+            groups.setdefault((horizon, amax), []).append(i)
+    for (horizon, amax), idx in groups.items():
+        found = _r_ascents([(np.asarray(insts[i].weights, dtype=np.float64), insts[i].n_uav)
+                            for i in idx], horizon, amax, LAGRANGE_ITERS)
+        for i, value in zip(idx, found, strict=True):
+            out[i] = float(value / horizon)
+    return out
+
+
+def _r_ascents(problems: list[tuple[np.ndarray, int]], horizon: int, aoi_max: int, iters: int
+               ) -> list[float]:
+    """`_r_ascent(weights, n_uav, horizon, aoi_max, iters)[0]` of every (weights, n_uav)."""
+    seg = _segment_cost(horizon, aoi_max)
+    uniq = [np.unique(w, return_counts=True) for w, _ in problems]
+    rows = np.concatenate([[0], np.cumsum([len(t) for t, _ in uniq])]).astype(int)
+    theta = np.concatenate([t for t, _ in uniq])
+    owner = np.repeat(np.arange(len(problems)), np.diff(rows))
+    ubs = [_greedy_value(w, u, horizon, aoi_max) for w, u in problems]
+    lams = [np.zeros(horizon) for _ in problems]
+    best = [-math.inf] * len(problems)
+    beta = [1.0] * len(problems)
+    live = list(range(len(problems)))
+    for _ in range(iters):
+        g0, x = _segment_dp(theta, np.stack(lams)[owner], seg, horizon, aoi_max)
+        still = []
+        for i in live:
+            a, b = rows[i], rows[i + 1]
+            mult, n_uav, lam, ub = uniq[i][1], problems[i][1], lams[i], ubs[i]
+            counts = mult.astype(np.int64) @ x[a:b].astype(np.int64)
+            value = float(g0[a:b] @ mult) - n_uav * float(lam[1:].sum())
+            if value > best[i] + 1e-12:
+                best[i] = value
+            else:
+                beta[i] *= 0.9
+            sub = counts.astype(np.float64) - n_uav
+            sub[0] = 0.0
+            sub = np.where((lam <= 0) & (sub < 0), 0.0, sub)
+            norm = float(sub @ sub)
+            if norm == 0 or ub - value <= 1e-9 * max(1.0, ub):
+                continue
+            lams[i] = np.maximum(0.0, lam + beta[i] * (ub - value) / norm * sub)
+            still.append(i)
+        live = still
+        if not live:
+            break
+    return best
