@@ -1,5 +1,9 @@
 """Harness throughput: where an isolated cell's time goes, and campaigns end to end.
 
+The script refuses to start above a 1-minute load average of 1.5 unless `--allow-load` is
+given (`common.machine_load`); each part records the load before and after it, and the output
+ends with the load sentence of `common.load_line`.
+
 Parts (each prints its figures with the machine's load average, `os.getloadavg()`):
 
 - `cells`: cells per second of the same cheap cells solved in-process (`solve_cell`), in a
@@ -14,12 +18,13 @@ Parts (each prints its figures with the machine's load average, `os.getloadavg()
   included.
 
     .venv/bin/python benchmarks/harness.py [--cells 16] [--instances 50] [--jobs 1] [--ray]
-        [--ray-cells 2000] [--json] [--parts cells,campaign,ray]
+        [--ray-cells 2000] [--json] [--parts cells,campaign,ray] [--allow-load]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
@@ -30,6 +35,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from common import MAX_LOAD, load_line, machine_load  # noqa: E402
 
 
 def load() -> str:
@@ -138,9 +146,15 @@ def main() -> None:
     ap.add_argument("--ray-jobs", type=int, default=2)
     ap.add_argument("--parts", default="cells,campaign")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--allow-load", action="store_true",
+                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
     args = ap.parse_args()
+    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
+    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
+        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
     parts = set(args.parts.split(",")) | ({"ray"} if args.ray else set())
-    results: dict = {"cpus": os.cpu_count()}
+    results: dict = {"cpus": os.cpu_count(), "load_1m_start": start,
+                     "allow_load": args.allow_load}
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         if "cells" in parts:
@@ -149,6 +163,8 @@ def main() -> None:
             results["campaign"] = part_campaign(args.instances, tmp, args.jobs)
         if "ray" in parts:
             results["ray"] = part_ray(args.ray_cells, args.ray_jobs, tmp)
+    loads = [start, os.getloadavg()[0]]
+    results["load_1m_end"] = loads[-1]
     if args.json:
         print(json.dumps(results, indent=1))
         return
@@ -159,6 +175,7 @@ def main() -> None:
         for k, v in vals.items():
             print(f"{part:10s} {k:30s} {v:10.3f}" if isinstance(v, float)
                   else f"{part:10s} {k:30s} {v}")
+    print(load_line(loads, args.allow_load))
 
 
 if __name__ == "__main__":

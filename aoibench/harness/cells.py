@@ -23,6 +23,13 @@ __all__ = ["CellSpec", "InstanceSource", "cell_key", "code_fingerprint", "family
            "load_sources", "plan_cells"]
 
 
+#: Instances parsed by `InstanceSource.load`, by their text (a run loads each one per cell:
+#: parsing the YAML again costs more than a cheap cell's solve). An Instance is a frozen
+#: value, so sharing one is safe; the same text always parses to the same instance.
+_PARSED: dict[tuple[str, str, str], Instance] = {}
+PARSED_MAX = 256
+
+
 @dataclass(frozen=True)
 class InstanceSource:
     """An instance as the child process needs it: its YAML text, where it came from, and the
@@ -34,10 +41,16 @@ class InstanceSource:
     hash: str
 
     def load(self) -> Instance:
-        inst = parse_instance(
-            read_yaml_text(self.yaml_text, source=self.source), source=self.source,
-            default_name=self.default_name,
-        )
+        key = (self.yaml_text, self.source, self.default_name)
+        inst = _PARSED.get(key)
+        if inst is None:
+            inst = parse_instance(
+                read_yaml_text(self.yaml_text, source=self.source), source=self.source,
+                default_name=self.default_name,
+            )
+            if len(_PARSED) >= PARSED_MAX:
+                _PARSED.pop(next(iter(_PARSED)))
+            _PARSED[key] = inst
         if inst.hash != self.hash:
             raise InputError("instance changed while the campaign ran", source=self.source)
         return inst

@@ -8,11 +8,12 @@ so a cell's row is the same whichever executor ran it (its wall time aside).
 
 Both compute the instances' lower bounds (the run's `lowerbound.BoundBook`, which the runner
 checks every plan against) beside the cells: `BoundPrefetch` computes them in campaign order,
-one at a time, each in a forked child of the cell server (`isolate.bound_isolated`), puts each
-into the book and stores it in the results folder, and a finished cell is handed to `on_done`
-once its instance's bound is there. The bound is the same function with the same budget as the
-book would compute itself; this only moves it off the runner's critical path (and out of its
-process).
+a batch of instances at a time (`lowerbound.compute_bounds`: the same values as one by one),
+each batch in a forked child of the cell server (`isolate.bounds_isolated`), puts each into the
+book and stores it in the results folder, and a finished cell is handed to `on_done` once its
+instance's bound is there (the next cells run meanwhile). The bound is the same function with
+the same budget as the book would compute itself; this only moves it off the runner's critical
+path (and out of its process).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from typing import Any
 
 from aoibench.harness.cells import CellSpec
-from aoibench.harness.isolate import bound_isolated, kill_all, run_isolated
+from aoibench.harness.isolate import bounds_isolated, kill_all, run_isolated
 from aoibench.harness.lowerbound import BoundBook, write_bound
 from aoibench.harness.row import CellRow
 from aoibench.problem import InputError
@@ -48,12 +49,18 @@ def require_ray() -> Any:
     return ray
 
 
+#: Instances per bound job of `BoundPrefetch`: the first job is small, so the first cells are
+#: stored early; later ones take up to BATCH (small instances' fleet bounds step together).
+FIRST_BATCH, BATCH = 4, 64
+
+
 class BoundPrefetch:
-    """Compute the bound of each instance of `cells` (in their order, one at a time) in a
-    forked child, into `book` (and its results folder); `wait(spec)` blocks until the bound of
-    the spec's instance is there or its job failed (then the book computes it in the caller,
-    as without prefetching). Instances the book has already, or finds stored, are skipped; with
-    no book nothing is prefetched."""
+    """Compute the bound of each instance of `cells` (in their order, a batch of instances at a
+    time, `lowerbound.compute_bounds`: the same values as one by one) in a forked child, into
+    `book` (and its results folder); `ready(spec)` says whether the bound of the spec's
+    instance is there or its job failed (then the book computes it in the caller, as without
+    prefetching), `wait(spec)` blocks until then. Instances the book has already, or finds
+    stored, are skipped; with no book nothing is prefetched."""
 
     def __init__(self, cells: list[CellSpec], book: BoundBook | None, *, memory_mb: int,
                  grace_s: float) -> None:
@@ -72,19 +79,27 @@ class BoundPrefetch:
 
     def _run(self, todo: list[Any], memory_mb: int, grace_s: float) -> None:
         book = self.book
-        for src in todo:
+        i, size = 0, FIRST_BATCH
+        while i < len(todo):
+            batch, i, size = todo[i: i + size], i + size, BATCH
             try:
                 if not self.stop.is_set() and book is not None:
-                    bound = bound_isolated(src.to_json(), budget=book.budget,
-                                           memory_mb=memory_mb, grace_s=grace_s)
-                    if bound is not None:
+                    found = bounds_isolated([src.to_json() for src in batch],
+                                            budget=book.budget, memory_mb=memory_mb,
+                                            grace_s=grace_s)
+                    for bound in found or []:
                         if book.out is not None:
                             write_bound(book.out, bound)
                         book.put(bound)
             except Exception:  # noqa: BLE001 - the book computes the bound itself then
                 pass
             finally:
-                self.events[src.hash].set()
+                for src in batch:
+                    self.events[src.hash].set()
+
+    def ready(self, spec: CellSpec) -> bool:
+        ev = self.events.get(spec.instance.hash)
+        return ev is None or ev.is_set()
 
     def wait(self, spec: CellSpec) -> None:
         ev = self.events.get(spec.instance.hash)
@@ -119,15 +134,27 @@ def run_local(cells: Iterable[CellSpec], *, jobs: int, memory_mb: int, grace_s: 
         for _ in range(jobs):
             if not submit(pool):
                 break
-        while pending:
-            done, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+        # Finished cells whose instance's bound is still being computed wait here (in
+        # order) while the next cells run: only a plan is checked against the bound.
+        held: list[tuple[CellSpec, dict[str, Any]]] = []
+        while pending or held:
+            if pending:
+                done, _ = wait(pending, timeout=0.05 if held else 0.5,
+                               return_when=FIRST_COMPLETED)
+            else:  # all cells ran: the rest only waits for bounds
+                bounds.wait(held[0][0])
+                done = set()
             finished = [(pending.pop(fut), fut.result()) for fut in done]
             for _ in finished:
                 submit(pool)
-            for spec, row in finished:
-                if "plan" in row:  # only a plan is checked against the bound
-                    bounds.wait(spec)
-                on_done(spec, row)
+            held.extend(finished)
+            keep = []
+            for spec, row in held:
+                if "plan" in row and not bounds.ready(spec):
+                    keep.append((spec, row))
+                else:
+                    on_done(spec, row)
+            held = keep
     except BaseException:
         bounds.close()
         kill_all()  # Ctrl-C: no orphan solver keeps running

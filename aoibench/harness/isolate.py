@@ -409,6 +409,28 @@ def bound_isolated(instance: dict[str, Any], *, budget: BoundBudget,
     return _fork_job(server, "bound", spec, hard_deadline_s(budget.seconds, grace_s), finish)
 
 
+def bounds_isolated(instances: list[dict[str, Any]], *, budget: BoundBudget,
+                    memory_mb: int = DEFAULT_MEMORY_MB, grace_s: float = DEFAULT_GRACE_S
+                    ) -> list[StoredBound] | None:
+    """`lowerbound.compute_bounds` of `instances` (small ones stepped together, the same
+    values as one by one), in one forked child of the cell server under the memory limit and
+    the deadline of one bound (they share the budget's clock); None as `bound_isolated`."""
+    if os.environ.get(FORKSERVER_ENV, "1") == "0" or not hasattr(os, "fork"):
+        return None
+    server = _server()
+    if server is None:
+        return None
+
+    def finish(*, rc: int | None, out_path: Path, **_: Any) -> list[StoredBound] | None:
+        if rc != 0 or not out_path.is_file():
+            return None
+        found = json.loads(out_path.read_text(encoding="utf-8"))
+        return [StoredBound.from_json(b) for b in found]
+
+    spec = {"instances": instances, "budget": budget.to_json(), "memory_mb": memory_mb}
+    return _fork_job(server, "bounds", spec, hard_deadline_s(budget.seconds, grace_s), finish)
+
+
 # ---------------------------------------------------------------------------------------------
 # The forkserver: server side
 
@@ -498,7 +520,8 @@ def _serve() -> int:
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
                 req = json.loads(line)
-                _preparse(req["spec"]["instance"])
+                if "instance" in req["spec"]:  # a batch of bounds parses its own, in its child
+                    _preparse(req["spec"]["instance"])
                 try:
                     pid = os.fork()
                 except OSError as exc:
@@ -567,7 +590,7 @@ def _forked_child(req: dict[str, Any], close_fds: tuple[int, ...]) -> None:
         os.close(null)
         os.close(err)
         os.chdir(req["cwd"])
-        run = _run_bound if req.get("kind") == "bound" else _run_cell
+        run = {"bound": _run_bound, "bounds": _run_bounds}.get(req.get("kind"), _run_cell)
         code = run(req["spec"], req["out"])
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else 1
@@ -651,6 +674,23 @@ def _run_bound(spec: dict[str, Any], out_path: str) -> int:
     inst = _load_instance(spec["instance"])
     bound = compute_bound(inst, BoundBudget.from_json(spec["budget"]))
     _write_result(out_path, json.dumps(bound.to_json()) + "\n")
+    return 0
+
+
+def _run_bounds(spec: dict[str, Any], out_path: str) -> int:
+    """A batch of bounds (`lowerbound.compute_bounds`), their JSON in the instances' order."""
+    _exit_with_parent()
+    memory_mb = int(spec.get("memory_mb") or 0)
+    if memory_mb > 0:
+        import resource
+
+        limit = memory_mb * 1024 * 1024
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    from aoibench.harness.lowerbound import BoundBudget, compute_bounds
+
+    insts = [_load_instance(i) for i in spec["instances"]]
+    found = compute_bounds(insts, BoundBudget.from_json(spec["budget"]))
+    _write_result(out_path, json.dumps([b.to_json() for b in found]) + "\n")
     return 0
 
 

@@ -125,21 +125,31 @@ def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str]
     return CampaignPlan(cells, [c for c in cells if c.key not in cached_keys], cached, stale)
 
 
-def not_applicable(spec: CellSpec, memory_mb: float = 0) -> CellRow | None:
+def not_applicable(spec: CellSpec, memory_mb: float = 0,
+                   cache: dict[tuple[str, str, str], Any] | None = None) -> CellRow | None:
     """The `n/a` row of a cell whose solver does not apply to its instance, or whose estimated
     memory is over the cell limit `memory_mb` (`memory_refusal`; 0: no limit), found in the
     parent without starting a process (so a solver that does not apply costs nothing, and an
     instance too large is refused with its size rather than killed); None when it applies, or
-    when asking raises (then the cell process records what happens)."""
+    when asking raises (then the cell process records what happens). The answer depends on
+    the solver, its config and the instance only, not the seed or the budget: `cache` (one
+    run's) keeps it per (solver, config, instance)."""
     from aoibench.solvers.base import memory_refusal
     from aoibench.solvers.registry import make_solver
 
     t0 = time.perf_counter()
-    try:
-        solver, inst = make_solver(spec.solver, **spec.config), spec.instance.load()
-        reason = solver.applicable(inst) or memory_refusal(solver, inst, memory_mb)
-    except Exception:  # noqa: BLE001 - the isolated cell process reports it properly
-        return None
+    key = (spec.solver, json.dumps(spec.config, sort_keys=True, default=str),
+           spec.instance.hash)
+    if cache is not None and key in cache:
+        reason = cache[key]
+    else:
+        try:
+            solver, inst = make_solver(spec.solver, **spec.config), spec.instance.load()
+            reason = solver.applicable(inst) or memory_refusal(solver, inst, memory_mb)
+        except Exception:  # noqa: BLE001 - the isolated cell process reports it properly
+            reason = None
+        if cache is not None:
+            cache[key] = reason
     if reason is None:
         return None
     return CellRow(status="n/a", message=str(reason), wall_s=time.perf_counter() - t0,
@@ -262,8 +272,9 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
                       f"{plan.stale[0][0].label}: {plan.stale[0][1]})", highlight=False)
     with display.progress:
         todo = []
+        asked: dict[tuple[str, str, str], Any] = {}  # once per (solver, config, instance)
         for spec in plan.todo:  # cells whose solver does not apply: n/a, no process
-            row = not_applicable(spec, opts.memory_mb)
+            row = not_applicable(spec, opts.memory_mb, asked)
             if row is None:
                 todo.append(spec)
             else:

@@ -24,6 +24,7 @@ import sys
 import types
 from importlib.metadata import entry_points
 from pathlib import Path
+from typing import Any
 
 from aoibench.problem.errors import InputError
 from aoibench.solvers.base import Solver
@@ -130,9 +131,24 @@ def _load(target: str) -> type[Solver]:
 EXTRA_ENV = "AOIBENCH_EXTRA_SOLVERS"
 
 
+#: The entry points read once per process (scanning the installed distributions costs ~10 ms,
+#: as much as a cheap cell, and a run asks per cell), with the reader they came from: a
+#: replaced `entry_points` (tests) is read again.
+_ENTRY_POINTS: tuple[Any, dict[str, str]] | None = None
+
+
+def _entry_point_targets() -> dict[str, str]:
+    global _ENTRY_POINTS
+    reader = entry_points
+    if _ENTRY_POINTS is None or _ENTRY_POINTS[0] is not reader:
+        _ENTRY_POINTS = (reader, {ep.name: ep.value
+                                  for ep in reader(group=ENTRY_POINT_GROUP)})
+    return dict(_ENTRY_POINTS[1])
+
+
 def plugin_targets() -> dict[str, str]:
     """Third-party solvers: entry-point name -> "module:Class", then $AOIBENCH_EXTRA_SOLVERS."""
-    out = {ep.name: ep.value for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    out = _entry_point_targets()
     for item in os.environ.get(EXTRA_ENV, "").split(","):
         name, sep, target = item.strip().partition("=")
         if sep and name and target:
