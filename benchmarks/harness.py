@@ -170,7 +170,7 @@ def main() -> None:
         return
     for part, vals in results.items():
         if not isinstance(vals, dict):
-            print(f"{part:10s} {vals}")
+            print(f"{part:14s} {vals:.2f}" if isinstance(vals, float) else f"{part:14s} {vals}")
             continue
         for k, v in vals.items():
             print(f"{part:10s} {k:30s} {v:10.3f}" if isinstance(v, float)
