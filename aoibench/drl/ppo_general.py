@@ -50,7 +50,7 @@ from aoibench.drl.buffers import TokenRollout
 from aoibench.drl.tokens import MOVES, observe, stack
 from aoibench.drl.training import gumbel_argmax, start_states
 from aoibench.fileio import atomic_write_text, atomic_write_with
-from aoibench.problem import InputError, Instance, SimState, initial_state, step
+from aoibench.problem import FLYING, InputError, Instance, SimState, initial_state, step
 from aoibench.problem.distribution import Distribution, content_hash
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 
@@ -132,10 +132,42 @@ class _Rows:
     rows: int
 
 
+def tie_rank(state: SimState) -> np.ndarray:
+    """[B, U] how many UAVs of lower index in the same copy fly in the same cell, energy and
+    mode (0: none). Such UAVs see the same tokens, so one forward gives them the same move;
+    returning and landed UAVs are left at 0 (the simulator, not their move, decides)."""
+    b, u = state.pos.shape
+    rank = np.zeros((b, u), dtype=np.int64)
+    flying = state.mode == FLYING
+    for a in range(1, u):  # U is small; the copies are vectorised
+        same = ((state.pos[:, :a] == state.pos[:, a:a + 1])
+                & (state.energy[:, :a] == state.energy[:, a:a + 1]) & flying[:, :a])
+        rank[:, a] = np.where(flying[:, a], same.sum(1), 0)
+    return rank
+
+
+def break_ties(inst: Instance, state: SimState, moves: np.ndarray, net: DeviceAttention,
+               rng: np.random.Generator | None, candidates: int | None) -> np.ndarray:
+    """Moves [B, U] where UAVs that see the same tokens choose in turn: the UAV of tie rank r
+    is asked again with the teammates of rank < r seen at the cells their moves lead to, so a
+    pack that starts at one depot splits (sequential decoding; the network still picks every
+    move). The first of each pack, and every UAV without a twin, keep `moves`."""
+    rank = tie_rank(state)
+    top = int(rank.max())
+    for r in range(1, top + 1):
+        mates = np.where(rank < r, inst.tables.move_next[state.pos, moves], state.pos)
+        with torch.no_grad():
+            logits, _ = net.run(observe(inst, state, candidates, mates))
+        again = choose(logits, rng).reshape(moves.shape)
+        moves = np.where(rank == r, again, moves)
+    return moves
+
+
 def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAttention,
          rng: np.random.Generator | None, buffers: list[TokenRollout] | None = None,
          reward_scale: float = 1.0, deadline: float | None = None,
-         stats: dict[str, Any] | None = None, abort: bool = False
+         stats: dict[str, Any] | None = None, abort: bool = False,
+         candidates: int | None = None, sequential: bool = False
          ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
     """Play every instance from its state to its horizon, all in one forward per slot; return
     each one's plan (moves, schedule [B, T, U]) and weighted AoI [B] as simulated (the score
@@ -144,7 +176,11 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
     asked: every UAV hovers for the remaining slots (still scheduled by the rule), so a plan
     comes back in time; `stats["stopped_at"]` is then the first slot the network did not
     decide (None when it decided all). With `abort`, a play past its deadline returns None
-    at once instead (a search round that no longer fits is worth nothing)."""
+    at once instead (a search round that no longer fits is worth nothing). `candidates`: each
+    UAV reads its K nearest devices (`tokens.observe`; None: all). `sequential` (not with
+    `buffers`): twin UAVs choose in turn (`break_ties`)."""
+    if sequential and buffers is not None:
+        raise ValueError("sequential decoding records no rollout")
     stopped_at = None
     states = list(states)
     plans = [(np.zeros((s.batch, i.horizon, i.n_uav), np.int64),
@@ -157,7 +193,7 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
             return None
         if late and stopped_at is None:
             stopped_at = t
-        toks = [observe(insts[k], states[k]) for k in live] if not late else [
+        toks = [observe(insts[k], states[k], candidates) for k in live] if not late else [
             _Rows(states[k].batch * insts[k].n_uav) for k in live]
         if late:
             n = sum(tok.rows for tok in toks)
@@ -174,6 +210,8 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
             rows = slice(start, start + tok.rows)
             start += tok.rows
             m = moves[rows].reshape(state.batch, inst.n_uav)
+            if sequential and not late:
+                m = break_ties(inst, state, m, net, rng, candidates)
             w = schedule_by_index(inst, state, weighted_age(inst, state))
             nxt, info = step(inst, state, m, w)
             plans[k][0][:, t], plans[k][1][:, t] = m, w

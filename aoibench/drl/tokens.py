@@ -21,6 +21,15 @@ Per UAV, `UAV_FEATURES` (8 + 9 values): fuel ratio (battery margin over what the
   landed flags, slots left, the share of the horizon gone, 1 / U, and per move the change of
   the moves home.
 
+Candidates (`observe(..., candidates=K)`): each UAV reads only the K devices of fewest moves
+to their cover sets (ties: lower device index), in device order. The shipped policy was trained
+on at most 30 devices, and its attention softmaxes over all tokens: 500 devices dilute both the
+context read and the pointer (the pulls of far devices in every direction cancel out). The K
+nearest are the neighbourhood a UAV of a training grid sees; with K >= D nothing changes.
+The features that speak of the whole instance (mean weight, the nearest other UAV) are
+computed over all devices first. `mates` replaces the cells from which the nearest other UAV
+is measured (the cells teammates that already chose will move to: `ppo_general.play`).
+
 Rows are ordered copy-major (row = b * U + u). `stack` pads several instances' tokens along
 the device axis into one batch (with `dev_mask`), which is how one network forward serves a
 batch of different instances. `LAYOUT_VERSION` names this layout: a checkpoint records it, and
@@ -73,24 +82,33 @@ def _far(x: np.ndarray) -> np.ndarray:
     return np.log1p(x) / 4.0
 
 
-def observe(inst: Instance, state: SimState) -> Tokens:
-    """Tokens of every UAV of every copy of one instance (module docstring)."""
+def nearest_devices(dist: np.ndarray, k: int) -> np.ndarray:
+    """[B, U, k] indices (ascending) of the k devices of fewest moves in `dist` [B, U, D]
+    (ties: lower index; an integer key, so the choice is the same on every machine)."""
+    d = dist.shape[2]
+    key = dist.astype(np.int64) * d + np.arange(d)
+    idx = np.argpartition(key, k - 1, axis=2)[:, :, :k]
+    idx.sort(axis=2)
+    return idx
+
+
+def observe(inst: Instance, state: SimState, candidates: int | None = None,
+            mates: np.ndarray | None = None) -> Tokens:
+    """Tokens of every UAV of every copy of one instance (module docstring): each UAV reads
+    its `candidates` nearest devices (None: all), the other UAVs seen at `mates` [B, U]
+    (None: where they are)."""
     tb, geo = inst.tables, cover_geometry(inst)
     b, u, d = state.batch, inst.n_uav, inst.n_devices
     pos, energy = state.pos, state.energy  # [B, U]
     t_left = max(inst.horizon - state.t + 1, 0)
-    w = tb.weights
-    w_mean = float(w.mean()) if d else 1.0
+    w_mean = float(tb.weights.mean()) if d else 1.0
     amax = float(inst.aoi_max)
 
     dist = geo.dist[pos].astype(np.float64)  # [B, U, D]
-    age = np.broadcast_to(state.age[:, None, :], (b, u, d)).astype(np.float64)
-    arrive = np.minimum(age + dist, amax)
-    margin = (energy[:, :, None] - tb.c_fly * dist - tb.reserve[geo.nearest[pos]]) / (
-        10.0 * tb.c_fly)
     # The nearest other UAV that still flies: min over u' != u by the two smallest values.
     active = state.mode != LANDED
-    dist_act = np.where(active[:, :, None], dist, np.inf)
+    seen = dist if mates is None else geo.dist[mates].astype(np.float64)
+    dist_act = np.where(active[:, :, None], seen, np.inf)
     if u > 1:
         order = np.argsort(dist_act, axis=1, kind="stable")
         first = np.take_along_axis(dist_act, order[:, :1], axis=1)
@@ -100,12 +118,33 @@ def observe(inst: Instance, state: SimState) -> Tokens:
     else:
         other = np.full((b, u, d), np.inf)
     other_f = np.where(np.isfinite(other), other, 1e6)
+
+    nxt = tb.move_next[pos]  # [B, U, 9]
+    if candidates is not None and candidates < d:
+        idx = nearest_devices(dist, candidates)  # [B, U, K]
+        dist = np.take_along_axis(dist, idx, axis=2)
+        other_f = np.take_along_axis(other_f, idx, axis=2)
+        age = state.age[np.arange(b)[:, None, None], idx].astype(np.float64)
+        w = tb.weights[idx]
+        cov = tb.cover[pos[:, :, None], idx]
+        near_cell = geo.nearest[pos[:, :, None], idx]
+        dist_next = geo.dist[nxt[:, :, :, None], idx[:, :, None, :]]  # [B, U, 9, K]
+        d = candidates
+    else:
+        age = np.broadcast_to(state.age[:, None, :], (b, u, d)).astype(np.float64)
+        w = np.broadcast_to(tb.weights, (b, u, d))
+        cov = tb.cover[pos]
+        near_cell = geo.nearest[pos]
+        dist_next = geo.dist[nxt]  # [B, U, 9, D]
+    arrive = np.minimum(age + dist, amax)
+    margin = (energy[:, :, None] - tb.c_fly * dist - tb.reserve[near_cell]) / (
+        10.0 * tb.c_fly)
     dev = np.stack([
         (age - 1.0) / max(amax - 1.0, 1.0),
-        np.broadcast_to(w / w_mean, (b, u, d)),
+        w / w_mean,
         age * w / (w_mean * amax),
         arrive * w / (w_mean * amax),
-        tb.cover[pos].astype(np.float64),
+        cov.astype(np.float64),
         _near(dist),
         _far(dist),
         (dist < t_left).astype(np.float64),
@@ -116,8 +155,7 @@ def observe(inst: Instance, state: SimState) -> Tokens:
         (other_f == 0).astype(np.float64),
     ], axis=3)
 
-    nxt = tb.move_next[pos]  # [B, U, 9]
-    delta = geo.dist[nxt].astype(np.float64) - dist[:, :, None, :]  # [B, U, 9, D]
+    delta = dist_next.astype(np.float64) - dist[:, :, None, :]  # [B, U, 9, D]
     delta = np.moveaxis(delta, 2, 3)  # [B, U, D, 9]
 
     cheapest = float(max(tb.cost[:, :, 0].min(), 1))
