@@ -16,6 +16,7 @@ SHIPPED = Path(__file__).resolve().parent.parent / "models" / "ppo-general.pt"
 DEFAULT_BUDGET_S = 10.0  # search time when the harness gives no limit
 SEARCHES = ("greedy", "symmetry", "sample")
 TOKEN_BUDGET = 120_000  # rows x devices per forward pass while sampling: bounds memory and time
+CANDIDATES = 30  # devices a UAV reads when the checkpoint names no training maximum
 
 
 @lru_cache(maxsize=4)
@@ -62,9 +63,21 @@ class PpoGeneral(Solver):
     less 0.05 s and is dropped if it runs past 90 %, and the greedy round itself hovers the
     UAVs for the slots left once 80 % of the budget is gone (status `timeout`), so the solver
     returns within its limit. `anytime`
-    has one point per improvement. Options: `checkpoint` (a path; default the shipped one),
-    `search`, `symmetries` (1 or 8). An instance outside the training ranges still gets a
-    plan, and the meta field `message` says what is out of distribution.
+    has one point per improvement.
+
+    Decoding at scale (an instance of the training ranges whose UAVs never share a cell,
+    energy and mode is decoded as before): each UAV reads its `candidates` nearest devices
+    (`aoibench.drl.tokens`; default the most devices a training instance had), so the
+    attention sees a neighbourhood of the size it learned on, not 500 tokens that dilute it,
+    and a forward costs O(U K), not O(U D); and UAVs that share a cell, energy and mode (a pack
+    leaving one depot) choose in turn, each seeing the teammates before it at the cells their
+    moves lead to (`ppo_general.break_ties`): with identical tokens one forward gives a pack
+    one move, and it would fly as one UAV to the horizon. The network picks every move.
+
+    Options: `checkpoint` (a path; default the shipped one), `search`, `symmetries` (1 or 8),
+    `candidates` (0: all devices), `sequential` (default true). An instance outside the
+    training ranges still gets a plan, and the meta field `message` says what is out of
+    distribution.
     """
 
     name: ClassVar[str] = "ppo-general"
@@ -76,7 +89,8 @@ class PpoGeneral(Solver):
     deterministic: ClassVar[bool] = False
     family: ClassVar[str] = "drl"
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
-        "checkpoint": str, "search": str, "symmetries": int}
+        "checkpoint": str, "search": str, "symmetries": int, "candidates": int,
+        "sequential": bool}
 
     @classmethod
     def check_options(cls, options: dict[str, Any]) -> None:
@@ -88,6 +102,16 @@ class PpoGeneral(Solver):
                              f"{', '.join(SEARCHES)}", field=f"--option {cls.name}.search")
         if options.get("symmetries", 8) not in (1, 8):
             raise InputError("symmetries must be 1 or 8", field=f"--option {cls.name}.symmetries")
+        if options.get("candidates", 0) < 0:
+            raise InputError("candidates must be >= 0 (0: all devices)",
+                             field=f"--option {cls.name}.candidates")
+
+    def candidates(self, blob: dict[str, Any]) -> int:
+        """Devices each UAV reads (0: all): the option, else the training maximum."""
+        if "candidates" in self.options:
+            return int(self.options["candidates"])
+        spec = blob.get("run", {}).get("distribution", {}).get("devices", {})
+        return int(spec.get("max", CANDIDATES))
 
     def checkpoint_path(self) -> Path:
         return Path(self.options.get("checkpoint") or SHIPPED)
@@ -120,6 +144,9 @@ class PpoGeneral(Solver):
         path = self.checkpoint_path()
         net, blob = _load(str(path.resolve()), path.stat().st_mtime_ns)
         search = self.options.get("search", "sample")
+        k = self.candidates(blob)
+        k = k if k and k < inst.n_devices else None
+        sequential = bool(self.options.get("sequential", True))
         n_sym = int(self.options.get("symmetries", 8)) if search != "greedy" else 1
         rng = np.random.default_rng(seed)
         best: dict[str, Any] = {"score": np.inf}
@@ -127,6 +154,7 @@ class PpoGeneral(Solver):
         plans_tried = 0
         round_s: list[float] = []
         played: dict[str, Any] = {}
+        views: dict[int, Instance] = {}
 
         def consider(moves: np.ndarray, sched: np.ndarray, wa: np.ndarray | None) -> None:
             """Keep the best of plans [B, T, U] of the original instance; `wa` is their
@@ -145,10 +173,15 @@ class PpoGeneral(Solver):
             """Play `copies` rollouts of each symmetry; return the seconds it took (None: the
             round passed `hard` and was dropped)."""
             start = time.perf_counter()
-            mapped = [map_instance(inst, g) for g in syms]
+            # Each mapped instance is built once per solve: its tables and cover geometry
+            # (seconds on a city grid) then serve every later round.
+            for g in syms:
+                if g not in views:
+                    views[g] = map_instance(inst, g)
+            mapped = [views[g] for g in syms]
             states = [initial_state(m, copies) for m in mapped]
             plans = play(mapped, states, net, rng if sampled else None, deadline=hard,
-                         stats=played, abort=abort)
+                         stats=played, abort=abort, candidates=k, sequential=sequential)
             if plans is None:
                 return None
             for (m, w, wa), g in zip(plans, syms, strict=True):
@@ -179,7 +212,7 @@ class PpoGeneral(Solver):
             if search == "sample" and stopped_at is None and (n_sym == 1 or rounds["symmetry"]):
                 # Copies per symmetry start small and double while a round takes under a
                 # quarter of the time left (the token budget caps memory on big instances).
-                size = inst.n_uav * max(inst.n_devices, 1)
+                size = inst.n_uav * max(k or inst.n_devices, 1)
                 cap = max(1, min(64, TOKEN_BUDGET // (size * n_sym)))
                 copies = min(2, cap)
                 guess = max(round_s) * n_sym / max(n_sym - 1, 1)
@@ -198,6 +231,7 @@ class PpoGeneral(Solver):
         msg = out_of_distribution(inst, blob.get("run", {}).get("distribution", {}))
         meta = {
             "checkpoint": str(path), "search": search, "symmetries": n_sym,
+            "candidates": k or inst.n_devices, "sequential": sequential,
             "rounds": rounds, "plans_tried": plans_tried,
             "round_s": [round(x, 3) for x in round_s],
             "learned": "moves (schedule: covered device of max theta*A)",
