@@ -85,6 +85,65 @@ def test_a_tight_limit_still_returns_a_plan_in_time() -> None:
     assert len(res.plan.moves) == inst.horizon
 
 
+def test_candidates_read_the_nearest_devices_and_all_when_k_covers_d() -> None:
+    from aoibench.drl.tokens import observe
+    from aoibench.problem import initial_state, step
+    from aoibench.problem.geometry import cover_geometry
+
+    inst = unseen(15, 3, 20, 9)
+    state = initial_state(inst, 2)
+    rng = np.random.default_rng(0)
+    for _ in range(4):  # somewhere off the depots, ages apart
+        state, _ = step(inst, state, rng.integers(0, 9, (2, 3)), np.ones((2, 3), np.int64))
+    full = observe(inst, state)
+    same = observe(inst, state, candidates=inst.n_devices)
+    for name in ("dev", "delta", "dev_mask", "uav", "move_mask"):
+        assert np.array_equal(getattr(full, name), getattr(same, name))
+    k = 6
+    few = observe(inst, state, candidates=k)
+    assert few.dev.shape == (6, k, full.dev.shape[2])
+    dist = cover_geometry(inst).dist[state.pos].reshape(6, -1)
+    for row in range(6):
+        pick = np.lexsort((np.arange(inst.n_devices), dist[row]))[:k]
+        idx = np.sort(pick)  # the k nearest, ties to the lower index, in device order
+        assert np.array_equal(few.dev[row], full.dev[row, idx])
+        assert np.array_equal(few.delta[row], full.delta[row, idx])
+    assert np.array_equal(few.uav, full.uav) and np.array_equal(few.move_mask, full.move_mask)
+
+
+def test_candidate_plans_are_valid_and_equal_the_full_decoding_when_k_covers_d() -> None:
+    inst = unseen(15, 3, 20, 9)
+    full = PpoGeneral(search="greedy", candidates=0).solve(inst, seed=0, time_limit_s=30)
+    same = PpoGeneral(search="greedy", candidates=20).solve(inst, seed=0, time_limit_s=30)
+    assert np.array_equal(full.plan.moves, same.plan.moves)
+    assert np.array_equal(full.plan.schedule, same.plan.schedule)
+    few = PpoGeneral(search="greedy", candidates=5).solve(inst, seed=0, time_limit_s=30)
+    assert few.status == "feasible" and few.meta["candidates"] == 5
+    assert len(few.plan.moves) == inst.horizon  # make_plan validated it against the instance
+    assert np.isfinite(evaluate(inst, few.plan).weighted_aoi)
+
+
+def test_a_pack_leaving_one_depot_splits_when_its_uavs_choose_in_turn() -> None:
+    from aoibench.drl.ppo_general import tie_rank
+    from aoibench.problem import initial_state
+    from aoibench.problem.scoring import simulate_plan
+
+    doc = {"name": "pack", "grid": {"size": 15}, "horizon": 40, "directions": 9,
+           "uav": {"count": 4}, "depots": [[7, 7]],
+           "devices": {"count": 20, "seed": 3, "coverage_radius_m": 150}}
+    inst = parse_instance(doc)
+    assert tie_rank(initial_state(inst, 2)).tolist() == [[0, 1, 2, 3]] * 2
+
+    def shared(sequential: bool) -> float:
+        """Share of UAV-slots with a teammate in the same cell."""
+        res = PpoGeneral(search="greedy", sequential=sequential).solve(inst, time_limit_s=30)
+        pos = simulate_plan(inst, res.plan).pos[0, 1:]  # [T, U]
+        return float(((pos[:, :, None] == pos[:, None, :]).sum(2) > 1).mean())
+
+    assert shared(False) == 1.0  # one forward, same tokens: the pack flies as one UAV
+    assert shared(True) < 0.5
+
+
 def test_test_split_never_drawn_for_training() -> None:
     blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
     drawn = set(blob["drawn"])
