@@ -136,6 +136,7 @@ class PpoGeneral(Solver):
         from aoibench.drl.ppo_general import play
         from aoibench.problem import initial_state, simulate_batch
         from aoibench.problem.anytime import AnytimeTrace
+        from aoibench.problem.geometry import cover_geometry
         from aoibench.problem.symmetry import map_instance, unmap_moves
 
         trace = AnytimeTrace(inst, self.name, t0=t0)
@@ -174,10 +175,15 @@ class PpoGeneral(Solver):
             round passed `hard` and was dropped)."""
             start = time.perf_counter()
             # Each mapped instance is built once per solve: its tables and cover geometry
-            # (seconds on a city grid) then serve every later round.
+            # (seconds on a city grid) then serve every later round. The clock is read
+            # between builds, so a round that cannot fit stops within one build of `hard`.
             for g in syms:
                 if g not in views:
+                    if abort and time.perf_counter() > hard:
+                        return None
                     views[g] = map_instance(inst, g)
+                    views[g].tables  # noqa: B018 (built here, where the clock is read)
+                    cover_geometry(views[g])
             mapped = [views[g] for g in syms]
             states = [initial_state(m, copies) for m in mapped]
             plans = play(mapped, states, net, rng if sampled else None, deadline=hard,
