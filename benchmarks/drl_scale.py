@@ -6,7 +6,8 @@ Each cell runs in a fresh process (peak RSS is that cell's) on an instance built
 depots (quadrant centres and the centre), weights 1 and a battery of 6 T quanta (no UAV lands:
 the horizon, not the battery, bounds the plan; more UAVs than depots, so packs leave each
 depot). random-walk is scored on seeds 0..3 (mean and best). Prints weighted AoI, wall s,
-peak MiB and status per cell, and the load average.
+peak MiB and status per cell, and the load average (refuses to start above 1.5 unless
+`--allow-load`, which the output then states).
 
     .venv/bin/python benchmarks/drl_scale.py --sizes 101x101-9 --limits 10,30,60
     .venv/bin/python benchmarks/drl_scale.py --variant five --device-seeds 0,1 --limits 30
@@ -18,6 +19,7 @@ peak MiB and status per cell, and the load average.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -28,6 +30,9 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from common import MAX_LOAD, load_line, machine_load  # noqa: E402
 
 
 def build(size: str, variant: str, device_seed: int) -> Any:
@@ -86,12 +91,17 @@ def main() -> None:
     ap.add_argument("--code", type=Path, default=ROOT, help="checkout whose aoibench runs")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--one", help=argparse.SUPPRESS)
+    ap.add_argument("--allow-load", action="store_true",
+                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
     args = ap.parse_args()
     options = {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}
     if args.one:
         cell = json.loads(args.one)
         print(json.dumps(one(**cell, options=options)))
         return
+    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
+    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
+        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
     env = {**os.environ, "PYTHONPATH": str(args.code.resolve())}
     rows = []
     for size in args.sizes.split(","):
@@ -113,11 +123,12 @@ def main() -> None:
                               f"(best {row['best']:9.1f})  wall {row['wall_s']:6.2f} s  "
                               f"peak {row['peak_rss_mib']:7.1f} MiB  {row['status']:8} "
                               f"{json.dumps(row['meta'])}", flush=True)
-    load = os.getloadavg()
+    loads = [start, os.getloadavg()[0]]
     if args.json:
-        print(json.dumps({"rows": rows, "loadavg": load}, indent=1))
+        print(json.dumps({"rows": rows, "load_1m": loads, "allow_load": args.allow_load},
+                         indent=1))
     else:
-        print(f"load average: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+        print(load_line(loads, args.allow_load))
 
 
 if __name__ == "__main__":

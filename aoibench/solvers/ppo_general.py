@@ -134,7 +134,7 @@ class PpoGeneral(Solver):
         import torch
 
         from aoibench.drl.ppo_general import play
-        from aoibench.problem import initial_state, simulate_batch
+        from aoibench.problem import initial_state, weighted_aoi_batch
         from aoibench.problem.anytime import AnytimeTrace
         from aoibench.problem.geometry import cover_geometry
         from aoibench.problem.symmetry import map_instance, unmap_moves
@@ -162,7 +162,7 @@ class PpoGeneral(Solver):
             weighted AoI when they were played on it (else they are re-simulated here)."""
             nonlocal plans_tried
             if wa is None:
-                wa = simulate_batch(inst, moves, sched).weighted_age.mean(axis=1)
+                wa = weighted_aoi_batch(inst, moves, sched)  # no [B, T, D] trajectory
             k = int(np.argmin(wa))
             plans_tried += len(wa)
             if wa[k] < best["score"] - 1e-12:
