@@ -40,18 +40,20 @@ def atomic_write_with(path: str | Path, write: Callable[[Path], None]) -> None:
         raise
 
 
-def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write bytes atomically (see `atomic_write_with`), synced to disk before the switch."""
+def atomic_write_bytes(path: str | Path, data: bytes, *, sync: bool = True) -> None:
+    """Write bytes atomically (see `atomic_write_with`), synced to disk before the switch
+    unless `sync` is False (a file derived from a synced one, which can be written again)."""
 
     def _write(tmp: Path) -> None:
         with open(tmp, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if sync:
+                fh.flush()
+                os.fsync(fh.fileno())
 
     atomic_write_with(path, _write)
 
 
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write UTF-8 text atomically (see `atomic_write_with`)."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path: str | Path, text: str, *, sync: bool = True) -> None:
+    """Write UTF-8 text atomically (see `atomic_write_bytes`)."""
+    atomic_write_bytes(path, text.encode("utf-8"), sync=sync)

@@ -122,8 +122,15 @@ def test_sigkill_then_restart_runs_exactly_the_missing_cells(tmp_path, small):
     done_before = {p.stem for p in (out / "cells").glob("*.json")}
     total = 2 * 2 * 2
     assert 2 <= len(done_before) < total
+    # plan files are unsynced copies of their cells' plans: one lost, one torn by the crash
+    copies = sorted((out / "plans").glob("*.json"))
+    assert copies
+    copies[0].write_text("{")
+    copies[-1].unlink()
 
     aoibench("run", *args, "--out", str(out))
+    for c in copies:  # written again from their cells, which did not run again
+        assert json.loads(c.read_text())["format"] == "aoibench-plan/1"
     run = json.loads((out / "run.json").read_text())
     assert set(run["cached"]) == done_before
     assert len(run["ran"]) == total - len(done_before)

@@ -4,6 +4,7 @@ on an executor with a live progress display, store every finished cell, rebuild 
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -37,7 +38,13 @@ from aoibench.harness.options import (
     default_jobs,
 )
 from aoibench.harness.row import CellRow
-from aoibench.harness.store import plan_path, read_checked_cell, write_cell, write_instances
+from aoibench.harness.store import (
+    plan_path,
+    read_checked_cell,
+    restore_plan_copy,
+    write_cell,
+    write_instances,
+)
 from aoibench.harness.table import build_table
 from aoibench.problem import InputError, Instance
 
@@ -119,6 +126,7 @@ def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str]
         row, why = read_checked_cell(out, c.key, by_hash)  # trust nothing stored
         if row is not None:
             cached.append(c)
+            restore_plan_copy(out, c, row)  # a crash may have lost its unsynced copy
         elif why is not None:
             stale.append((c, why))
     cached_keys = {c.key for c in cached}
@@ -286,6 +294,7 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
         else:
             run_local(todo, jobs=opts.jobs or default_jobs(), memory_mb=opts.memory_mb,
                       grace_s=opts.grace_s, on_start=display.start, on_done=on_done, book=book)
+    os.sync()  # the plan files, written unsynced (`store.write_plan_copy`)
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")
     return build_table(out, manifest["keys"], {inst.hash: inst for inst, _ in instances})

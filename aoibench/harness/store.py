@@ -54,9 +54,30 @@ def write_cell(out: Path, spec: CellSpec, row: CellRow) -> dict[str, Any]:
                             config=row.config or spec.config)
     data = row.to_json()
     if row.plan is not None:
-        atomic_write_text(plan_path(out, spec), json.dumps(row.plan) + "\n")
+        write_plan_copy(out, spec, row.plan)
     atomic_write_text(cell_path(out, spec.key), json.dumps(data, default=str) + "\n")
     return data
+
+
+def write_plan_copy(out: Path, spec: CellSpec, plan: dict[str, Any]) -> None:
+    """The plan file of a cell: a copy of the plan its cell file holds, for `aoibench
+    evaluate`. Atomic but not synced one by one (two fsyncs a cell were a tenth of a cheap
+    campaign): the run syncs once at its end, and a cached cell whose copy a crash lost gets
+    it written again from the cell (`restore_plan_copy`)."""
+    atomic_write_text(plan_path(out, spec), json.dumps(plan) + "\n", sync=False)
+
+
+def restore_plan_copy(out: Path, spec: CellSpec, row: dict[str, Any]) -> None:
+    """Write the plan file of a checked cell again when it is missing or unreadable."""
+    if "plan" not in row:
+        return
+    p = plan_path(out, spec)
+    try:
+        if json.loads(p.read_text(encoding="utf-8")) == row["plan"]:
+            return
+    except (OSError, ValueError):
+        pass
+    write_plan_copy(out, spec, row["plan"])
 
 
 def write_instances(out: Path, instances: list[tuple[Instance, InstanceSource]]) -> None:
@@ -143,7 +164,7 @@ def cell_problem(row: Any, inst: Instance | None, key: str | None = None) -> str
     for f in CHECKED_FIELDS:
         if not _same(row.get(f), fresh[f]):
             return f"stored {f} = {row.get(f)!r}, its plan re-simulates to {fresh[f]!r}"
-    return trace_problem(inst, row, plan)
+    return trace_problem(inst, row, plan, final_score=fresh["weighted_aoi"])
 
 
 def read_checked_cell(out: Path, key: str, instances: dict[str, Instance]

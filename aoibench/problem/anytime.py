@@ -165,6 +165,13 @@ class _Plans:
         self.scores: list[float] = []
         self._index: dict[bytes, int] = {}
 
+    def known(self, plan: Plan, score: float) -> None:
+        """A plan validated and re-simulated by the caller, with its score."""
+        self._index[_plan_key(plan.moves, plan.schedule)] = len(self.plans)
+        self.plans.append({"moves": plan.moves.astype(int).tolist(),
+                           "schedule": plan.schedule.astype(int).tolist()})
+        self.scores.append(float(score))
+
     def add(self, moves: Any, schedule: Any, where: str) -> int:
         moves = np.asarray(moves)
         schedule = np.asarray(schedule)
@@ -221,10 +228,12 @@ def resimulate(inst: Instance, solver: str, points: Any, final: Plan, final_wall
     return CheckedTrace(out, plans.plans, plan_of, warnings)
 
 
-def trace_problem(inst: Instance, row: dict[str, Any], final: Plan) -> str | None:
+def trace_problem(inst: Instance, row: dict[str, Any], final: Plan,
+                  final_score: float | None = None) -> str | None:
     """Why the stored trace of a cell with a plan cannot be trusted, or None: every point names
     a stored plan that validates and re-simulates to the point's score, wall times do not
-    decrease, and the last point is the cell's final plan."""
+    decrease, and the last point is the cell's final plan. `final_score`: the weighted AoI
+    the caller just re-simulated `final` to, so a point with that plan is not simulated twice."""
     trace, plans, plan_of = row.get("anytime"), row.get("anytime_plans"), row.get("anytime_plan")
     if not (isinstance(trace, list) and trace and isinstance(plans, list)
             and isinstance(plan_of, list) and len(plan_of) == len(trace)):
@@ -234,6 +243,8 @@ def trace_problem(inst: Instance, row: dict[str, Any], final: Plan) -> str | Non
     except (ValueError, TypeError) as exc:
         return f"its anytime trace is malformed: {exc}"
     checked = _Plans(inst, str(row.get("solver", "")))
+    if final_score is not None:
+        checked.known(final, final_score)
     stored: list[int] = []
     for j, p in enumerate(plans):
         try:
