@@ -101,7 +101,8 @@ def run_cell(
         traj = simulate_plan(inst, plan)  # once: the score and the extra metrics share it
         score = scores_from_trajectory(inst, traj)[0]
         try:
-            trace = resimulate(inst, solver_name, res.anytime, plan, wall)
+            trace = resimulate(inst, solver_name, res.anytime, plan, wall,
+                               final_score=score.weighted_aoi)
         except TraceError as exc:
             return replace(base, status="error", wall_s=wall, meta=dict(res.meta),
                            message=f"the solver's anytime trace does not check out: {exc}")

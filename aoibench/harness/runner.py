@@ -39,6 +39,7 @@ from aoibench.harness.options import (
 )
 from aoibench.harness.row import CellRow
 from aoibench.harness.store import (
+    cell_problem,
     plan_path,
     read_checked_cell,
     restore_plan_copy,
@@ -100,6 +101,10 @@ class CampaignPlan:
     todo: list[CellSpec]
     cached: list[CellSpec]
     stale: list[tuple[CellSpec, str]] = field(default_factory=list)
+    #: key -> (cell, why it does not check out or None), for the cells this process checked
+    #: against their plans' re-simulation (`store.cell_problem`): the table takes them as
+    #: they are instead of reading and re-simulating them once more.
+    checked: dict[str, tuple[dict[str, Any] | None, str | None]] = field(default_factory=dict)
 
 
 def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str],
@@ -122,15 +127,18 @@ def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str]
     by_hash = {inst.hash: inst for inst, _ in instances}
     cached: list[CellSpec] = []
     stale: list[tuple[CellSpec, str]] = []
+    checked: dict[str, tuple[dict[str, Any] | None, str | None]] = {}
     for c in cells:
         row, why = read_checked_cell(out, c.key, by_hash)  # trust nothing stored
         if row is not None:
             cached.append(c)
+            checked[c.key] = (row, None)
             restore_plan_copy(out, c, row)  # a crash may have lost its unsynced copy
         elif why is not None:
             stale.append((c, why))
     cached_keys = {c.key for c in cached}
-    return CampaignPlan(cells, [c for c in cells if c.key not in cached_keys], cached, stale)
+    return CampaignPlan(cells, [c for c in cells if c.key not in cached_keys], cached, stale,
+                        checked)
 
 
 def not_applicable(spec: CellSpec, memory_mb: float = 0,
@@ -269,8 +277,13 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
 
     def on_done(spec: CellSpec, raw: dict[str, Any] | CellRow) -> None:
         row = raw if isinstance(raw, CellRow) else CellRow.from_worker(raw, spec.time_limit_s)
-        row = check_row(spec.instance.load(), row, book)  # a bound above the plan: error
-        write_cell(out, spec, row)
+        inst = spec.instance.load()
+        row = check_row(inst, row, book)  # a bound above the plan: error
+        data = write_cell(out, spec, row)
+        # The worker's row checked against its plan's re-simulation here, while the next cell
+        # runs, as the table would check it read back (the JSON it was stored as).
+        data = json.loads(json.dumps(data, default=str))
+        plan.checked[spec.key] = (data, cell_problem(data, inst, spec.key))
         manifest["ran"].append(spec.key)
         display.finish(spec, row)
 
@@ -297,4 +310,5 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
     os.sync()  # the plan files, written unsynced (`store.write_plan_copy`)
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")
-    return build_table(out, manifest["keys"], {inst.hash: inst for inst, _ in instances})
+    return build_table(out, manifest["keys"], {inst.hash: inst for inst, _ in instances},
+                       checked=plan.checked)

@@ -40,14 +40,20 @@ def table_row(row: dict[str, Any], inst: Instance | None) -> dict[str, Any]:
     return out
 
 
-def build_table(out: Path, keys: list[str], instances: dict[str, Instance]):
-    """Rebuild results.parquet and results.csv from the cell files of `keys` (in that order)."""
+def build_table(out: Path, keys: list[str], instances: dict[str, Instance],
+                checked: dict[str, tuple[dict[str, Any] | None, str | None]] | None = None):
+    """Rebuild results.parquet and results.csv from the cell files of `keys` (in that order).
+    `checked`: (cell, problem) of cells the caller has just checked against their plans'
+    re-simulation (`store.cell_problem`), taken as they are; every other cell file is read
+    back and checked here."""
     import pandas as pd
 
     rows = []
     stale: list[tuple[str, str]] = []
+    checked = checked or {}
     for key in keys:
-        row, why = read_checked_cell(out, key, instances)  # a tampered cell never gets in
+        # a tampered cell never gets in
+        row, why = checked[key] if key in checked else read_checked_cell(out, key, instances)
         if why is not None:
             stale.append((key, why))
         elif row is not None:

@@ -190,13 +190,16 @@ class _Plans:
         return self._index[key]
 
 
-def resimulate(inst: Instance, solver: str, points: Any, final: Plan, final_wall_s: float
-               ) -> CheckedTrace:
+def resimulate(inst: Instance, solver: str, points: Any, final: Plan, final_wall_s: float,
+               final_score: float | None = None) -> CheckedTrace:
     """Re-simulate every point of a solver's trace and append the final plan at the cell's wall
     time. Raises TraceError naming the first point whose plan is invalid, whose claimed score
     is not its plan's, or whose wall time is negative or earlier than the one before; bare
-    `(wall_s, weighted_aoi)` pairs are dropped, with one warning."""
+    `(wall_s, weighted_aoi)` pairs are dropped, with one warning. `final_score`: the weighted
+    AoI the caller just re-simulated `final` (validated) to, so it is not simulated twice."""
     plans = _Plans(inst, solver)
+    if final_score is not None:
+        plans.known(final, final_score)
     out: list[list[float]] = []
     plan_of: list[int] = []
     bare = 0

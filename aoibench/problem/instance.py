@@ -272,6 +272,11 @@ def _read_yaml(path: Path) -> Any:
     return read_yaml_text(text, source=src)
 
 
+#: libyaml's scanner and parser when PyYAML has them (the same safe constructor builds the
+#: objects), ~10x faster than the pure-Python ones: a campaign parses hundreds of files.
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def read_yaml_text(text: str, *, source: str = "<instance>") -> Any:
     """Parse instance YAML safely: size limit, no aliases, bounded event count, `safe_load`
     (used for files and for the YAML text a results folder stores)."""
@@ -284,12 +289,12 @@ def read_yaml_text(text: str, *, source: str = "<instance>") -> Any:
     try:
         # Scan events first: aliases are refused and the event count is bounded, so a
         # "billion laughs" file is rejected before safe_load builds anything.
-        for count, event in enumerate(yaml.parse(text, Loader=yaml.SafeLoader)):
+        for count, event in enumerate(yaml.parse(text, Loader=_SAFE_LOADER)):
             if isinstance(event, yaml.AliasEvent):
                 raise InputError("YAML aliases are not allowed in instance files", source=src)
             if count > MAX_YAML_EVENTS:
                 raise InputError("YAML document is too large for an instance", source=src)
-        return yaml.safe_load(text)
+        return yaml.load(text, Loader=_SAFE_LOADER)  # noqa: S506 - a safe loader
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
