@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed
 PYTEST  := $(BIN)/python -m pytest
 
 .PHONY: venv demo paper test test-fast test-slow lint bench paper-report tiny-report clean \
-        train-general general-report
+        train-general general-report scaling-report
 
 venv: $(STAMP)
 
@@ -48,6 +48,11 @@ lint: venv
 
 bench: venv
 	$(BIN)/python benchmarks/simulator.py
+
+## Cost and quality against instance size, 5x5 to 101x101 / 16 UAVs / 500 devices / T 600 and a
+## 201x201 / 32 UAVs / 2,000 devices rung for the planners (one cell at a time; resumable).
+scaling-report: venv
+	$(BIN)/python benchmarks/scaling.py
 
 ## Regenerate the committed reports of reports/ (paper: `make paper`; tiny: the exact solvers).
 paper-report: paper

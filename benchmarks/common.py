@@ -47,6 +47,19 @@ def load_line(loads: Iterable[float] | None, allowed: bool | None = None) -> str
             f"{sorted(xs)[len(xs) // 2]:.2f}, max {hi:.2f}.{note}")
 
 
+def print_rows_end(rows: list[dict[str, object]], start: float, allowed: bool,
+                   as_json: bool) -> None:
+    """The end of a script that printed its rows as it went: with `as_json` the rows and the
+    load at the start and now as one JSON object, else the load sentence (`load_line`)."""
+    import json
+
+    loads = [start, os.getloadavg()[0]]
+    if as_json:
+        print(json.dumps({"rows": rows, "load_1m": loads, "allow_load": allowed}, indent=1))
+    else:
+        print(load_line(loads, allowed))
+
+
 def rows_load_line(rows: Iterable[dict[str, str]], load: str = "load_1m",
                    allow: str = "allow_load") -> str:
     """`load_line` for rows read back from a CSV, told apart by whether they record `allow`:

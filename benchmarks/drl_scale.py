@@ -32,7 +32,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+from common import MAX_LOAD, machine_load, print_rows_end  # noqa: E402
 
 
 def build(size: str, variant: str, device_seed: int) -> Any:
@@ -123,12 +123,7 @@ def main() -> None:
                               f"(best {row['best']:9.1f})  wall {row['wall_s']:6.2f} s  "
                               f"peak {row['peak_rss_mib']:7.1f} MiB  {row['status']:8} "
                               f"{json.dumps(row['meta'])}", flush=True)
-    loads = [start, os.getloadavg()[0]]
-    if args.json:
-        print(json.dumps({"rows": rows, "load_1m": loads, "allow_load": args.allow_load},
-                         indent=1))
-    else:
-        print(load_line(loads, args.allow_load))
+    print_rows_end(rows, start, args.allow_load, args.json)
 
 
 if __name__ == "__main__":

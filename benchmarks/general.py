@@ -15,9 +15,11 @@ Every plan is scored by `aoibench.problem.evaluate` (re-simulation); seconds are
 wall time in this process (checkpoint load included, process start and imports excluded).
 
 Rows are cached in OUT/rows.jsonl keyed on (set, instance, solver, budget), so the parts can
-run at different times (`--parts`), and a rerun only computes what is missing; `--fresh`
-starts again. The machine's load average is recorded beside the figures; above 1.5 the script
-refuses to run unless `--allow-load` is given, and the report then says so.
+run at different times (`--parts`), and a rerun only computes what is missing or was solved by
+other code (each row records its solver's code fingerprint; `--redo ppo-general` also redoes
+rows from before the fingerprint was recorded); `--fresh` starts again. The machine's load
+average is recorded beside the figures; above 1.5 the script refuses to run unless
+`--allow-load` is given, and the report then says so.
 
     .venv/bin/python benchmarks/general.py                       # everything (about an hour)
     .venv/bin/python benchmarks/general.py --parts classical,per-instance --allow-load
@@ -44,9 +46,20 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from common import load_line, machine_load  # noqa: E402
 
+from aoibench.fingerprint import code_fingerprint as _fingerprint  # noqa: E402
 from aoibench.problem import Instance, evaluate, load_instance  # noqa: E402
 from aoibench.problem.distribution import content_hash, load_distribution  # noqa: E402
 from aoibench.solvers.registry import make_solver  # noqa: E402
+
+_CODES: dict[tuple[type, str], str] = {}
+
+
+def code_fingerprint(cls: type, options: dict[str, Any]) -> str:
+    """`aoibench.fingerprint.code_fingerprint`, once per solver class and options."""
+    key = (cls, json.dumps(options, sort_keys=True, default=str))
+    if key not in _CODES:
+        _CODES[key] = _fingerprint(cls, options)
+    return _CODES[key]
 
 CLASSICAL = ("greedy-max-age", "max-weight", "whittle", "tour")
 PARTS = ("classical", "general", "lns", "per-instance", "report")
@@ -72,11 +85,15 @@ def instance_sets(test_count: int, ood_count: int) -> dict[str, list[Instance]]:
 
 
 class Rows:
-    """The cache of solved cells: one JSON line each, keyed on (set, instance, label)."""
+    """The cache of solved cells: one JSON line each, keyed on (set, instance, label). A row
+    records its solver's code fingerprint (`aoibench.fingerprint.code_fingerprint`) and is
+    solved again when the code differs; rows written before the fingerprint was recorded are
+    kept unless `redo` names their solver (a later line of a key replaces an earlier one)."""
 
-    def __init__(self, path: Path, fresh: bool) -> None:
+    def __init__(self, path: Path, fresh: bool, redo: frozenset[str] = frozenset()) -> None:
         self.path = path
         self.rows: dict[tuple[str, str, str], dict[str, Any]] = {}
+        self.redo = redo
         if path.exists() and not fresh:
             for line in path.read_text().splitlines():
                 r = json.loads(line)
@@ -84,8 +101,11 @@ class Rows:
         elif path.exists():
             path.unlink()
 
-    def have(self, key: tuple[str, str, str]) -> bool:
-        return key in self.rows
+    def have(self, key: tuple[str, str, str], solver: str, code: str) -> bool:
+        r = self.rows.get(key)
+        if r is None or solver in self.redo and r.get("code") != code:
+            return False
+        return r.get("code") in (None, code)
 
     def add(self, row: dict[str, Any]) -> None:
         self.rows[(row["set"], row["instance"], row["label"])] = row
@@ -99,13 +119,15 @@ class Rows:
 def solve(rows: Rows, set_name: str, inst: Instance, label: str, solver: str,
           options: dict[str, Any], limit: float, seed: int = 0) -> None:
     key = (set_name, inst.name, label)
-    if rows.have(key):
+    s = make_solver(solver, **options)
+    code = code_fingerprint(type(s), options)
+    if rows.have(key, solver, code):
         return
     inst.tables  # noqa: B018 - the instance's tables are the loader's work, not the solver's
-    s = make_solver(solver, **options)
     why = s.applicable(inst)
     row: dict[str, Any] = {"set": set_name, "instance": inst.name, "label": label,
-                           "solver": solver, "budget_s": limit, "n": inst.n, "uavs": inst.n_uav,
+                           "solver": solver, "code": code, "budget_s": limit, "n": inst.n,
+                           "uavs": inst.n_uav,
                            "devices": inst.n_devices, "horizon": inst.horizon,
                            "load": round(os.getloadavg()[0], 2)}
     if why:
@@ -335,6 +357,8 @@ def main() -> None:
     ap.add_argument("--subset", type=int, default=40)
     ap.add_argument("--drl-subset", type=int, default=40)
     ap.add_argument("--fresh", action="store_true")
+    ap.add_argument("--redo", default="", help="solvers whose cached rows without this code's "
+                    "fingerprint are solved again (comma list)")
     ap.add_argument("--allow-load", action="store_true")
     a = ap.parse_args()
     OUT = a.out
@@ -345,7 +369,7 @@ def main() -> None:
     if [p for p in parts if p != "report"]:
         machine_load(a.allow_load)
     OUT.mkdir(parents=True, exist_ok=True)
-    rows = Rows(OUT / "rows.jsonl", a.fresh)
+    rows = Rows(OUT / "rows.jsonl", a.fresh, frozenset(filter(None, a.redo.split(","))))
     sets = instance_sets(a.test_count, a.ood_count)
     run_parts(parts, sets, rows, a.subset, a.drl_subset)
     df = rows.frame()

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+from common import MAX_LOAD, machine_load, print_rows_end  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLVERS = ("greedy-max-age", "max-weight", "whittle", "tour")
@@ -106,12 +106,7 @@ def main() -> None:
                 print(f"{row['size']:10} {row['solver']:15} tables {row['tables_s']:6.2f} s  "
                       f"solve {row['solve_s']:7.2f} s  peak {row['peak_rss_mib']:7.1f} MiB  "
                       f"{row['status']:8} w_aoi {row['weighted_aoi']:9.2f}", flush=True)
-    loads = [start, os.getloadavg()[0]]
-    if args.json:
-        print(json.dumps({"rows": rows, "load_1m": loads, "allow_load": args.allow_load},
-                         indent=1))
-    else:
-        print(load_line(loads, args.allow_load))
+    print_rows_end(rows, start, args.allow_load, args.json)
 
 
 if __name__ == "__main__":

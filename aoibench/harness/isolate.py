@@ -624,6 +624,21 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, daemon=True, name="aoibench-parent-watch").start()
 
 
+def _enter_job(spec: dict[str, Any]) -> int:
+    """What every job process does first: exit with its parent, and hold itself to the spec's
+    memory limit (RLIMIT_AS; 0: none), which it returns. The limit is also the one the
+    solvers' own size checks hold to (`drl_base.cell_memory_mb`)."""
+    _exit_with_parent()
+    memory_mb = int(spec.get("memory_mb") or 0)
+    os.environ["AOIBENCH_CELL_MEMORY_MB"] = str(memory_mb)
+    if memory_mb > 0:
+        import resource
+
+        limit = memory_mb * 1024 * 1024
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    return memory_mb
+
+
 def _write_result(path: str, text: str) -> None:
     """The child's result for its parent: written under another name and renamed (a child
     killed while writing leaves no half file), not synced to disk (the parent reads it as
@@ -636,15 +651,7 @@ def _write_result(path: str, text: str) -> None:
 
 def _run_cell(spec: dict[str, Any], out_path: str) -> int:
     """The child: limit its own memory, load the instance, solve, score, write the row."""
-    _exit_with_parent()
-    memory_mb = int(spec.get("memory_mb") or 0)
-    # The limit the solvers' own size checks hold to (`drl_base.cell_memory_mb`; 0: none).
-    os.environ["AOIBENCH_CELL_MEMORY_MB"] = str(memory_mb)
-    if memory_mb > 0:
-        import resource
-
-        limit = memory_mb * 1024 * 1024
-        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    memory_mb = _enter_job(spec)
 
     from aoibench.harness.cell import solve_cell
     from aoibench.harness.cells import CellSpec
@@ -667,13 +674,7 @@ def _run_cell(spec: dict[str, Any], out_path: str) -> int:
 
 def _run_bound(spec: dict[str, Any], out_path: str) -> int:
     """A bound job: the instance's stored bound under its budget (`lowerbound.compute_bound`)."""
-    _exit_with_parent()
-    memory_mb = int(spec.get("memory_mb") or 0)
-    if memory_mb > 0:
-        import resource
-
-        limit = memory_mb * 1024 * 1024
-        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    _enter_job(spec)
     from aoibench.harness.lowerbound import BoundBudget, compute_bound
 
     inst = _load_instance(spec["instance"])
@@ -684,13 +685,7 @@ def _run_bound(spec: dict[str, Any], out_path: str) -> int:
 
 def _run_bounds(spec: dict[str, Any], out_path: str) -> int:
     """A batch of bounds (`lowerbound.compute_bounds`), their JSON in the instances' order."""
-    _exit_with_parent()
-    memory_mb = int(spec.get("memory_mb") or 0)
-    if memory_mb > 0:
-        import resource
-
-        limit = memory_mb * 1024 * 1024
-        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    _enter_job(spec)
     from aoibench.harness.lowerbound import BoundBudget, compute_bounds
 
     insts = [_load_instance(i) for i in spec["instances"]]
