@@ -12,7 +12,8 @@ Parts (each prints its figures with the machine's load average, `os.getloadavg()
   start-up and imports, the instance load, the bound of its instance.
 - `campaign`: `aoibench run FILES --solvers random-walk --seeds 4 --jobs 1 --no-report` over
   `--instances` generated small instances (bounds, cell and plan files and the table
-  included), timed from the outside as a user runs it (`--jobs` sets its jobs).
+  included), timed from the outside as a user runs it (`--jobs` sets its jobs); then
+  `--seeds 8` into the same folder, whose 200 new cells find their instances' bounds stored.
 - `ray` (with `--ray`): a campaign of `--ray-cells` cells or more (generated instances x
   random-walk, random-walk-uniform x seeds) on `--executor ray --jobs N`, Ray's start-up
   included.
@@ -104,18 +105,30 @@ def part_cells(n: int, tmp: Path) -> dict:
 
 
 def part_campaign(count: int, tmp: Path, jobs: int = 1) -> dict:
+    """The campaign from an empty folder (every instance's bound computed and stored), then
+    4 more seeds of it into the same folder: the bounds are stored by then, the first 4
+    seeds' cells cached, so the second figure is what the cells, writes and table cost."""
     files = generate(tmp / "campaign", count)
     res = tmp / "campaign-out"
     shutil.rmtree(res, ignore_errors=True)
     before = load()
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "aoibench", "run", *map(str, files), "--solvers",
-                    "random-walk", "--seeds", "4", "--jobs", str(jobs), "--time-limit", "10",
-                    "--out", str(res), "--no-report"], check=True, capture_output=True)
-    wall = time.perf_counter() - t0
+
+    def campaign(seeds: int) -> float:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "aoibench", "run", *map(str, files), "--solvers",
+                        "random-walk", "--seeds", str(seeds), "--jobs", str(jobs),
+                        "--time-limit", "10", "--out", str(res), "--no-report"], check=True,
+                       capture_output=True)
+        return time.perf_counter() - t0
+
+    wall = campaign(4)
     cells = len(list((res / "cells").glob("*.json")))
+    warm = campaign(8)
+    more = len(list((res / "cells").glob("*.json"))) - cells
     return {"instances": len(files), "cells": cells, "jobs": jobs, "wall_s": wall,
-            "cells_per_s": cells / wall, "load_before": before, "load_after": load()}
+            "cells_per_s": cells / wall, "bounds_stored_new_cells": more,
+            "bounds_stored_wall_s": warm, "bounds_stored_cells_per_s": more / warm,
+            "load_before": before, "load_after": load()}
 
 
 def part_ray(min_cells: int, jobs: int, tmp: Path) -> dict:

@@ -150,13 +150,19 @@ def table(out: Path, specs: list[GenSpec]) -> pd.DataFrame:
     return t[cols].sort_values(["work", "solver"]).reset_index(drop=True)
 
 
+MIN_WALL_S = 0.05  # below it a wall time is the process's floor, not the solver's growth
+
+
 def slopes(t: pd.DataFrame, column: str) -> dict[str, float]:
     """Per solver, the log-log slope of `column` against the work over the rungs where it
-    answered with a plan before 60% of its limit (at least three rungs, else no slope)."""
+    answered with a plan (for the wall time: before 60% of its limit) above the measurement's
+    floor (wall at least MIN_WALL_S; peak RSS at least twice the smallest cell's, the bare
+    forked process): at least three rungs, else no slope."""
+    floor = {"wall_s": MIN_WALL_S, "peak_rss_mib": 2 * float(t["peak_rss_mib"].min())}[column]
     out = {}
     for s, g in t.groupby("solver", sort=False):
-        ok = g[g["weighted_aoi"].notna() & (g["wall_s"] < 0.6 * g["time_limit_s"])
-               & (g[column] > 0)]
+        early = (g["wall_s"] < 0.6 * g["time_limit_s"]) if column == "wall_s" else True
+        ok = g[g["weighted_aoi"].notna() & early & (g[column] >= floor)]
         if len(ok) >= 3:
             out[s] = float(np.polyfit(np.log(ok["work"].astype(float)),
                                       np.log(ok[column].astype(float)), 1)[0])
@@ -198,8 +204,7 @@ def figure(t: pd.DataFrame, sim: pd.DataFrame, path: Path, time_limit: float) ->
             where.scatter([works.index(r["work"])], [k], marker=mk, s=70, color=c)
     wall.axhline(time_limit, color="grey", ls=":", lw=1)
     wall.set(xscale="log", yscale="log", xlabel="work n²·U·T·D", ylabel="wall s",
-             title=f"solver wall time (limit {time_limit:g} s, dotted; x: no plan); slope "
-                   "fitted where it answered before 60% of its limit")
+             title=f"wall time (limit {time_limit:g} s dotted; x: no plan)")
     rss.set(xscale="log", yscale="log", xlabel="work n²·U·T·D", ylabel="peak RSS MiB",
             title="peak memory of the cell's process (aoibench preloaded)")
     score.set(xscale="log", xlabel="work n²·U·T·D", yscale="log",
@@ -215,7 +220,7 @@ def figure(t: pd.DataFrame, sim: pd.DataFrame, path: Path, time_limit: float) ->
             title="per rung: the best plan against the bound and the random walk")
     gap.legend(fontsize=8)
     where.set(yticks=range(len(solvers)), yticklabels=solvers, xticks=range(len(works)),
-              xticklabels=[rung_of[w].replace("·", "\n", 1) for w in works],
+              xticklabels=[rung_of[w].replace("·", "\n") for w in works],
               title="where each solver applies (o: plan)", xlim=(-0.5, len(works) - 0.5))
     where.tick_params(axis="x", labelsize=7)
     for mk, label in [("o", "plan"), *STATUS_MARK.values()]:
@@ -322,7 +327,10 @@ def readme(t: pd.DataFrame, sim: pd.DataFrame, time_limit: float, took_s: float 
         f"over the area, 9 directions): {rungs}; the {BIG_GRID}x{BIG_GRID} rung runs "
         f"{', '.join(BIG_SOLVERS)} only. Work on the x axes is n²·U·T·D. One cell at a time, "
         f"one core per solve. " + load_line(loads, allowed),
-        "Best is the best plan any solver found on that rung. `dqn` and `ppo` train on the "
+        "The load above 1 is the run's own: each instance's bound is computed in a child "
+        "beside the cell. Best is the best plan any solver found on that rung (the exact "
+        "solvers `dp`, `milp` and `cpsat` are compared where they apply, on the tiny "
+        "instances: reports/tiny). `dqn` and `ppo` train on the "
         f"instance within the cell's {time_limit:g} s (what that budget buys, not what they "
         "can reach); `ppo-general` is the shipped policy trained on small instances "
         "(`uav-mixed`), never on these.",
@@ -334,8 +342,13 @@ def readme(t: pd.DataFrame, sim: pd.DataFrame, time_limit: float, took_s: float 
         "## Weighted AoI ÷ best plan on the rung (1 = best), wall time and peak RSS",
         _md(cells),
         "## Fitted log-log slopes against n²·U·T·D",
-        "Over the rungs where the solver answered with a plan before 60% of its limit (three "
-        "at least); an anytime solver that spends its budget has none.",
+        "Over the rungs where the solver answered with a plan (for the wall time: before 60% "
+        f"of its limit) above the measurement's floor (wall time at least {MIN_WALL_S:g} s, "
+        "peak RSS at least twice the smallest cell's: the bare forked process); three rungs "
+        "at least. "
+        "An anytime solver that spends its budget has no wall-time slope. The planners' "
+        "work per slot is O(U·D) after O(n²·D) geometry, so against n²·U·T·D their slope is "
+        "below 1.",
         _md(slope_rows),
         "## Simulator throughput (random plans, UAV-slots/s, one core)",
         "`simulate_batch` keeps every state (memory O(B·T·D): the batch is the largest "
