@@ -213,8 +213,7 @@ def test_training_is_reproducible_with_steps(tmp_path: Path) -> None:
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
 
 
-@pytest.mark.slow
-@pytest.mark.ci
+@pytest.mark.slow  # not in the CI budget: a DRL run that learns is there (tests/test_dqn.py)
 def test_short_training_improves_on_its_untrained_score(tmp_path: Path) -> None:
     from aoibench.drl.ppo_general import GeneralConfig, train
 
