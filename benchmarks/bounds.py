@@ -19,7 +19,6 @@ process, so the peak memory is its own.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import statistics
@@ -30,7 +29,7 @@ from pathlib import Path
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+from common import add_allow_load, load_line, start_guard  # noqa: E402
 
 from aoibench.harness.cell import solve_cell  # noqa: E402
 from aoibench.problem import load_instance  # noqa: E402
@@ -156,12 +155,9 @@ def main() -> None:
     ap.add_argument("--scale-solvers", default=None,
                     help="planners whose plans check the scale bounds ('' for none; default "
                          "greedy-max-age and random-walk at 51 x 51, random-walk at 101 x 101)")
-    ap.add_argument("--allow-load", action="store_true",
-                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
+    add_allow_load(ap)
     args = ap.parse_args()
-    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
-    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
+    start = start_guard(args)
     if args.scale:
         scale(args.scale_solvers, args.json)
         print(load_line([start, os.getloadavg()[0]], args.allow_load),

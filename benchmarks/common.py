@@ -13,6 +13,7 @@ import os
 import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import Any
 
 MAX_LOAD = 1.5
 
@@ -28,6 +29,22 @@ def machine_load(allow: bool) -> float:
     print(f"load average {load:.2f}" + (" (--allow-load)" if load > MAX_LOAD else ""),
           flush=True)
     return load
+
+
+def add_allow_load(parser: Any) -> None:
+    """The `--allow-load` flag every benchmark script takes (an argparse parser)."""
+    parser.add_argument("--allow-load", action="store_true",
+                        help=f"run even above a load average of {MAX_LOAD} (the output says so)")
+
+
+def start_guard(args: Any) -> float:
+    """`machine_load(args.allow_load)` at a script's start; with `args.json` the load line goes
+    to stderr, so that stdout is JSON only (the JSON records the load)."""
+    import contextlib
+
+    quiet = bool(getattr(args, "json", False))
+    with contextlib.redirect_stdout(sys.stderr if quiet else sys.stdout):
+        return machine_load(args.allow_load)
 
 
 def load_line(loads: Iterable[float] | None, allowed: bool | None = None) -> str:

@@ -19,7 +19,6 @@ peak MiB and status per cell, and the load average (refuses to start above 1.5 u
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import resource
@@ -32,7 +31,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import MAX_LOAD, machine_load, print_rows_end  # noqa: E402
+from common import add_allow_load, print_rows_end, start_guard  # noqa: E402
 
 
 def build(size: str, variant: str, device_seed: int) -> Any:
@@ -91,17 +90,14 @@ def main() -> None:
     ap.add_argument("--code", type=Path, default=ROOT, help="checkout whose aoibench runs")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--one", help=argparse.SUPPRESS)
-    ap.add_argument("--allow-load", action="store_true",
-                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
+    add_allow_load(ap)
     args = ap.parse_args()
     options = {k: json.loads(v) for k, v in (o.split("=", 1) for o in args.option)}
     if args.one:
         cell = json.loads(args.one)
         print(json.dumps(one(**cell, options=options)))
         return
-    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
-    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
+    start = start_guard(args)
     env = {**os.environ, "PYTHONPATH": str(args.code.resolve())}
     rows = []
     for size in args.sizes.split(","):

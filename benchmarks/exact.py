@@ -14,7 +14,6 @@ measured under; above a load of 1.5 the script refuses to run unless `--allow-lo
 from __future__ import annotations
 
 import argparse
-import contextlib
 import glob
 import json
 import os
@@ -24,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+from common import add_allow_load, load_line, start_guard  # noqa: E402
 
 from aoibench.problem import evaluate, load_instance  # noqa: E402
 from aoibench.problem.bounds import lower_bound  # noqa: E402
@@ -41,12 +40,9 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=120.0)
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--allow-load", action="store_true",
-                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
+    add_allow_load(ap)
     args = ap.parse_args()
-    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records the load).
-    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-        machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
+    start_guard(args)
     rows = []
     for path in sorted(glob.glob(args.instances)):
         inst = load_instance(path)

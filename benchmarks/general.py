@@ -44,7 +44,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import load_line, machine_load  # noqa: E402
+from common import add_allow_load, load_line, machine_load  # noqa: E402
 
 from aoibench.fingerprint import code_fingerprint as _fingerprint  # noqa: E402
 from aoibench.problem import Instance, evaluate, load_instance  # noqa: E402
@@ -359,7 +359,7 @@ def main() -> None:
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--redo", default="", help="solvers whose cached rows without this code's "
                     "fingerprint are solved again (comma list)")
-    ap.add_argument("--allow-load", action="store_true")
+    add_allow_load(ap)
     a = ap.parse_args()
     OUT = a.out
     parts = [p.strip() for p in a.parts.split(",") if p.strip()]

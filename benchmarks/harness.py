@@ -25,7 +25,6 @@ Parts (each prints its figures with the machine's load average, `os.getloadavg()
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import shutil
@@ -38,7 +37,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+from common import add_allow_load, load_line, start_guard  # noqa: E402
 
 
 def load() -> str:
@@ -159,12 +158,9 @@ def main() -> None:
     ap.add_argument("--ray-jobs", type=int, default=2)
     ap.add_argument("--parts", default="cells,campaign")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--allow-load", action="store_true",
-                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
+    add_allow_load(ap)
     args = ap.parse_args()
-    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
-    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
+    start = start_guard(args)
     parts = set(args.parts.split(",")) | ({"ray"} if args.ray else set())
     results: dict = {"cpus": os.cpu_count(), "load_1m_start": start,
                      "allow_load": args.allow_load}

@@ -17,7 +17,6 @@ D 500 / T 600 (5 and 9 directions). Refuses to start above a load average of 1.5
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import resource
@@ -28,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import MAX_LOAD, machine_load, print_rows_end  # noqa: E402
+from common import add_allow_load, print_rows_end, start_guard  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SOLVERS = ("greedy-max-age", "max-weight", "whittle", "tour")
@@ -83,15 +82,12 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=None)
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--one", nargs=2, metavar=("SIZE", "SOLVER"), help=argparse.SUPPRESS)
-    ap.add_argument("--allow-load", action="store_true",
-                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
+    add_allow_load(ap)
     args = ap.parse_args()
     if args.one:
         print(json.dumps(one(*args.one, args.time_limit)))
         return
-    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
-    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
+    start = start_guard(args)
     rows = []
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     for size in args.sizes.split(","):

@@ -11,7 +11,6 @@ random-walk's weighted AoI (mean over `--seeds` seeds), overrides and mean final
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import statistics
@@ -19,7 +18,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+from common import add_allow_load, load_line, start_guard  # noqa: E402
 
 from aoibench.harness.cell import solve_cell  # noqa: E402
 from aoibench.problem import load_instance  # noqa: E402
@@ -36,12 +35,9 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5, help="random-walk seeds to average")
     ap.add_argument("--time-limit", type=float, default=None)
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--allow-load", action="store_true",
-                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
+    add_allow_load(ap)
     args = ap.parse_args()
-    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records it).
-    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
+    start = start_guard(args)
     files = args.files or sorted((ROOT / "instances" / "hard").glob("*.yaml"))
 
     rows = []

@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+from common import add_allow_load, load_line, start_guard  # noqa: E402
 
 from aoibench.fileio import atomic_write_text  # noqa: E402
 from aoibench.problem.generate import GenSpec, write_instances  # noqa: E402
@@ -367,15 +367,14 @@ def main() -> None:
     ap.add_argument("--rungs", default=None, help="grid sides of the rungs to run (comma list)")
     ap.add_argument("--sim-seconds", type=float, default=2.0)
     ap.add_argument("--skip-run", action="store_true", help="redraw from an earlier run")
-    ap.add_argument("--allow-load", action="store_true",
-                    help=f"run even above a load average of {MAX_LOAD} (the report says so)")
+    add_allow_load(ap)
     args = ap.parse_args()
     grids = {int(x) for x in args.rungs.split(",")} if args.rungs else None
     specs = ladder_specs(grids)
     files = write_instances(specs, args.out / "instances")
     took_file, load_file = args.out / "scaling-run-seconds.txt", args.out / "scaling-load.txt"
     if not args.skip_run:
-        machine_load(args.allow_load)
+        start_guard(args)
         t0 = time.perf_counter()
         with LoadSampler() as sampler:
             small = [f for s, f in zip(specs, files, strict=True) if s.grid != BIG_GRID]

@@ -9,7 +9,6 @@ above a load of 1.5 the script refuses to run unless `--allow-load` is given (th
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
@@ -21,7 +20,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import MAX_LOAD, load_line, machine_load  # noqa: E402
+from common import add_allow_load, load_line, start_guard  # noqa: E402
 
 from aoibench.problem import load_instance, simulate_batch  # noqa: E402
 
@@ -45,14 +44,11 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=4096)
     ap.add_argument("--seconds", type=float, default=3.0)
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--allow-load", action="store_true",
-                    help=f"run even above a load average of {MAX_LOAD} (the output says so)")
+    add_allow_load(ap)
     args = ap.parse_args()
     inst = load_instance(args.instance)
     rng = np.random.default_rng(0)
-    # With --json, stdout is JSON only: the load line goes to stderr (the JSON records the load).
-    with contextlib.redirect_stdout(sys.stderr if args.json else sys.stdout):
-        start = machine_load(args.allow_load)  # refuses above MAX_LOAD unless --allow-load
+    start = start_guard(args)
     single = rate(inst, 1, args.seconds, rng)
     batched = rate(inst, args.batch, args.seconds, rng)
     loads = [start, os.getloadavg()[0]]

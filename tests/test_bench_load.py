@@ -50,6 +50,19 @@ def test_the_load_sentence_names_allow_load_only_when_it_was_given():
     assert load_line([]) == rows_load_line([]) == "Load average: not recorded."
 
 
+def test_the_shared_guard_keeps_json_output_clean(capsys):
+    import argparse
+
+    import common
+
+    ap = argparse.ArgumentParser()
+    common.add_allow_load(ap)
+    ap.add_argument("--json", action="store_true")
+    load = common.start_guard(ap.parse_args(["--json", "--allow-load"]))
+    out = capsys.readouterr()
+    assert out.out == "" and "load average" in out.err and load >= 0
+
+
 def test_a_script_refuses_a_loaded_machine_unless_allowed(tmp_path):
     # A load average of 0 is never above the limit and every machine is above -1: the guard is
     # exercised through a limit the test chooses, not through the machine's real load.
@@ -69,7 +82,8 @@ SCRIPTS = sorted(p.stem for p in (ROOT / "benchmarks").glob("*.py") if p.stem !=
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_every_script_takes_allow_load(script):
     text = (ROOT / "benchmarks" / f"{script}.py").read_text()
-    assert re.search(r"machine_load\(\w+\.allow_load\)", text) and '"--allow-load"' in text
+    guarded = re.search(r"machine_load\(\w+\.allow_load\)|start_guard\(args\)", text)
+    assert guarded and ('"--allow-load"' in text or "add_allow_load(" in text)
 
 
 def test_the_dqn_readme_states_the_measured_load(tmp_path):

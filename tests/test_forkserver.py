@@ -84,14 +84,15 @@ def test_forked_and_spawned_rows_are_the_same(tmp_path, monkeypatch) -> None:
     assert forked == spawned
 
 
-def test_a_dead_server_loses_its_running_cell_and_is_restarted(tmp_path, plugins) -> None:
-    isolate.run_isolated(_cell(tmp_path, "random-walk"))  # a server for this environment
+def _sleeping_cell(tmp_path):
+    """A server for this environment and a `test-sleeps` cell running on it in a thread:
+    (server, thread, the dict its row lands in, the cell's pid)."""
+    import threading
+
+    isolate.run_isolated(_cell(tmp_path, "random-walk"))
     server = isolate._SERVER
     assert server is not None
     result: dict = {}
-
-    import threading
-
     th = threading.Thread(target=lambda: result.update(
         isolate.run_isolated(_cell(tmp_path, "test-sleeps", limit=60), grace_s=5)))
     th.start()
@@ -99,7 +100,11 @@ def test_a_dead_server_loses_its_running_cell_and_is_restarted(tmp_path, plugins
     while not server.pending or next(iter(server.pending.values())).pid is None:
         assert time.monotonic() < deadline
         time.sleep(0.02)
-    child = next(iter(server.pending.values())).pid
+    return server, th, result, next(iter(server.pending.values())).pid
+
+
+def test_a_dead_server_loses_its_running_cell_and_is_restarted(tmp_path, plugins) -> None:
+    server, th, result, child = _sleeping_cell(tmp_path)
     os.kill(server.proc.pid, signal.SIGKILL)
     th.join(30)
     assert result["status"] == "killed" and "cell server died" in result["message"]
@@ -113,19 +118,7 @@ def test_a_dead_server_loses_its_running_cell_and_is_restarted(tmp_path, plugins
 
 
 def test_closing_the_pipe_ends_the_server_and_its_cells(tmp_path, plugins) -> None:
-    import threading
-
-    isolate.run_isolated(_cell(tmp_path, "random-walk"))
-    server = isolate._SERVER
-    result: dict = {}
-    th = threading.Thread(target=lambda: result.update(
-        isolate.run_isolated(_cell(tmp_path, "test-sleeps", limit=60), grace_s=5)))
-    th.start()
-    deadline = time.monotonic() + 30
-    while not server.pending or next(iter(server.pending.values())).pid is None:
-        assert time.monotonic() < deadline
-        time.sleep(0.02)
-    child = next(iter(server.pending.values())).pid
+    server, th, result, child = _sleeping_cell(tmp_path)
     server.close()  # what the parent's exit does: the server kills its cells and exits
     th.join(30)
     assert server.proc.poll() is not None and not _alive(child)
