@@ -70,6 +70,10 @@ def family_of_solver(cls: type[Solver]) -> str:
     return fam if fam in FAMILIES else UNSET_FAMILY
 
 
+#: Seconds a solver's `warm_up` may take (per worker); past it the solver's cells are `error`.
+WARM_UP_LIMIT_S = 60.0
+
+
 class NotApplicable(Exception):
     """Raised by a solver that does not apply to an instance (the harness records `n/a`)."""
 
@@ -176,6 +180,20 @@ class Solver:
         `n/a` in a run, exit 2 from `aoibench solve`."""
         return None
 
+    def warm_up(self) -> None:
+        """Instance-independent preparation, run once per worker process before any clock
+        starts (the timing contract, docs/harness.md): import heavy libraries (torch, OR-Tools,
+        Pyomo), load a shipped checkpoint, take a first optimizer step or compile. It never
+        sees an instance; what it loads stays in module-level state that the forked cells
+        inherit. Its time is measured and reported per solver, never charged to a cell (at
+        most `WARM_UP_LIMIT_S`; past that, or when it raises, the solver's cells are `error`).
+        It must start no thread pool (torch: `torch.set_num_threads(1)` before any op): a
+        forked cell inherits no threads, and an OpenMP pool started before the fork hangs the
+        child. Default: nothing."""
+
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
+        """The plan for `inst`. The clock of the timing contract runs from this call to its
+        return: a solver stops within `time_limit_s` of the call (everything that sees the
+        instance counts; `warm_up` does not)."""
         raise NotImplementedError
