@@ -21,6 +21,9 @@ app = typer.Typer(
     no_args_is_help=True,
     help="aoibench: benchmark planners for multi-UAV AoI trajectory planning (problem P1).",
     pretty_exceptions_enable=False,
+    # Markdown: a docstring's hard-wrapped lines join into paragraphs (the rich mode keeps
+    # every line break, so the help broke its sentences mid-line).
+    rich_markup_mode="markdown",
 )
 out = Console()
 err = Console(stderr=True)

@@ -79,7 +79,9 @@ def test_forked_and_spawned_rows_are_the_same(tmp_path, monkeypatch) -> None:
     spawned = isolate.run_isolated(spec)
     for row in (forked, spawned):
         row.pop("wall_s")
-        assert row.pop("peak_rss_mib") > 1  # measured: a forked child shares the server's pages
+        row.pop("warmup_s")  # the worker's, not the cell's
+        # the cell's own peak: what it grew past what it inherited at its start
+        assert 0 <= row.pop("peak_rss_mib") < 200
         row["anytime"] = [p[1:] for p in row["anytime"]]  # the trace's times are wall times
     assert forked == spawned
 

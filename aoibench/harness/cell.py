@@ -94,6 +94,10 @@ def run_cell(
         reason = solver.applicable(inst)
         if reason is not None:
             raise NotApplicable(reason)
+        # The timing contract: the clock runs from the call of solve() to its return (the
+        # solver's warm-up ran before, on no clock; building it and asking `applicable` are
+        # not its time either).
+        t0 = time.perf_counter()
         res = solver.solve(inst, seed=seed, time_limit_s=time_limit_s)
         wall = time.perf_counter() - t0
         # Re-validate: a plugin's plan is user input as far as scoring is concerned.

@@ -44,6 +44,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -64,6 +65,98 @@ PRELOAD = (
     "aoibench.problem.bounds",
 )
 SERVER_START_S = 120.0  # how long the parent waits for a new server to say it is ready
+#: Seconds past the warm-up limit the parent waits for a warm-up's answer before it kills the
+#: server (a warm-up stuck in C code, where the server's own alarm cannot reach it).
+WARM_UP_SLACK_S = 10.0
+
+
+@dataclass(frozen=True)
+class Warm:
+    """One solver's warm-up on one worker: its seconds and, when it failed, why."""
+
+    seconds: float
+    error: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"seconds": self.seconds, "error": self.error}
+
+
+def warm_entry(spec: dict[str, Any]) -> dict[str, Any]:
+    """What a warm-up needs of a cell spec: the solver, its options, its `--solver-file`."""
+    entry = {"solver": spec["solver"], "config": spec.get("config") or {}}
+    if spec.get("solver_file"):
+        entry["solver_file"] = spec["solver_file"]
+    return entry
+
+
+def warm_key(entry: dict[str, Any]) -> str:
+    """The identity of a warm-up: the same solver with the same options warms once."""
+    import hashlib
+
+    f = entry.get("solver_file") or {}
+    source = hashlib.sha256(str(f.get("source")).encode()).hexdigest()[:16] if f else None
+    return json.dumps([entry["solver"], entry.get("config") or {}, f.get("path"), source],
+                      sort_keys=True, default=str)
+
+
+def warm_up_solver(entry: dict[str, Any]) -> Warm:
+    """Build the entry's solver and run its `warm_up` in this process, under the warm-up
+    limit (an alarm: a warm-up past it is stopped with an error). Never raises."""
+    from aoibench.solvers.base import WARM_UP_LIMIT_S
+    from aoibench.solvers.registry import make_solver, register_solver_source
+
+    class _Late(Exception):
+        pass
+
+    def late(*_: Any) -> None:
+        raise _Late
+
+    t0 = time.perf_counter()
+    use_alarm = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGALRM, late) if use_alarm else None
+    try:
+        if use_alarm:
+            signal.setitimer(signal.ITIMER_REAL, WARM_UP_LIMIT_S)
+        try:
+            f = entry.get("solver_file")
+            if f:
+                register_solver_source(f["path"], f["source"])
+            make_solver(entry["solver"], **(entry.get("config") or {})).warm_up()
+        finally:
+            if use_alarm:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+    except _Late:
+        return Warm(round(time.perf_counter() - t0, 3),
+                    f"warm-up took over the {WARM_UP_LIMIT_S:g} s limit")
+    except BaseException as exc:  # noqa: BLE001 - a failing warm-up fails its cells, not us
+        return Warm(round(time.perf_counter() - t0, 3),
+                    f"warm-up raised {type(exc).__name__}: {exc}"[:500])
+    finally:
+        if use_alarm:
+            signal.signal(signal.SIGALRM, previous)
+    seconds = round(time.perf_counter() - t0, 3)
+    if seconds > WARM_UP_LIMIT_S:
+        return Warm(seconds, f"warm-up took {seconds:.1f} s, over the {WARM_UP_LIMIT_S:g} s "
+                             "limit")
+    return Warm(seconds)
+
+
+def _package_dir() -> str:
+    """The folder of the aoibench package this process imported."""
+    import aoibench
+
+    return str(Path(aoibench.__file__).resolve().parent)
+
+
+#: How a server or a spawned cell starts: `-P` keeps the current folder off sys.path (with
+#: `-m` a folder holding another aoibench tree would shadow ours), and the folder holding the
+#: parent's aoibench goes first, so every cell imports exactly the parent's code.
+_BOOT = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
+         "from aoibench.harness.isolate import main; sys.exit(main(sys.argv[1:]))")
+
+
+def _python_command() -> list[str]:
+    return [sys.executable, "-P", "-c", _BOOT, str(Path(_package_dir()).parent)]
 
 # Process groups of the live cells of this process, so Ctrl-C can kill them all (`kill_all`).
 _LIVE: set[int] = set()
@@ -144,26 +237,96 @@ def _row(spec: dict[str, Any], *, rc: int | None, timed_out: bool, elapsed: floa
 
 def run_isolated(spec: dict[str, Any], *, memory_mb: int = DEFAULT_MEMORY_MB,
                  grace_s: float = DEFAULT_GRACE_S) -> dict[str, Any]:
-    """Run the cell `spec` (a `CellSpec.to_json()`) in a child process; return its row."""
+    """Run the cell `spec` (a `CellSpec.to_json()`) in a child process; return its row.
+
+    The timing contract: the cell is forked from a server on which its solver has been warmed
+    up (`Solver.warm_up`, once per server, before any clock; its seconds go into the row as
+    `warmup_s`, charged to no cell). A failed warm-up makes the cell an `error` saying so,
+    without running it. Spawned cells (no server) warm up in their own process, outside the
+    solve's clock and with the warm-up limit added to their deadline."""
     if os.environ.get(FORKSERVER_ENV, "1") != "0" and hasattr(os, "fork"):
         server = _server()
         if server is not None:
-            return _run_forked(server, spec, memory_mb=memory_mb, grace_s=grace_s)
+            entry = warm_entry(spec)
+            warm = _warm_on(server, [entry])[warm_key(entry)]
+            if warm.error is not None:
+                return _warm_failure(spec, warm)
+            row = _run_forked(server, spec, memory_mb=memory_mb, grace_s=grace_s)
+            row["warmup_s"] = warm.seconds
+            return row
     return _run_spawned(spec, memory_mb=memory_mb, grace_s=grace_s)
 
 
+def _warm_failure(spec: dict[str, Any], warm: Warm) -> dict[str, Any]:
+    return {"solver": spec["solver"], "seed": spec["seed"], "meta": {},
+            "config": spec.get("config", {}), "wall_s": 0.0, "status": "error",
+            "warmup_s": warm.seconds,
+            "message": f"{spec['solver']}: {warm.error} (on this worker, before any cell; "
+                       "no cell of this solver runs here)"}
+
+
+#: Warm-ups that failed in this process, by key: a later server does not try them again.
+_WARM_FAILED: dict[str, Warm] = {}
+
+
+def warm_up(specs: list[dict[str, Any]]) -> dict[str, Warm]:
+    """Warm up the solvers of `specs` (cell specs or `warm_entry`s) on this process's cell
+    server, each once; their `Warm`s by `warm_key` (the runner prints them). Without a server
+    (spawned cells) nothing is warmed here and the answer is empty: each cell warms itself."""
+    if os.environ.get(FORKSERVER_ENV, "1") == "0" or not hasattr(os, "fork"):
+        return {}
+    server = _server()
+    if server is None:
+        return {}
+    return _warm_on(server, [warm_entry(s) for s in specs])
+
+
+def _warm_on(server: _Server, entries: list[dict[str, Any]]) -> dict[str, Warm]:
+    """The warm-ups of `entries` on `server`: those it has done, and the others done now (one
+    request; the server runs them in its own process, between cells)."""
+    from aoibench.solvers.base import WARM_UP_LIMIT_S
+
+    with server.warm_lock:
+        keys = {warm_key(e): e for e in entries}
+        todo = [e for k, e in keys.items() if k not in server.warmed and k not in _WARM_FAILED]
+        if todo:
+            p = server.submit({"kind": "warm", "entries": todo})
+            if not p.done.wait(WARM_UP_LIMIT_S * len(todo) + WARM_UP_SLACK_S):
+                server.close(kill=True)  # stuck where the server's alarm cannot reach
+                for e in todo:
+                    _WARM_FAILED[warm_key(e)] = Warm(
+                        WARM_UP_LIMIT_S, f"warm-up took over the {WARM_UP_LIMIT_S:g} s limit "
+                                         "(its worker was stopped)")
+            elif p.answer is None:
+                for e in todo:
+                    _WARM_FAILED[warm_key(e)] = Warm(0.0, f"warm-up killed its worker: {p.lost}")
+            else:
+                for k, w in p.answer.items():
+                    warm = Warm(float(w["seconds"]), w.get("error"))
+                    if warm.error is None:
+                        server.warmed[k] = warm
+                    else:
+                        _WARM_FAILED[k] = warm
+        return {k: server.warmed.get(k) or _WARM_FAILED[k] for k in keys}
+
+
 def _run_spawned(spec: dict[str, Any], *, memory_mb: int, grace_s: float) -> dict[str, Any]:
+    from aoibench.solvers.base import WARM_UP_LIMIT_S
+
     deadline = hard_deadline_s(spec.get("time_limit_s"), grace_s)
     with tempfile.TemporaryDirectory(prefix="aoibench-cell-") as tmp:
         spec_path = Path(tmp) / "spec.json"
         out_path = Path(tmp) / "row.json"
         err_path = Path(tmp) / "stderr.txt"
-        spec_path.write_text(json.dumps({**spec, "memory_mb": memory_mb}), encoding="utf-8")
+        # The cell warms its solver up itself and then leaves this file: the deadline counts
+        # from there (start-up and warm-up are on no clock), the warm-up limit before it.
+        warm_path = Path(tmp) / "warm"
+        spec_path.write_text(json.dumps({**spec, "memory_mb": memory_mb,
+                                         "warm_marker": str(warm_path)}), encoding="utf-8")
         t0 = time.perf_counter()
         with open(err_path, "wb") as err:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "aoibench.harness.isolate", str(spec_path),
-                 str(out_path)],
+                [*_python_command(), str(spec_path), str(out_path)],
                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
                 start_new_session=True,  # its own group: a timeout kills the solver's children
             )
@@ -172,6 +335,10 @@ def _run_spawned(spec: dict[str, Any], *, memory_mb: int, grace_s: float) -> dic
             if _STOPPING.is_set():
                 _killpg(proc.pid)
             try:
+                warm_by = time.perf_counter() + WARM_UP_LIMIT_S + WARM_UP_SLACK_S
+                while (not warm_path.exists() and proc.poll() is None
+                       and time.perf_counter() < warm_by):
+                    time.sleep(0.005)
                 rc = proc.wait(timeout=deadline)
                 timed_out = False
             except subprocess.TimeoutExpired:
@@ -200,6 +367,7 @@ class _Pending:
         self.pid: int | None = None
         self.status: int | None = None
         self.lost: str | None = None
+        self.answer: Any = None  # a warm-up request's answer
 
 
 class _Server:
@@ -208,7 +376,7 @@ class _Server:
     def __init__(self) -> None:
         self.env = dict(os.environ)
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "aoibench.harness.isolate", "--serve"],
+            [*_python_command(), "--serve"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
             start_new_session=True,
         )
@@ -217,6 +385,10 @@ class _Server:
         self.next_id = 0
         self.ready = threading.Event()
         self.dead = False
+        self.package: str | None = None  # the aoibench folder the server imported
+        #: warm-up key -> Warm, for the solvers this server has warmed (or failed to)
+        self.warmed: dict[str, Warm] = {}
+        self.warm_lock = threading.Lock()  # one warm-up request at a time
         self.reader = threading.Thread(target=self._read, daemon=True,
                                        name="aoibench-cell-server")
         self.reader.start()
@@ -229,6 +401,7 @@ class _Server:
             except ValueError:
                 continue
             if "ready" in msg:
+                self.package = msg.get("package")
                 self.ready.set()
                 continue
             with self.lock:
@@ -238,6 +411,12 @@ class _Server:
                 if "pid" in msg:
                     p.pid = int(msg["pid"])
                     p.started.set()
+                if "warmed" in msg:
+                    p.answer = msg["warmed"]
+                    self.pending.pop(msg["id"], None)
+                    p.started.set()
+                    p.done.set()
+                    continue
                 if "status" in msg or "error" in msg:
                     if "error" in msg:
                         p.lost = f"the cell server could not start the cell: {msg['error']}"
@@ -324,6 +503,11 @@ def _server() -> _Server | None:
             _SERVER_BROKEN = True
             _SERVER = None
             return None
+        if s.package != _package_dir():  # never run cells on another aoibench tree
+            s.close(kill=True)
+            _SERVER_BROKEN = True
+            _SERVER = None
+            return None
         _SERVER = s
         return s
 
@@ -351,10 +535,12 @@ def _fork_job(server: _Server, kind: str, spec: dict[str, Any], deadline: float 
     with tempfile.TemporaryDirectory(prefix=f"aoibench-{kind}-") as tmp:
         out_path = Path(tmp) / "row.json"
         err_path = Path(tmp) / "stderr.txt"
-        t0 = time.perf_counter()
         p = server.submit({"kind": kind, "spec": spec, "out": str(out_path),
                            "err": str(err_path), "cwd": os.getcwd()})
         p.started.wait()
+        # The deadline counts from the fork: a request queued behind another's warm-up in
+        # the server has not started yet.
+        t0 = time.perf_counter()
         pgid = p.pid  # the child made itself a group leader (so did the server for it)
         if pgid is not None:
             with _LIVE_LOCK:
@@ -500,7 +686,7 @@ def _serve() -> int:
     sel = selectors.DefaultSelector()
     sel.register(0, selectors.EVENT_READ)
     sel.register(wake_r, selectors.EVENT_READ)
-    send({"ready": True, "pid": os.getpid()})
+    send({"ready": True, "pid": os.getpid(), "package": _package_dir()})
     buf = b""
     while True:
         for key, _ in sel.select():
@@ -520,6 +706,9 @@ def _serve() -> int:
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
                 req = json.loads(line)
+                if req.get("kind") == "warm":  # in this process: the cells inherit it
+                    send({"id": req["id"], "warmed": _warm_here(req["entries"])})
+                    continue
                 if "instance" in req["spec"]:  # a batch of bounds parses its own, in its child
                     _preparse(req["spec"]["instance"])
                 try:
@@ -536,6 +725,24 @@ def _serve() -> int:
                 children[pid] = req["id"]
                 send({"id": req["id"], "pid": pid})
         reap()
+
+
+def _warm_here(entries: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """The server's warm-ups (`warm_up_solver` of each entry), then torch held to one thread
+    (an OpenMP pool started before a fork hangs the child's first parallel op) and the new
+    objects frozen, as the preloaded ones are."""
+    import gc
+
+    done = {warm_key(e): warm_up_solver(e).to_json() for e in entries}
+    torch = sys.modules.get("torch")
+    if torch is not None:
+        try:
+            torch.set_num_threads(1)
+        except Exception:  # noqa: BLE001 - a torch that cannot say so is left as it is
+            pass
+    gc.collect()
+    gc.freeze()
+    return done
 
 
 #: Instances the server parsed (tables included) before forking, by hash: every child of the
@@ -624,19 +831,48 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, daemon=True, name="aoibench-parent-watch").start()
 
 
+def _statm_mib() -> tuple[float, float]:
+    """This process's address space and resident set now, in MiB (/proc/self/statm)."""
+    try:
+        with open("/proc/self/statm", encoding="ascii") as fh:
+            size, resident = fh.read().split()[:2]
+    except (OSError, ValueError):
+        return 0.0, 0.0
+    page = os.sysconf("SC_PAGE_SIZE") / (1 << 20)
+    return int(size) * page, int(resident) * page
+
+
+#: The address space and resident set this job process had when it started (what it inherited
+#: from the server at the fork: preloaded modules, warmed solvers, parsed instances).
+_INHERITED: tuple[float, float] = (0.0, 0.0)
+
+
 def _enter_job(spec: dict[str, Any]) -> int:
     """What every job process does first: exit with its parent, and hold itself to the spec's
-    memory limit (RLIMIT_AS; 0: none), which it returns. The limit is also the one the
-    solvers' own size checks hold to (`drl_base.cell_memory_mb`)."""
+    memory limit (0: none), which it returns. The limit is the job's own: RLIMIT_AS is set to
+    the address space it inherited at the fork plus the limit, so the server's preloaded
+    modules, warmed solvers and caches do not eat it. The same limit is the one the solvers'
+    own size checks hold to (`drl_base.cell_memory_mb`)."""
+    global _INHERITED
     _exit_with_parent()
+    _INHERITED = _statm_mib()
     memory_mb = int(spec.get("memory_mb") or 0)
     os.environ["AOIBENCH_CELL_MEMORY_MB"] = str(memory_mb)
     if memory_mb > 0:
         import resource
 
-        limit = memory_mb * 1024 * 1024
+        limit = int((_INHERITED[0] + memory_mb) * 1024 * 1024)
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     return memory_mb
+
+
+def own_peak_rss_mib() -> float:
+    """The job's own peak resident memory in MiB: its high-water mark (which, in a forked
+    child, starts at the resident set inherited at the fork) less what it inherited."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return round(max(peak - _INHERITED[1], 0.0), 1)
 
 
 def _write_result(path: str, text: str) -> None:
@@ -657,17 +893,23 @@ def _run_cell(spec: dict[str, Any], out_path: str) -> int:
     from aoibench.harness.cells import CellSpec
 
     cell = CellSpec.from_json({k: v for k, v in spec.items() if k != "memory_mb"})
+    warm = None
+    if spec.get("spawned"):  # no server warmed it: this process does, before the clock
+        warm = warm_up_solver(warm_entry(spec))
+        if warm.error is not None:
+            _write_result(out_path, json.dumps(_warm_failure(spec, warm)) + "\n")
+            return 0
+        if spec.get("warm_marker"):
+            Path(spec["warm_marker"]).touch()  # the parent's deadline starts now
     inst = _load_instance(spec["instance"])
     row = solve_cell(inst, cell.solver, seed=cell.seed, time_limit_s=cell.time_limit_s,
                      options=cell.config, bound_check=False,  # the parent checks the bound
                      solver_file=cell.solver_file)
     if row["status"] == "killed" and memory_mb > 0:
         row["message"] = f"out of memory (limit {memory_mb} MB): {row['message']}"
-    # A forked child's high-water mark starts at its RSS at the fork, so this is the cell's own
-    # peak (the preloaded server's pages it shares included), what the memory limit is held to.
-    import resource
-
-    row["peak_rss_mib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    row["peak_rss_mib"] = own_peak_rss_mib()
+    if warm is not None:
+        row["warmup_s"] = warm.seconds
     _write_result(out_path, json.dumps(row, default=str) + "\n")
     return 0
 
@@ -696,10 +938,17 @@ def _run_bounds(spec: dict[str, Any], out_path: str) -> int:
 
 def _child(spec_path: str, out_path: str) -> int:
     """The spawned cell process: read the spec file, run the cell."""
-    return _run_cell(json.loads(Path(spec_path).read_text(encoding="utf-8")), out_path)
+    spec = json.loads(Path(spec_path).read_text(encoding="utf-8"))
+    return _run_cell({**spec, "spawned": True}, out_path)
+
+
+def main(argv: list[str]) -> int:
+    """`--serve` (the cell server) or `SPEC OUT` (one spawned cell); started by
+    `_python_command`, never with `-m` (which puts the current folder first on sys.path)."""
+    if argv == ["--serve"]:
+        return _serve()
+    return _child(argv[0], argv[1])
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] == ["--serve"]:
-        sys.exit(_serve())
-    sys.exit(_child(sys.argv[1], sys.argv[2]))
+    sys.exit(main(sys.argv[1:]))

@@ -63,6 +63,9 @@ class CellRow:
     bound_budget: dict[str, Any] | None = None  # BoundBudget.to_json() of best_bound
     # the cell process's peak resident memory (MiB; the isolated child's own, set by it)
     peak_rss_mib: float | None = None
+    #: seconds the worker spent warming this solver up (`Solver.warm_up`, once per worker,
+    #: before any clock): shown per solver, charged to no cell
+    warmup_s: float | None = None
     # what went wrong or is worth knowing
     warnings: tuple[str, ...] = ()
     traceback: str | None = None
@@ -91,7 +94,8 @@ class CellRow:
         out: dict[str, Any] = {}
         for k, v in d.items():
             if v is None and k in ("plan", "traceback", "stderr", "best_bound",
-                                   "certified_gap", "bound_budget", "peak_rss_mib"):
+                                   "certified_gap", "bound_budget", "peak_rss_mib",
+                                   "warmup_s"):
                 continue
             if k in ("anytime", "anytime_plans", "anytime_plan") and self.plan is None:
                 continue

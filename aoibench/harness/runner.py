@@ -173,6 +173,35 @@ def not_applicable(spec: CellSpec, memory_mb: float = 0,
                    config=spec.config)
 
 
+def warm_up_run(cells: list[CellSpec], console: Console) -> dict[str, dict[str, Any]]:
+    """Warm up every solver of `cells` on this process's cell server before any cell runs
+    (the timing contract: once per worker, charged to no cell), print the seconds each took,
+    and return them by solver label (`solver` or `solver {options}`) for run.json."""
+    from aoibench.harness.isolate import warm_entry, warm_key, warm_up
+
+    entries: dict[str, tuple[str, dict[str, Any]]] = {}
+    for c in cells:
+        e = warm_entry(c.to_json())
+        label = c.solver + (f" {json.dumps(c.config, sort_keys=True)}"
+                            if any(d.solver == c.solver and d.config != c.config
+                                   for d in cells) else "")
+        entries.setdefault(warm_key(e), (label, e))
+    if not entries:
+        return {}
+    found = warm_up([e for _, e in entries.values()])
+    done: dict[str, dict[str, Any]] = {}
+    for k, (label, _) in entries.items():
+        if k in found:
+            done[label] = found[k].to_json()
+    if done:
+        parts = [f"{escape(label)} {w['seconds']:.2f} s" + (
+            f" [red]failed: {escape(str(w['error']))}[/]" if w["error"] else "")
+            for label, w in done.items()]
+        console.print("warm-up, once per worker before any clock (charged to no cell): "
+                      + " · ".join(parts), highlight=False, soft_wrap=True)
+    return done
+
+
 class _Display:
     """Live counters: done / running / failed, what runs now, elapsed and ETA."""
 
@@ -301,6 +330,9 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
             else:
                 display.start(spec)
                 on_done(spec, row)
+        if opts.executor != "ray":  # Ray workers warm up each on its first cell of a solver
+            manifest["warm_up"] = warm_up_run(todo, console)
+            atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")
         if opts.executor == "ray":
             run_ray(todo, jobs=opts.jobs, address=opts.address, memory_mb=opts.memory_mb,
                     grace_s=opts.grace_s, on_start=display.start, on_done=on_done, book=book)

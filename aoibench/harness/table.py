@@ -17,7 +17,7 @@ TABLE_COLUMNS = [
     "wall_s", "time_limit_s", "instance_hash", "peak_aoi", "never_delivered", "stale_share",
     "stale_threshold", "overrides", "out_of_coverage", "clipped", "objective", "bound", "gap",
     "message", "n_uav", "n_devices", "directions", "grid", "horizon", "family", "key", "version",
-    "best_bound", "certified_gap", "bound_budget", "peak_rss_mib",
+    "best_bound", "certified_gap", "bound_budget", "peak_rss_mib", "warmup_s",
 ]
 
 
@@ -63,7 +63,7 @@ def build_table(out: Path, keys: list[str], instances: dict[str, Instance],
     df = pd.DataFrame(rows, columns=TABLE_COLUMNS)
     for col in ("objective", "bound", "gap", "weighted_aoi", "mean_aoi", "mean_final_energy",
                 "stale_share", "stale_threshold", "wall_s", "time_limit_s", "best_bound",
-                "certified_gap", "peak_rss_mib"):
+                "certified_gap", "peak_rss_mib", "warmup_s"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("float64")
     for col in ("message", "status", "instance", "solver", "family", "key", "version",
                 "bound_budget"):

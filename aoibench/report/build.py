@@ -102,7 +102,30 @@ def summary_section(ctx: ReportContext) -> list[Block]:
              f"({', '.join(f'{k}: {v}' for k, v in sorted(counts.items()))}); "
              f"time limit per cell {', '.join(limits)} s; aoibench {__version__}. "
              "Every score is the harness's re-simulation of the solver's plan."),
+        Para(timing_contract_text(t)),
     ]
+
+
+#: What a cell's clock counts, stated in every report (docs/harness.md, "The timing contract").
+TIMING_CONTRACT = (
+    "Timing contract: a cell's clock (its wall time, and the budget its solver holds to) runs "
+    "from the call of the solver's `solve()` on a warm worker to its return. Each solver's "
+    "instance-independent warm-up (importing torch, OR-Tools or Pyomo, loading a shipped "
+    "checkpoint, a first optimizer step) ran once per worker before any clock and is charged "
+    "to no cell; everything that sees the instance is charged.")
+
+
+def timing_contract_text(t: pd.DataFrame) -> str:
+    """The contract, with each solver's warm-up seconds (the largest over its workers) where
+    they were measurable."""
+    if "warmup_s" not in t.columns:
+        return TIMING_CONTRACT + " (These results predate the contract's warm-up record.)"
+    warm = pd.to_numeric(t["warmup_s"], errors="coerce").groupby(t["solver"]).max().dropna()
+    warm = warm[warm >= 0.01].sort_values(ascending=False)
+    if not len(warm):
+        return TIMING_CONTRACT + " No solver here needed a warm-up of 0.01 s or more."
+    return TIMING_CONTRACT + " Warm-up per worker: " + ", ".join(
+        f"{s} {v:.2f} s" for s, v in warm.items()) + "."
 
 
 def certified_gap_section(ctx: ReportContext) -> list[Block]:

@@ -188,8 +188,10 @@ def applies(comp: pd.DataFrame) -> pd.Series:
 RANKING_RULE = (
     "A solver is ranked on each instance where it applies (not every one of its cells there "
     "is `n/a`). Rank 1 = the lowest mean AoI (mean over its seeds with a plan). A solver that "
-    "applies but has no plan on the instance (error, timeout, killed) ranks last there, tied "
+    "applies but has no plan on the instance (error, overtime, killed) ranks last there, "
+    "tied "
     "with any other such solver (its rank is 1 + the number of solvers with a plan); a "
+    "`timeout` cell has a plan (the one its own limit stopped it at) and is ranked by it; a "
     "solver that does not apply is not ranked there. Mean rank = over the instances where "
     "it is ranked (*ranked on*), *no plan* = how many of those it failed; wins = instances "
     "where it ranks first with a plan (ties count for each).")
