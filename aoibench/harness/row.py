@@ -14,7 +14,7 @@ harness's deadline), `killed` (a signal, out of memory) and `n/a` carry none.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 from aoibench import __version__
@@ -89,7 +89,9 @@ class CellRow:
 
     def to_json(self) -> dict[str, Any]:
         """The cell file: flat, score fields at the top level, empty optional fields left out."""
-        d = asdict(self)
+        # Shallow: `asdict` deep-copies the plan and traces (4 ms of a 10 ms cell); the JSON
+        # is written or sent at once, so sharing the row's objects is safe.
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
         scores = d.pop("scores")
         out: dict[str, Any] = {}
         for k, v in d.items():
