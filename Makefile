@@ -74,7 +74,8 @@ train-general: venv
 	$(BIN)/aoibench train --distribution uav-mixed --time-limit 7200 --seed 0 --out $(GENERAL_CKPT)
 
 ## reports/general/: the shipped policy on the uav-mixed test split, instances/hard, instances/paper
-## and the out-of-distribution split, against the classical planners (about an hour).
+## and the out-of-distribution split, against the classical planners: one `aoibench run` per set
+## and row label (runs in reports/general/runs/, git-ignored; resumable), about an hour at --jobs 2.
 general-report: venv
 	$(BIN)/python benchmarks/general.py --out reports/general
 

@@ -1,40 +1,70 @@
 """The generalising policy (`ppo-general`, the shipped checkpoint) against the classical planners
 on instances it never trained on, written to reports/general/.
 
+Every row is a cell of `aoibench run`: the script writes each set's instances as YAML files
+(`aoibench generate --distribution uav-mixed --split test --count N --out OUT/instances/test`,
+the same for `uav-ood`; `instances/hard/*.yaml` and `instances/paper/*.yaml` as they are) and
+then, for each (set, row label), issues
+
+    aoibench run FILES --solvers S --time-limit T [--option S.KEY=VALUE] \\
+        --out OUT/runs/SET/LABEL --no-report --jobs J
+
+as a subprocess (printed first; the same command a user types), and builds its tables from
+each run's results.csv. So every figure is what `aoibench run` gives, under its timing
+contract (docs/harness.md): each cell in its own forked process on a warm worker, its clock
+the `solve()` call, warm-up (imports, the checkpoint's load) once per worker before any clock
+and charged to no cell (the report shows it), every plan re-simulated and checked.
+
 Sets: the `uav-mixed` test split (default 200 instances; never drawn for training, checked by
 content hash against the checkpoint's record), `instances/hard/`, `instances/paper/`, and the
-out-of-distribution `uav-ood` test split (40). For every instance:
-- the one-shot classical planners (greedy-max-age, max-weight, whittle, tour) and the random
-  walk; "best classical" is the best of the four planners;
-- `ppo-general` with greedy decoding, and with sampling + symmetries at 1 s (every instance)
-  and 10 s (the fixed subset: the first `--subset` test instances); at 0.1 s (greedy, then
-  what fits);
-- on the subset, `lns` at 1 s and 10 s (equal wall time), and the per-instance `dqn` and `ppo`
-  trained for 30 s each (`--drl-subset` instances, an empty checkpoint cache).
-Every plan is scored by `aoibench.problem.evaluate` (re-simulation); seconds are the solve's
-wall time in this process (checkpoint load included, process start and imports excluded).
+out-of-distribution `uav-ood` test split (40). Row labels (`ROWS`), by part:
+- `classical`: the one-shot planners (greedy-max-age, max-weight, whittle, tour; "best
+  classical" is the best of the four) and the random walk, on every instance;
+- `general`: `ppo-general` with greedy decoding, and with sampling + symmetries at 0.1 s and
+  1 s, on every instance; at 10 s on the fixed subset (the first `--subset` test instances)
+  and instances/hard;
+- `lns`: `lns` at 1 s and 10 s on the subset (equal wall time);
+- `per-instance`: `dqn` and `ppo` trained for 30 s each on the first `--drl-subset` test
+  instances, from an empty checkpoint cache (AOIBENCH_CACHE a fresh temporary folder);
+- `report`: OUT/README.md and OUT/rows.csv (every row of every run, a plain export) from the
+  runs' results.
 
-Rows are cached in OUT/rows.jsonl keyed on (set, instance, solver, budget), so the parts can
-run at different times (`--parts`), and a rerun only computes what is missing or was solved by
-other code (each row records its solver's code fingerprint; `--redo ppo-general` also redoes
-rows from before the fingerprint was recorded); `--fresh` starts again. The machine's load
-average is recorded beside the figures; above 1.5 the script refuses to run unless
-`--allow-load` is given, and the report then says so.
+Resumable as `aoibench run` is: a run started again reuses its stored cells whose code
+fingerprint matches and runs only the missing or stale ones, so the parts can run at
+different times (`--parts`) and a killed regeneration goes on where it stopped; `--redo
+SOLVERS` passes `--force` to those solvers' runs; `--fresh` deletes OUT/runs and
+OUT/instances first. The first run of a set computes the set's lower bounds (the harness
+checks every plan against them); later runs of the set find them stored in their folder
+(copied from the set's earlier runs: the same files, keyed by instance hash and budget).
+
+`--sets` picks the sets to run and report on, `--test-count`, `--ood-count`, `--hard-count`,
+`--paper-count`, `--subset` and `--drl-subset` their sizes (a smaller regeneration), `--jobs`
+the cells at once (`aoibench run --jobs`; each solver here uses one thread), `--dry-run`
+prints the commands without running them.
+
+The 1-minute load average before and after each run is recorded per cell it ran (in
+OUT/runs/SET/LABEL.json beside the run's folder, with the command; the results'
+`load_start`/`load_end` columns where the harness writes them) and stated in the report;
+above 1.5 the script refuses to run unless `--allow-load` is given, and the report then says
+so.
 
     .venv/bin/python benchmarks/general.py                       # everything (about an hour)
     .venv/bin/python benchmarks/general.py --parts classical,per-instance --allow-load
-    .venv/bin/python benchmarks/general.py --parts report        # tables from the cache only
+    .venv/bin/python benchmarks/general.py --parts report        # tables from the runs only
+    .venv/bin/python benchmarks/general.py --test-count 3 --subset 1 --drl-subset 1 \\
+        --ood-count 2 --sets test,hard,ood --hard-count 1 --out /tmp/general  # a quick look
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
+import re
+import shutil
+import subprocess
 import sys
 import tempfile
-import time
-from collections.abc import Iterable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,142 +74,220 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import add_allow_load, load_line, machine_load  # noqa: E402
-
-from aoibench.fingerprint import code_fingerprint as _fingerprint  # noqa: E402
-from aoibench.problem import Instance, evaluate, load_instance  # noqa: E402
-from aoibench.problem.distribution import content_hash, load_distribution  # noqa: E402
-from aoibench.solvers.registry import make_solver  # noqa: E402
-
-_CODES: dict[tuple[type, str], str] = {}
-
-
-def code_fingerprint(cls: type, options: dict[str, Any]) -> str:
-    """`aoibench.fingerprint.code_fingerprint`, once per solver class and options."""
-    key = (cls, json.dumps(options, sort_keys=True, default=str))
-    if key not in _CODES:
-        _CODES[key] = _fingerprint(cls, options)
-    return _CODES[key]
+from common import (  # noqa: E402
+    CONTRACT,
+    add_allow_load,
+    aoibench_cmd,
+    harness_command,
+    harness_run,
+    load_line,
+    read_record,
+    read_results,
+    shown_path,
+    start_guard,
+    warm_up_text,
+)
 
 CLASSICAL = ("greedy-max-age", "max-weight", "whittle", "tour")
 PARTS = ("classical", "general", "lns", "per-instance", "report")
+SETS = ("test", "hard", "paper", "ood")
+TITLES = {"test": "uav-mixed test split (never trained on)", "hard": "instances/hard",
+          "paper": "instances/paper", "ood": "out of distribution: uav-ood test split"}
 GRID_BANDS = ((11, 13), (15, 17), (19, 21))
 UAV_BANDS = ((1, 1), (2, 2), (3, 4))
-#: (row label, solver, options, time limit): what `general` runs on every instance of a set.
-GENERAL_RUNS = (("ppo-general greedy", "ppo-general", {"search": "greedy"}, 10.0),
-                ("ppo-general 0.1 s", "ppo-general", {}, 0.1),
-                ("ppo-general 1 s", "ppo-general", {}, 1.0))
-SUBSET_RUNS = (("ppo-general 10 s", "ppo-general", {}, 10.0),
-               ("lns 1 s", "lns", {}, 1.0), ("lns 10 s", "lns", {}, 10.0))
-DRL_RUNS = (("dqn 30 s", "dqn", {}, 30.0), ("ppo 30 s", "ppo", {}, 30.0))
+#: Fields of a cell's meta kept in rows.csv.
+META = ("rounds", "plans_tried", "out_of_distribution", "train_env_steps",
+        "checkpoint_env_steps", "stopped_at_slot")
+#: Statuses of a cell with a plan (aoibench.solvers.base).
+PLAN = ("optimal", "feasible", "timeout")
 
 
-def instance_sets(test_count: int, ood_count: int) -> dict[str, list[Instance]]:
-    mixed, ood = load_distribution("uav-mixed"), load_distribution("uav-ood")
-    return {
-        "test": [mixed.instance("test", i) for i in range(test_count)],
-        "hard": [load_instance(p) for p in sorted((ROOT / "instances/hard").glob("*.yaml"))],
-        "paper": [load_instance(p) for p in sorted((ROOT / "instances/paper").glob("*.yaml"))],
-        "ood": [ood.instance("test", i) for i in range(ood_count)],
-    }
+@dataclass(frozen=True)
+class Row:
+    """A row label of the report: one `aoibench run` of `solver` (with `options`) at `limit`
+    seconds per set its `scope` covers: `all` every instance of every set, `subset` the test
+    subset and instances/hard, `lns` the test subset, `drl` the first `--drl-subset` test
+    instances (from an empty checkpoint cache)."""
+
+    label: str
+    solver: str
+    limit: float
+    part: str
+    scope: str = "all"
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def slug(self) -> str:
+        return self.label.replace(" ", "-")
 
 
-class Rows:
-    """The cache of solved cells: one JSON line each, keyed on (set, instance, label). A row
-    records its solver's code fingerprint (`aoibench.fingerprint.code_fingerprint`) and is
-    solved again when the code differs; rows written before the fingerprint was recorded are
-    kept unless `redo` names their solver (a later line of a key replaces an earlier one)."""
-
-    def __init__(self, path: Path, fresh: bool, redo: frozenset[str] = frozenset()) -> None:
-        self.path = path
-        self.rows: dict[tuple[str, str, str], dict[str, Any]] = {}
-        self.redo = redo
-        if path.exists() and not fresh:
-            for line in path.read_text().splitlines():
-                r = json.loads(line)
-                self.rows[(r["set"], r["instance"], r["label"])] = r
-        elif path.exists():
-            path.unlink()
-
-    def have(self, key: tuple[str, str, str], solver: str, code: str) -> bool:
-        r = self.rows.get(key)
-        if r is None or solver in self.redo and r.get("code") != code:
-            return False
-        return r.get("code") in (None, code)
-
-    def add(self, row: dict[str, Any]) -> None:
-        self.rows[(row["set"], row["instance"], row["label"])] = row
-        with self.path.open("a") as f:
-            f.write(json.dumps(row) + "\n")
-
-    def frame(self) -> pd.DataFrame:
-        return pd.DataFrame(list(self.rows.values()))
+ROWS = (
+    *(Row(s, s, 60.0, "classical") for s in (*CLASSICAL, "random-walk")),
+    Row("ppo-general greedy", "ppo-general", 10.0, "general", options={"search": "greedy"}),
+    Row("ppo-general 0.1 s", "ppo-general", 0.1, "general"),
+    Row("ppo-general 1 s", "ppo-general", 1.0, "general"),
+    Row("ppo-general 10 s", "ppo-general", 10.0, "general", "subset"),
+    Row("lns 1 s", "lns", 1.0, "lns", "lns"),
+    Row("lns 10 s", "lns", 10.0, "lns", "lns"),
+    Row("dqn 30 s", "dqn", 30.0, "per-instance", "drl"),
+    Row("ppo 30 s", "ppo", 30.0, "per-instance", "drl"),
+)
+BY_LABEL = {r.label: r for r in ROWS}
+GENERAL = [r.label for r in ROWS if r.solver == "ppo-general"]
+OTHERS = [r.label for r in ROWS if r.part in ("lns", "per-instance")]
+DRL = [r.label for r in ROWS if r.part == "per-instance"]
+#: How each kind of row spends its budget (the report states every budget).
+BUDGETS = (
+    "`ppo-general greedy` 10 s (greedy decoding only: it returns when its one rollout ends); "
+    "`ppo-general` 0.1 s, 1 s and 10 s (greedy, then the grid's symmetries and sampled "
+    "rollouts while the budget lasts; the greedy rollout itself hovers the UAVs for the slots "
+    "left once 80% of the budget is gone: status `timeout`); `lns` 1 s and 10 s; `dqn` and "
+    "`ppo` 30 s each (training on the instance from an empty checkpoint cache and the final "
+    "rollout, all inside the cell's 30 s); the classical planners 60 s (one-shot, far inside "
+    "it).")
 
 
-def solve(rows: Rows, set_name: str, inst: Instance, label: str, solver: str,
-          options: dict[str, Any], limit: float, seed: int = 0) -> None:
-    key = (set_name, inst.name, label)
-    s = make_solver(solver, **options)
-    code = code_fingerprint(type(s), options)
-    if rows.have(key, solver, code):
-        return
-    inst.tables  # noqa: B018 - the instance's tables are the loader's work, not the solver's
-    why = s.applicable(inst)
-    row: dict[str, Any] = {"set": set_name, "instance": inst.name, "label": label,
-                           "solver": solver, "code": code, "budget_s": limit, "n": inst.n,
-                           "uavs": inst.n_uav,
-                           "devices": inst.n_devices, "horizon": inst.horizon,
-                           "load": round(os.getloadavg()[0], 2)}
-    if why:
-        rows.add({**row, "status": "n/a", "weighted_aoi": None, "wall_s": None, "why": why})
-        return
-    start = time.perf_counter()
-    try:
-        res = s.solve(inst, seed=seed, time_limit_s=limit)
-    except Exception as exc:  # noqa: BLE001 - a failing solver never takes the run down
-        rows.add({**row, "status": "error", "weighted_aoi": None, "wall_s": None,
-                  "why": f"{type(exc).__name__}: {exc}"})
-        return
-    wall = time.perf_counter() - start
-    score = float(evaluate(inst, res.plan).weighted_aoi)
-    keep = {k: res.meta.get(k) for k in ("rounds", "plans_tried", "out_of_distribution",
-                                          "train_env_steps", "checkpoint_env_steps",
-                                          "stopped_at_slot")
-            if k in res.meta}
-    rows.add({**row, "status": res.status, "weighted_aoi": score, "wall_s": round(wall, 4),
-              **keep})
-    print(f"{set_name:5s} {inst.name:32s} {label:20s} {score:10.3f} {wall:7.2f}s "
-          f"{res.status}", flush=True)
+# ---------------------------------------------------------------------------------------------
+# The instances and the runs
 
 
-def run_parts(parts: Iterable[str], sets: dict[str, list[Instance]], rows: Rows, subset: int,
-              drl_subset: int) -> None:
-    parts = set(parts)
-    if "general" in parts:  # imports and the checkpoint's first load are not solving
-        warm = sets["paper"][0] if sets.get("paper") else next(iter(sets.values()))[0]
-        make_solver("ppo-general", search="greedy").solve(warm, time_limit_s=60)
-    for name, insts in sets.items():
-        if "classical" in parts:
-            for inst in insts:
-                for solver in (*CLASSICAL, "random-walk"):
-                    solve(rows, name, inst, solver, solver, {}, 60.0)
-        if "general" in parts:
-            for inst in insts:
-                for label, solver, opts, limit in GENERAL_RUNS:
-                    solve(rows, name, inst, label, solver, opts, limit)
-            # 10 s runs on the fixed test subset and instances/hard only: an hour in all.
-            for inst in {"test": insts[:subset], "hard": insts}.get(name, []):
-                solve(rows, name, inst, *SUBSET_RUNS[0])
-        if "lns" in parts:
-            for inst in insts[:subset] if name == "test" else ():
-                for run in SUBSET_RUNS[1:]:
-                    solve(rows, name, inst, *run)
-        if "per-instance" in parts and name == "test":
-            with tempfile.TemporaryDirectory() as cache:
-                os.environ["AOIBENCH_CACHE"] = cache  # train afresh: no checkpoint reuse
-                for inst in insts[:drl_subset]:
-                    for run in DRL_RUNS:
-                        solve(rows, name, inst, *run)
+def materialise(distribution: str, count: int, folder: Path) -> list[Path]:
+    """The first `count` instances of a distribution's test split as YAML files in `folder`,
+    written by `aoibench generate` (into a temporary folder first; a file whose content is
+    already there is left alone, so a run reading the folder meanwhile sees no change), and
+    nothing else in the folder."""
+    if count <= 0:
+        return []
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [*aoibench_cmd(), "generate", "--distribution", distribution, "--split", "test",
+               "--count", str(count), "--out", tmp]
+        print(f"$ {shown_path(cmd[0])} {' '.join(cmd[1:-1])} {shown_path(folder)}", flush=True)
+        subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        made = sorted(Path(tmp).glob("*.yaml"))
+        folder.mkdir(parents=True, exist_ok=True)
+        for old in folder.glob("*.yaml"):
+            if not (Path(tmp) / old.name).exists():
+                old.unlink()
+        for p in made:
+            dest = folder / p.name
+            if not dest.exists() or dest.read_bytes() != p.read_bytes():
+                shutil.copyfile(p, dest)
+    return [folder / p.name for p in made]
+
+
+def instance_files(a: argparse.Namespace) -> dict[str, list[Path]]:
+    """The instance files of every selected set (in their order)."""
+    files: dict[str, list[Path]] = {}
+    for name in a.sets:
+        if name == "test":
+            files[name] = materialise("uav-mixed", a.test_count, a.out / "instances" / "test")
+        elif name == "ood":
+            files[name] = materialise("uav-ood", a.ood_count, a.out / "instances" / "ood")
+        else:
+            every = sorted((ROOT / "instances" / name).glob("*.yaml"))
+            count = getattr(a, f"{name}_count")
+            files[name] = every if count is None else every[:count]
+    return files
+
+
+def row_files(row: Row, set_name: str, files: list[Path], subset: int,
+              drl_subset: int) -> list[Path]:
+    """The instances `row` runs on in a set (its scope)."""
+    if row.scope == "all":
+        return files
+    if row.scope == "subset":
+        return files[:subset] if set_name == "test" else files if set_name == "hard" else []
+    if set_name != "test":
+        return []
+    return files[:subset] if row.scope == "lns" else files[:drl_subset]
+
+
+def run_dir(out: Path, set_name: str, row: Row) -> Path:
+    return out / "runs" / set_name / row.slug
+
+
+def seed_bounds(target: Path) -> int:
+    """Copy the bounds the set's other runs stored (OUT/runs/SET/*/bounds/, keyed by instance
+    hash and budget: the harness reads them instead of computing them again) into `target`'s
+    bounds/ folder; returns how many."""
+    n = 0
+    for other in sorted(target.parent.glob("*/bounds")):
+        if other.parent == target:
+            continue
+        for f in other.glob("*.json"):
+            dest = target / "bounds" / f.name
+            if not dest.exists():
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(f, dest)
+                n += 1
+    return n
+
+
+def run_parts(a: argparse.Namespace, parts: set[str], files: dict[str, list[Path]]) -> None:
+    redo = set(filter(None, a.redo.split(",")))
+    for set_name, set_files in files.items():
+        for row in ROWS:
+            if row.part not in parts:
+                continue
+            chosen = row_files(row, set_name, set_files, a.subset, a.drl_subset)
+            if not chosen:
+                continue
+            target = run_dir(a.out, set_name, row)
+            run = harness_command(chosen, target, [row.solver], time_limit=row.limit,
+                                  jobs=a.jobs, options={row.solver: row.options}
+                                  if row.options else None, force=row.solver in redo)
+            if a.dry_run:
+                print(f"$ {run.shown}")
+                continue
+            seed_bounds(target)
+            if row.scope == "drl":  # train afresh: no checkpoint of an earlier run
+                with tempfile.TemporaryDirectory(prefix="general-drl-") as cache:
+                    harness_run(run, env={**os.environ, "AOIBENCH_CACHE": cache},
+                                allow_load=a.allow_load)
+            else:
+                harness_run(run, allow_load=a.allow_load)
+
+
+# ---------------------------------------------------------------------------------------------
+# The rows: every run's results.csv
+
+
+def load_rows(out: Path, files: dict[str, list[Path]]) -> tuple[pd.DataFrame, list[dict]]:
+    """Every row of every run of the selected sets, limited to the instances of this
+    configuration, with the load it ran under; and the runs' records (command, invocations)."""
+    frames, records = [], []
+    for set_name, set_files in files.items():
+        names = _names(set_files)
+        for row in ROWS:
+            target = run_dir(out, set_name, row)
+            if not (target / "results.csv").exists():
+                continue
+            df = read_results(target, META)
+            rec = read_record(target)
+            if rec:
+                records.append(rec)
+            df = df[df["instance"].isin(names)]
+            frames.append(df.assign(set=set_name, label=row.label))
+    if not frames:
+        return pd.DataFrame(), records
+    df = pd.concat(frames, ignore_index=True).rename(
+        columns={"grid": "n", "n_uav": "uavs", "n_devices": "devices",
+                 "time_limit_s": "budget_s"})
+    for col in ("wall_s", "weighted_aoi", "warmup_s"):
+        df[col] = pd.to_numeric(df[col], errors="coerce")
+    return df, records
+
+
+_NAME = re.compile(r"^name:\s*(\S+)", re.M)
+
+
+def _names(files: list[Path]) -> set[str]:
+    """The instance names of `files` (a file's `name:` field, else its stem)."""
+    out = set()
+    for f in files:
+        m = _NAME.search(f.read_text(encoding="utf-8")) if f.exists() else None
+        out.add(m.group(1).strip("'\"") if m else f.stem)
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -189,6 +297,8 @@ def run_parts(parts: Iterable[str], sets: dict[str, list[Instance]], rows: Rows,
 def ratios(df: pd.DataFrame, set_name: str) -> pd.DataFrame:
     """One row per instance of a set: each label's weighted AoI ÷ the best classical planner."""
     d = df[(df["set"] == set_name) & df["weighted_aoi"].notna()]
+    if not len(d):
+        return pd.DataFrame()
     wide = d.pivot_table(index="instance", columns="label", values="weighted_aoi")
     meta = d.groupby("instance")[["n", "uavs", "devices", "horizon"]].first()
     have = [c for c in CLASSICAL if c in wide]
@@ -199,11 +309,6 @@ def ratios(df: pd.DataFrame, set_name: str) -> pd.DataFrame:
     out["best_classical"] = best
     out["best_planner"] = wide[have].idxmin(axis=1)
     return out.join(meta)
-
-
-def seconds(df: pd.DataFrame, set_name: str) -> pd.DataFrame:
-    d = df[(df["set"] == set_name) & df["wall_s"].notna()]
-    return d.pivot_table(index="instance", columns="label", values="wall_s")
 
 
 def iqm_ci(x: np.ndarray) -> str:
@@ -217,25 +322,43 @@ def iqm_ci(x: np.ndarray) -> str:
     return f"{e.point:.3f} [{e.lo:.3f}, {e.hi:.3f}]"
 
 
-def summary_table(r: pd.DataFrame, s: pd.DataFrame, labels: list[str],
-                  loads: dict[str, float] | None = None) -> pd.DataFrame:
+def _median(xs: pd.Series, digits: int) -> float | None:
+    xs = pd.to_numeric(xs, errors="coerce").dropna()
+    return round(float(xs.median()), digits) if len(xs) else None
+
+
+def summary_table(r: pd.DataFrame, d: pd.DataFrame, labels: list[str],
+                  instances: set[str] | None = None) -> pd.DataFrame:
+    """Per label: its budget, its cells on the table's instances (`instances`, default every
+    instance of its runs) with the share whose status is `timeout` (a plan, but the budget
+    stopped the solver) and those without a plan, the median `wall_s` of its cells, then the
+    ratio statistics over the instances where it has a plan."""
     out = []
     for lab in labels:
-        if lab not in r:
+        cells = d[d["label"] == lab]
+        if instances is not None:
+            cells = cells[cells["instance"].isin(instances)]
+        if not len(cells):
             continue
-        x = r[lab].dropna()
-        if not len(x):
-            continue
+        ran = cells[cells["status"] != "n/a"]
+        x = (r[lab].reindex(sorted(set(cells["instance"]))).dropna() if lab in r
+             else pd.Series(dtype=float))
         beats_each = {p: float((r.loc[x.index, lab] < r.loc[x.index, p] - 1e-9).mean())
-                      for p in CLASSICAL if p in r}
+                      for p in CLASSICAL if p in r and len(x)}
+        loads = pd.concat([ran["load_start"], ran["load_end"]])
         out.append({
-            "solver": lab, "instances": len(x), "median ratio": round(float(x.median()), 4),
-            "mean ratio": round(float(x.mean()), 4), "IQM [95% CI]": iqm_ci(x.to_numpy()),
-            "ties or beats best": f"{(x <= 1 + 1e-9).mean():.0%}",
+            "solver": lab, "budget": f"{BY_LABEL[lab].limit:g} s", "cells": len(cells),
+            "timeout": f"{(cells['status'] == 'timeout').mean():.0%}",
+            "no plan": int((~cells["status"].isin(PLAN)).sum()),
+            "median s": _median(ran["wall_s"], 3),
+            "instances": len(x),
+            "median ratio": round(float(x.median()), 4) if len(x) else None,
+            "mean ratio": round(float(x.mean()), 4) if len(x) else None,
+            "IQM [95% CI]": iqm_ci(x.to_numpy()),
+            "ties or beats best": f"{(x <= 1 + 1e-9).mean():.0%}" if len(x) else "-",
             "beats each planner (min share)": f"{min(beats_each.values()):.0%}"
             if beats_each else "-",
-            "median s": round(float(s[lab].reindex(x.index).median()), 3) if lab in s else None,
-            "load (median)": (loads or {}).get(lab),
+            "load (median)": _median(loads, 2),
         })
     return pd.DataFrame(out)
 
@@ -267,60 +390,102 @@ def random_walk_check(r: pd.DataFrame, lab: str) -> tuple[int, int]:
 
 
 def md(df: pd.DataFrame) -> str:
-    return df.to_markdown(index=False) if len(df) else "(no rows)"
+    """A table as Markdown, a missing value as –."""
+    return df.astype(object).fillna("–").to_markdown(index=False) if len(df) else "(no rows)"
 
 
-def write_report(out: Path, rows: Rows, load_note: str) -> None:
-    df = rows.frame()
-    general = [g[0] for g in GENERAL_RUNS] + [SUBSET_RUNS[0][0]]
-    lines = ["# The generalising policy on instances it never trained on", "",
-             "Regenerated by `.venv/bin/python benchmarks/general.py` (`make general-report`). "
-             "Ratios are weighted AoI ÷ the best one-shot classical planner (best of "
-             "greedy-max-age, max-weight, whittle, tour) on the same instance; below 1 the "
-             "policy is better. Every plan re-simulated by `aoibench.problem.evaluate`. "
-             "Seconds: the solve's wall time in one process (checkpoint load included, imports "
-             "excluded), one core.", "", load_note, ""]
-    ck = training_note()
+def regenerate_command(a: argparse.Namespace) -> str:
+    """The command that regenerates this report (its configuration; `make general-report`
+    when it is the default one)."""
+    flags = [("--out", shown_path(a.out), shown_path(ROOT / "reports" / "general"))]
+    for name, default in (("sets", ",".join(SETS)), ("test_count", 200), ("ood_count", 40),
+                          ("hard_count", None), ("paper_count", None), ("subset", 40),
+                          ("drl_subset", 40), ("jobs", 2)):
+        v = getattr(a, name)
+        v = ",".join(v) if name == "sets" else v
+        flags.append((f"--{name.replace('_', '-')}", v, default))
+    text = ".venv/bin/python benchmarks/general.py " + " ".join(
+        f"{k} {v}" for k, v, d in flags if k == "--out" or v != d)
+    default = all(v == d for k, v, d in flags)
+    return f"`{text}`" + (" (`make general-report`)" if default else "")
+
+
+def write_report(a: argparse.Namespace, files: dict[str, list[Path]]) -> None:
+    out = a.out
+    df, records = load_rows(out, files)
+    if not len(df):
+        print("no runs to report on", file=sys.stderr)
+        return
+    allowed = any(c.get("allow_load") for rec in records for c in rec.get("cells", {}).values())
+    manifests = [inv.get("warm_up") for rec in records for inv in rec.get("invocations", [])]
+    took = sum(inv.get("seconds", 0) for rec in records for inv in rec.get("invocations", [])
+               if inv.get("ran"))
+    loads = pd.concat([df["load_start"], df["load_end"]]).dropna()
+    jobs = sorted({int(m.group(1)) for rec in records
+                   for m in [re.search(r"--jobs (\d+)", rec.get("command", ""))] if m})
+    lines = [
+        "# The generalising policy on instances it never trained on", "",
+        f"Regenerate: {regenerate_command(a)}. Every row below is a cell of `aoibench run` "
+        f"(the commands are listed at the end): each cell in its own forked process, "
+        f"{' or '.join(map(str, jobs)) or 'two'} at once (`--jobs`), each solver on one "
+        f"thread, every plan re-simulated and checked by the harness; the runs took "
+        f"{took / 60:.1f} min of wall time in all (bounds and start-up included).", "",
+        CONTRACT.format(warm=warm_up_text(df, manifests)), "",
+        f"Budgets (`--time-limit`, held from the `solve()` call): {BUDGETS} Ratios are "
+        "weighted AoI ÷ the best one-shot classical planner (best of greedy-max-age, "
+        "max-weight, whittle, tour) on the same instance; below 1 the row is better. Per "
+        "row: `cells` on the table's instances, `timeout` the share of them the budget "
+        "stopped (a plan all the same: a ratio does not show it), `no plan` those that ended "
+        "without one (error, overtime, killed, n/a), `median s` the median `wall_s` of "
+        "those that ran (not n/a); the ratio columns are over the instances with a plan.", "",
+        load_line(loads, allowed if len(loads) else None), ""]
+    ck = training_note(out)
     if ck:
         lines += ["## The checkpoint", "", ck, "", "![validation curve](curve.png)", ""]
-    for set_name, title in (("test", "uav-mixed test split (never trained on)"),
-                            ("hard", "instances/hard"), ("paper", "instances/paper"),
-                            ("ood", "out of distribution: uav-ood test split")):
+    for set_name in files:
         r = ratios(df, set_name)
+        d = df[df["set"] == set_name]
         if not len(r):
             continue
-        s = seconds(df, set_name)
-        labels = general + [x[0] for x in SUBSET_RUNS[1:] + DRL_RUNS]
-        d = df[df["set"] == set_name]
-        loads = {k: round(float(v), 2) for k, v in d.groupby("label")["load"].median().items()}
-        lines += [f"## {title}", "", md(summary_table(r, s, labels, loads)), ""]
+        labels = GENERAL + OTHERS
+        lines += [f"## {TITLES[set_name]}", "", md(summary_table(r, d, labels)), ""]
         n_strong, n_ok = random_walk_check(r, "ppo-general 1 s")
         lines += [f"Where the best planner is at least 25% below the random walk ({n_strong} "
                   f"instances), `ppo-general` at 1 s is too on {n_ok}.", ""]
         if set_name == "test":
             lines += ["### Per stratum (grid side × UAVs)", "",
                       md(strata_table(r, ["ppo-general greedy", "ppo-general 1 s"])), ""]
-            sub = r.dropna(subset=[x[0] for x in DRL_RUNS if x[0] in r] or ["best_classical"])
-            if any(x[0] in r for x in DRL_RUNS):
+            drl_cells = set(d[d["label"].isin(DRL)]["instance"])
+            if drl_cells:
                 lines += ["### Against the per-instance DRL (each trained 30 s on the "
                           "instance)", "",
-                          md(summary_table(sub, s, [*general, *[x[0] for x in DRL_RUNS]],
-                                           loads)), ""]
+                          md(summary_table(r, d, [*GENERAL, *DRL], drl_cells)), ""]
         if set_name in ("hard", "paper"):
             cols = [c for c in ["best_planner", "best_classical", "ppo-general greedy",
                                 "ppo-general 1 s", "ppo-general 10 s"] if c in r]
             t = r[cols].round(3).reset_index()
             lines += [f"<details><summary>per instance ({len(t)})</summary>", "", md(t), "",
                       "</details>", ""]
+    lines += ["<details><summary>the `aoibench run` commands</summary>", "", "```bash"]
+    lines += [rec["command"] for rec in records if rec.get("command")]
+    lines += ["```", "", "</details>", ""]
     (out / "README.md").write_text("\n".join(lines))
-    df.to_csv(out / "rows.csv", index=False)
+    keep = ["set", "label", "instance", "solver", "seed", "budget_s", "status", "weighted_aoi",
+            "wall_s", "warmup_s", "peak_rss_mib", "message", "n", "uavs", "devices", "horizon",
+            "load_start", "load_end", "allow_load", "key", "version", *META]
+    df[[c for c in keep if c in df]].to_csv(out / "rows.csv", index=False)
+    old = out / "rows.jsonl"  # the row cache of the script before it drove `aoibench run`
+    if old.exists():
+        old.unlink()
+        print(f"removed {old} (the old row cache; the rows are the runs' now)")
     print(f"report -> {out / 'README.md'}")
 
 
-def training_note() -> str:
+def training_note(out: Path) -> str:
     import torch
 
     from aoibench.drl.command import plot_curve
+    from aoibench.problem.distribution import content_hash, load_distribution
     from aoibench.solvers.ppo_general import SHIPPED
 
     if not SHIPPED.exists():
@@ -329,7 +494,7 @@ def training_note() -> str:
     st = dict(blob["stats"])
     for k, v in (("env_steps_per_s", "env_steps"), ("updates_per_s", "updates")):
         st.setdefault(k, st[v] / max(st["train_s"], 1e-9))  # a checkpoint saved mid-run
-    plot_curve(blob["curve"], OUT / "curve.png")
+    plot_curve(blob["curve"], out / "curve.png")
     test = load_distribution("uav-mixed")
     hashes = {content_hash(test.instance("test", i)) for i in range(test.split_count("test"))}
     clash = len(hashes & set(blob["drawn"]))
@@ -344,36 +509,52 @@ def training_note() -> str:
             f"AoI ÷ greedy-max-age {last['val_ratio_to_greedy']:.3f}.")
 
 
-OUT = ROOT / "reports" / "general"
-
-
 def main() -> None:
-    global OUT
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--parts", default=",".join(PARTS))
-    ap.add_argument("--test-count", type=int, default=200)
-    ap.add_argument("--ood-count", type=int, default=40)
-    ap.add_argument("--subset", type=int, default=40)
-    ap.add_argument("--drl-subset", type=int, default=40)
-    ap.add_argument("--fresh", action="store_true")
-    ap.add_argument("--redo", default="", help="solvers whose cached rows without this code's "
-                    "fingerprint are solved again (comma list)")
+    ap.add_argument("--out", type=Path, default=ROOT / "reports" / "general",
+                    help="report folder; the runs go to OUT/runs/SET/LABEL, the generated "
+                         "instances to OUT/instances/SET")
+    ap.add_argument("--parts", default=",".join(PARTS), help=f"comma list of {', '.join(PARTS)}")
+    ap.add_argument("--sets", default=",".join(SETS), help=f"comma list of {', '.join(SETS)}")
+    ap.add_argument("--test-count", type=int, default=200, help="uav-mixed test instances")
+    ap.add_argument("--ood-count", type=int, default=40, help="uav-ood test instances")
+    ap.add_argument("--hard-count", type=int, default=None,
+                    help="the first N of instances/hard (default: all)")
+    ap.add_argument("--paper-count", type=int, default=None,
+                    help="the first N of instances/paper (default: all)")
+    ap.add_argument("--subset", type=int, default=40,
+                    help="test instances of `ppo-general 10 s` and `lns`")
+    ap.add_argument("--drl-subset", type=int, default=40,
+                    help="test instances of the per-instance `dqn` and `ppo`")
+    ap.add_argument("--jobs", type=int, default=2, help="cells at once (aoibench run --jobs)")
+    ap.add_argument("--fresh", action="store_true",
+                    help="delete OUT/runs and OUT/instances first")
+    ap.add_argument("--redo", default="",
+                    help="solvers whose runs get --force (comma list): every cell again")
+    ap.add_argument("--dry-run", action="store_true",
+                    help="print the commands the parts would issue; run none")
     add_allow_load(ap)
-    a = ap.parse_args()
-    OUT = a.out
-    parts = [p.strip() for p in a.parts.split(",") if p.strip()]
-    bad = sorted(set(parts) - set(PARTS))
-    if bad:
-        ap.error(f"unknown part(s) {bad}; expected {', '.join(PARTS)}")
-    if [p for p in parts if p != "report"]:
-        machine_load(a.allow_load)
-    OUT.mkdir(parents=True, exist_ok=True)
-    rows = Rows(OUT / "rows.jsonl", a.fresh, frozenset(filter(None, a.redo.split(","))))
-    sets = instance_sets(a.test_count, a.ood_count)
-    run_parts(parts, sets, rows, a.subset, a.drl_subset)
-    df = rows.frame()
-    write_report(OUT, rows, load_line(df["load"] if "load" in df else None))
+    args = ap.parse_args()
+    args.out = args.out.resolve()
+    parts = {p.strip() for p in args.parts.split(",") if p.strip()}
+    args.sets = [s.strip() for s in args.sets.split(",") if s.strip()]
+    for what, got, known in (("part", parts, PARTS), ("set", set(args.sets), SETS)):
+        if set(got) - set(known):
+            ap.error(f"unknown {what}(s) {sorted(set(got) - set(known))}; expected "
+                     f"{', '.join(known)}")
+    if args.jobs < 1:
+        ap.error("--jobs must be at least 1")
+    runs = parts - {"report"}
+    if runs and not args.dry_run:
+        start_guard(args)
+    if args.fresh and not args.dry_run:
+        for sub in ("runs", "instances"):
+            shutil.rmtree(args.out / sub, ignore_errors=True)
+    files = instance_files(args)
+    if runs:
+        run_parts(args, runs, files)
+    if "report" in parts and not args.dry_run:
+        write_report(args, files)
 
 
 if __name__ == "__main__":
