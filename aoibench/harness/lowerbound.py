@@ -10,6 +10,13 @@ steps with no clock (`recompute`), whatever the machine's speed.
 The value is the larger of relaxation R and the fleet bound of `aoibench.problem.bounds` (the
 module docstring there argues both): the composition of `lower_bound`, but with the fleet
 bound's step count kept and its iteration cap given, which `lower_bound` does not expose.
+
+A bound is also a cached asset shared by every results folder (`harness.boundcache`, under
+`$AOIBENCH_CACHE`, keyed by instance hash, budget and a fingerprint of this code): a run copies
+a cached bound into its folder instead of computing it. Nothing read from disk is trusted
+blindly: `bound_problem` checks what is cheap to check (identity, budget, version, relaxation R
+recomputed, the value the larger of R and the fleet bound), a bound that fails is computed
+again and overwritten, and every plan is still checked against the bound it gets.
 """
 
 from __future__ import annotations
@@ -17,9 +24,10 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass
+import threading
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from aoibench.fileio import atomic_write_text
 from aoibench.problem import Instance
@@ -79,6 +87,13 @@ def _env_budget() -> BoundBudget:
 RUN_BOUND = _env_budget()
 
 
+def budget_of_seconds(seconds: float) -> BoundBudget:
+    """The budget of `aoibench run --bound SECONDS`: those wall seconds, under the run's cap of
+    subgradient steps (`RUN_BOUND.iters`: 3000, or `AOIBENCH_BOUND`'s), so that a budget is
+    always seconds *and* steps and `aoibench verify` recomputes a bound from its step count."""
+    return BoundBudget(float(seconds), RUN_BOUND.iters)
+
+
 @dataclass(frozen=True)
 class StoredBound:
     """The best lower bound on weighted_aoi of one instance under one budget."""
@@ -93,13 +108,17 @@ class StoredBound:
     fleet_cut: bool  # stopped by the clock rather than by the cap or the stall rule
     seconds: float
     version: str = BOUND_VERSION
+    #: `boundcache.bound_fingerprint()` of the code that computed it ("" in files written
+    #: before the cache existed): a cached bound of other code is never used.
+    fingerprint: str = ""
 
     def to_json(self) -> dict[str, Any]:
         return {"format": "aoibench-bound/1", "instance_hash": self.instance_hash,
                 "budget": self.budget.to_json(), "weighted_aoi": self.weighted_aoi,
                 "method": self.method, "relaxation_r": self.relaxation_r, "fleet": self.fleet,
                 "fleet_steps": self.fleet_steps, "fleet_cut": self.fleet_cut,
-                "seconds": self.seconds, "version": self.version}
+                "seconds": self.seconds, "version": self.version,
+                "fingerprint": self.fingerprint}
 
     @staticmethod
     def from_json(d: Any) -> StoredBound:
@@ -109,7 +128,8 @@ class StoredBound:
             str(d["instance_hash"]), BoundBudget.from_json(d["budget"]),
             float(d["weighted_aoi"]), str(d["method"]), float(d["relaxation_r"]),
             None if d.get("fleet") is None else float(d["fleet"]), int(d["fleet_steps"]),
-            bool(d["fleet_cut"]), float(d["seconds"]), str(d.get("version", "")))
+            bool(d["fleet_cut"]), float(d["seconds"]), str(d.get("version", "")),
+            str(d.get("fingerprint") or ""))
 
 
 def _fleet(inst: Instance, seconds: float, iters: int) -> tuple[float | None, int, bool]:
@@ -218,7 +238,7 @@ def bound_path(out: Path, instance_hash: str, budget: BoundBudget) -> Path:
 
 def read_bound(out: Path, inst: Instance, budget: BoundBudget) -> StoredBound | None:
     """The stored bound of `inst` under `budget`, or None (missing, unreadable, another
-    instance, budget or method version)."""
+    instance, budget or method version). Identity only: `read_checked_bound` checks more."""
     try:
         b = StoredBound.from_json(json.loads(
             bound_path(out, inst.hash, budget).read_text(encoding="utf-8")))
@@ -227,6 +247,73 @@ def read_bound(out: Path, inst: Instance, budget: BoundBudget) -> StoredBound | 
     if b.instance_hash != inst.hash or b.budget != budget or b.version != BOUND_VERSION:
         return None
     return b
+
+
+def parse_bound_file(path: Path) -> tuple[StoredBound | None, str | None]:
+    """(bound, None) from an aoibench-bound/1 file, (None, None) when it does not exist,
+    (None, why) when it does not parse."""
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return None, None
+    except OSError as exc:
+        return None, f"unreadable: {exc}"
+    try:
+        return StoredBound.from_json(json.loads(text)), None
+    except (ValueError, KeyError, TypeError) as exc:
+        return None, f"not a readable aoibench-bound/1 file ({type(exc).__name__}: {exc})"
+
+
+def _close(a: float, b: float) -> bool:
+    return abs(a - b) <= 1e-9 * max(1.0, abs(a), abs(b))
+
+
+def bound_problem(inst: Instance, b: StoredBound, budget: BoundBudget,
+                  fingerprint: str | None = None, r_value: float | None = None) -> str | None:
+    """Why a bound read from disk cannot be used for `inst` under `budget`, or None: what is
+    cheap to check. It must name the instance's hash, the budget, this BOUND_VERSION (and
+    `fingerprint` when given); its numbers must be finite, its steps within the budget's cap,
+    its value exactly the larger of its relaxation R and its fleet bound (its method the one
+    that gave it), and its relaxation R what R recomputes to (`r_value` when the caller has
+    it: `BoundBook.find` computes those of many instances at once; a fraction of a second
+    each. The fleet bound is what costs the budget: `aoibench verify` recomputes that one). A
+    bound that passes is still checked against every plan of the instance."""
+    why = _shape_problem(inst, b, budget, fingerprint)
+    if why is not None:
+        return why
+    if r_value is None:
+        from aoibench.problem.bounds import relaxation_r
+
+        r_value = float(relaxation_r(inst).weighted_aoi or 0.0)
+    if not _close(r_value, b.relaxation_r):
+        return f"relaxation_r {b.relaxation_r!r}, recomputed: {r_value!r}"
+    return None
+
+
+def _shape_problem(inst: Instance, b: StoredBound, budget: BoundBudget,
+                   fingerprint: str | None) -> str | None:
+    """`bound_problem` but for relaxation R's recomputation."""
+    if b.instance_hash != inst.hash:
+        return f"it names instance {b.instance_hash!r}, not {inst.hash!r}"
+    if b.budget != budget:
+        return f"its budget is {b.budget.tag}, not {budget.tag}"
+    if b.version != BOUND_VERSION:
+        return f"its version is {b.version!r}, not {BOUND_VERSION!r}"
+    if fingerprint is not None and b.fingerprint != fingerprint:
+        return f"computed by other code (fingerprint {b.fingerprint!r}, not {fingerprint!r})"
+    values = [b.weighted_aoi, b.relaxation_r, b.seconds, *([] if b.fleet is None else [b.fleet])]
+    if not all(math.isfinite(v) for v in values) or b.seconds < 0 or (b.fleet or 0.0) < 0:
+        return "a value that is not a finite, non-negative number"
+    if not 0 <= b.fleet_steps <= max(1, budget.iters) or (b.fleet is None and b.fleet_steps):
+        return f"{b.fleet_steps} fleet steps under a cap of {budget.iters}"
+    fleet = -math.inf if b.fleet is None else b.fleet
+    if b.weighted_aoi != max(b.relaxation_r, fleet):
+        return (f"weighted_aoi {b.weighted_aoi!r} is not the larger of relaxation_r "
+                f"{b.relaxation_r!r} and fleet {b.fleet!r}")
+    method = "fleet-lagrangian" if fleet > b.relaxation_r else "relaxation-R"
+    if b.method != method:
+        return f"method {b.method!r}, its values say {method!r}"
+    return None
 
 
 def write_bound(out: Path, bound: StoredBound) -> Path:
@@ -246,33 +333,114 @@ def stored_bounds(out: Path) -> list[tuple[Path, StoredBound | None]]:
     return found
 
 
-class BoundBook:
-    """The bounds of one run: read from the results folder when stored, else computed once
-    and stored (with `out` None, as in `aoibench solve`, kept in memory only)."""
+class BoundStore(Protocol):
+    """What a `BoundBook` needs of a bound cache (`boundcache.BoundCache`, which imports this
+    module: named here by its shape, so the bound code's import closure, which fingerprints
+    the cache, holds neither the cache nor `aoibench.fingerprint`)."""
 
-    def __init__(self, out: Path | None, budget: BoundBudget = RUN_BOUND) -> None:
-        self.out, self.budget = out, budget
+    fingerprint: str
+
+    def path(self, instance_hash: str, budget: BoundBudget) -> Path: ...
+
+    def put(self, bound: StoredBound) -> Path | None: ...
+
+
+#: Where a `BoundBook` found each bound (`BoundBook.source`).
+FOLDER, CACHE, COMPUTED = "folder", "cache", "computed"
+
+
+class BoundBook:
+    """The bounds of one run: the results folder's when it holds one that checks out, else
+    the cache's (`boundcache.BoundCache`, copied into the folder), else computed once and
+    stored in both (with `out` None, as in `aoibench solve`, the cache and memory only; with
+    no cache, as before it existed). Thread-safe: the run's slots read it concurrently.
+
+    `source` says where each bound came from (FOLDER, CACHE or COMPUTED, by instance hash),
+    `rejected` which stored bounds did not check out (file, why): they are replaced."""
+
+    def __init__(self, out: Path | None, budget: BoundBudget = RUN_BOUND,
+                 cache: BoundStore | None = None) -> None:
+        self.out, self.budget, self.cache = out, budget, cache
         self._known: dict[str, StoredBound] = {}
+        self._lock = threading.RLock()
+        self.source: dict[str, str] = {}
+        self.rejected: list[tuple[str, str]] = []
+
+    def _stored(self, inst: Instance) -> list[tuple[StoredBound, str, Path, str | None]]:
+        """The folder's and the cache's bound of `inst` that parse and pass every check but
+        relaxation R's: (bound, where, file, fingerprint to hold it to)."""
+        places: list[tuple[str, Path, str | None]] = []
+        if self.out is not None:  # any code's: the folder's cells were checked against it
+            places.append((FOLDER, bound_path(self.out, inst.hash, self.budget), None))
+        if self.cache is not None:
+            places.append((CACHE, self.cache.path(inst.hash, self.budget),
+                           self.cache.fingerprint))
+        found = []
+        for where, path, fingerprint in places:
+            b, why = parse_bound_file(path)
+            if b is not None:
+                why = _shape_problem(inst, b, self.budget, fingerprint)
+            if why is not None:
+                self.rejected.append((str(path), why))
+            elif b is not None:
+                found.append((b, where, path, fingerprint))
+        return found
+
+    def find(self, insts: list[Instance]) -> list[Instance]:
+        """Look up the bounds of `insts` (nothing is computed but relaxation R, to check each
+        stored bound: `bound_problem`; that of every instance with a stored bound at once,
+        `bounds.relaxation_r_values`, a fraction of one by one's time). Returns the instances
+        whose bound is neither known nor stored and checked (each once, in order)."""
+        from aoibench.problem.bounds import relaxation_r_values
+
+        with self._lock:
+            todo = list({i.hash: i for i in insts if i.hash not in self._known}.values())
+            stored = {i.hash: self._stored(i) for i in todo}
+            with_r = [i for i in todo if stored[i.hash]]
+            r_values = dict(zip([i.hash for i in with_r], relaxation_r_values(with_r),
+                                strict=True))
+            missing = []
+            for inst in todo:
+                for b, where, path, _ in stored[inst.hash]:
+                    if not _close(r_values[inst.hash], b.relaxation_r):
+                        self.rejected.append((str(path), f"relaxation_r {b.relaxation_r!r}, "
+                                                         f"recomputed: {r_values[inst.hash]!r}"))
+                        continue
+                    if where == CACHE and self.out is not None:
+                        write_bound(self.out, b)  # the folder holds its bounds (report, verify)
+                    self._known[inst.hash], self.source[inst.hash] = b, where
+                    break
+                else:
+                    missing.append(inst)
+            return missing
 
     def get(self, inst: Instance) -> StoredBound:
-        if inst.hash not in self._known:
-            b = read_bound(self.out, inst, self.budget) if self.out is not None else None
-            if b is None:
-                b = compute_bound(inst, self.budget)
-                if self.out is not None:
-                    write_bound(self.out, b)
-            self._known[inst.hash] = b
-        return self._known[inst.hash]
+        """The bound of `inst`: known, stored (checked) or computed now and stored."""
+        with self._lock:
+            if self.find([inst]):
+                self.store(compute_bound(inst, self.budget))
+            return self._known[inst.hash]
 
     def has(self, inst: Instance) -> bool:
-        """Whether the bound is known or stored (nothing is computed)."""
-        if inst.hash in self._known:
-            return True
-        b = read_bound(self.out, inst, self.budget) if self.out is not None else None
-        if b is not None:
-            self._known[inst.hash] = b
-        return b is not None
+        """Whether the bound is known, stored or cached (nothing is computed)."""
+        return not self.find([inst])
+
+    def store(self, bound: StoredBound) -> StoredBound:
+        """A bound this run computed: stamped with the cache's code fingerprint, kept, and
+        written to the folder and the cache (both atomically, over any that did not check
+        out). Returns it as stored."""
+        if self.cache is not None:
+            bound = replace(bound, fingerprint=self.cache.fingerprint)
+        with self._lock:
+            if self.out is not None:
+                write_bound(self.out, bound)
+            if self.cache is not None:
+                self.cache.put(bound)
+            self._known[bound.instance_hash] = bound
+            self.source[bound.instance_hash] = COMPUTED
+        return bound
 
     def put(self, bound: StoredBound) -> None:
         """Use this value for its instance (tests; a bound known from elsewhere)."""
-        self._known[bound.instance_hash] = bound
+        with self._lock:
+            self._known[bound.instance_hash] = bound
