@@ -8,6 +8,7 @@ import sys
 import pandas as pd
 import pytest
 
+from aoibench.harness.table import MEASURED_COLUMNS
 from tests.conftest import write_instance
 
 pytest.importorskip("ray")
@@ -34,7 +35,7 @@ def test_local_and_ray_executors_give_equal_tables(tmp_path):
         )
         assert proc.returncode == 0, proc.stderr
         tables[executor] = pd.read_parquet(out / "results.parquet").drop(
-            columns=["wall_s", "peak_rss_mib"])  # measured, not computed
+            columns=list(MEASURED_COLUMNS))  # measured, not computed
     assert len(tables["local"]) == 2 * 2 + 1  # the file's solver is deterministic: seed 0
     assert "file-hover" in set(tables["local"]["solver"])
     assert (tables["local"]["status"] == "feasible").all()

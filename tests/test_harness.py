@@ -104,7 +104,9 @@ def test_misbehaving_solvers_are_recorded_and_the_rest_completes(tmp_path, small
 
 
 def _table(out: Path) -> pd.DataFrame:
-    return pd.read_parquet(out / "results.parquet").drop(columns=["wall_s", "peak_rss_mib"])
+    from aoibench.harness.table import MEASURED_COLUMNS
+
+    return pd.read_parquet(out / "results.parquet").drop(columns=list(MEASURED_COLUMNS))
 
 
 def test_sigkill_then_restart_runs_exactly_the_missing_cells(tmp_path, small):

@@ -63,6 +63,12 @@ class CellRow:
     bound_budget: dict[str, Any] | None = None  # BoundBudget.to_json() of best_bound
     # the cell process's peak resident memory (MiB; the isolated child's own, set by it)
     peak_rss_mib: float | None = None
+    # the 1-minute load average of the machine that ran the cell process, as it started and
+    # as it ended, and that machine's cores (`executors.run_measured`): a load above the cores
+    # means the cell's wall-clock budget was shared (the report lists such cells)
+    load_start: float | None = None
+    load_end: float | None = None
+    cpu_count: int | None = None
     # what went wrong or is worth knowing
     warnings: tuple[str, ...] = ()
     traceback: str | None = None
@@ -91,7 +97,8 @@ class CellRow:
         out: dict[str, Any] = {}
         for k, v in d.items():
             if v is None and k in ("plan", "traceback", "stderr", "best_bound",
-                                   "certified_gap", "bound_budget", "peak_rss_mib"):
+                                   "certified_gap", "bound_budget", "peak_rss_mib",
+                                   "load_start", "load_end", "cpu_count"):
                 continue
             if k in ("anytime", "anytime_plans", "anytime_plan") and self.plan is None:
                 continue

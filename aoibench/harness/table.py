@@ -17,8 +17,12 @@ TABLE_COLUMNS = [
     "wall_s", "time_limit_s", "instance_hash", "peak_aoi", "never_delivered", "stale_share",
     "stale_threshold", "overrides", "out_of_coverage", "clipped", "objective", "bound", "gap",
     "message", "n_uav", "n_devices", "directions", "grid", "horizon", "family", "key", "version",
-    "best_bound", "certified_gap", "bound_budget", "peak_rss_mib",
+    "best_bound", "certified_gap", "bound_budget", "peak_rss_mib", "load_start", "load_end",
+    "cpu_count",
 ]
+#: Columns measured rather than computed: they differ between two runs of the same cells (so
+#: tests comparing tables, e.g. of two executors, leave them out).
+MEASURED_COLUMNS = ("wall_s", "peak_rss_mib", "load_start", "load_end")
 
 
 def table_row(row: dict[str, Any], inst: Instance | None) -> dict[str, Any]:
@@ -63,12 +67,13 @@ def build_table(out: Path, keys: list[str], instances: dict[str, Instance],
     df = pd.DataFrame(rows, columns=TABLE_COLUMNS)
     for col in ("objective", "bound", "gap", "weighted_aoi", "mean_aoi", "mean_final_energy",
                 "stale_share", "stale_threshold", "wall_s", "time_limit_s", "best_bound",
-                "certified_gap", "peak_rss_mib"):
+                "certified_gap", "peak_rss_mib", "load_start", "load_end"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("float64")
     for col in ("message", "status", "instance", "solver", "family", "key", "version",
                 "bound_budget"):
         df[col] = df[col].fillna("").astype(str)
-    for col in ("peak_aoi", "never_delivered", "overrides", "out_of_coverage", "clipped"):
+    for col in ("peak_aoi", "never_delivered", "overrides", "out_of_coverage", "clipped",
+                "cpu_count"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
     atomic_write_with(out / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
     atomic_write_text(out / "results.csv", df.to_csv(index=False))
