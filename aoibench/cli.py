@@ -133,9 +133,11 @@ def solve(
     not for n/a)."""
     from dataclasses import replace
 
+    from aoibench.harness.boundcache import BoundCache
     from aoibench.harness.cell import check_row
     from aoibench.harness.cells import load_sources, plan_cells
     from aoibench.harness.isolate import run_isolated
+    from aoibench.harness.lowerbound import RUN_BOUND, BoundBook
     from aoibench.harness.options import parse_options
     from aoibench.harness.row import CellRow
     from aoibench.solvers.base import PLAN_STATUSES
@@ -154,7 +156,8 @@ def solve(
         # The same reading of the child's answer as a run's (a deadline kill is `overtime`).
         cell_row = CellRow.from_worker({"instance": inst.name, "instance_hash": inst.hash,
                                         "time_limit_s": time_limit, **raw}, time_limit)
-        row = check_row(inst, cell_row).to_json()
+        # the run's bound, from the bound cache when a run (or an earlier solve) computed it
+        row = check_row(inst, cell_row, BoundBook(None, RUN_BOUND, BoundCache())).to_json()
         if "plan" in row and plan_path is not None:
             write_plan(plan_path, validate_plan(inst, row["plan"]))
     except Exception as exc:  # noqa: BLE001
@@ -334,13 +337,23 @@ def run(
                                                    "any cell of the run ends in one")
     ] = None,
     solver_file: SolverFiles = None,
+    bound: Annotated[
+        str | None, typer.Option(
+            "--bound", metavar="SECONDS|off",
+            help="wall seconds of each instance's lower bound (the fleet bound's budget, under "
+                 "the cap of subgradient steps; default 20, AOIBENCH_BOUND=SECONDS,STEPS sets "
+                 "both), computed before the cells and cached in $AOIBENCH_CACHE/bounds for "
+                 "every results folder; 'off': no bound, so no certified gap and no bound "
+                 "check")
+    ] = None,
 ) -> None:
     """Run every (instance, solver, budget, seed) cell, each in its own process; resumable.
 
     Finished cells are stored under OUT/cells/ and reused by the next run with the same
     arguments once they check out against their plans (only missing or stale cells run); the
     table is OUT/results.parquet and .csv. The solver of each --solver-file runs too (it is
-    added to --solvers).
+    added to --solvers). At most --jobs processes are busy at once: the missing lower bounds
+    are computed first, then the cells, each checked in its own slot.
     """
     from aoibench.harness.cells import load_sources
     from aoibench.harness.options import parse_fail_on, parse_options
@@ -357,7 +370,8 @@ def run(
         opts = RunOptions(seeds=seeds, time_limits_s=D.parse_time_limits(time_limit),
                           executor=executor, jobs=jobs, address=address, force=force,
                           memory_mb=memory_limit, grace_s=grace,
-                          options=parse_options(option or [], names), wait=wait)
+                          options=parse_options(option or [], names), wait=wait,
+                          bound=D.parse_bound(bound))
         insts = load_sources(files)
         plan = prepare(insts, names, opts, out_dir)
     except Exception as exc:  # noqa: BLE001

@@ -110,6 +110,9 @@ def part_campaign(count: int, tmp: Path, jobs: int = 1) -> dict:
     files = generate(tmp / "campaign", count)
     res = tmp / "campaign-out"
     shutil.rmtree(res, ignore_errors=True)
+    shutil.rmtree(tmp / "bound-cache", ignore_errors=True)
+    # an empty bound cache of its own: the first campaign computes every bound, as it says
+    env = {**os.environ, "AOIBENCH_CACHE": str(tmp / "bound-cache")}
     before = load()
 
     def campaign(seeds: int) -> float:
@@ -117,7 +120,7 @@ def part_campaign(count: int, tmp: Path, jobs: int = 1) -> dict:
         subprocess.run([sys.executable, "-m", "aoibench", "run", *map(str, files), "--solvers",
                         "random-walk", "--seeds", str(seeds), "--jobs", str(jobs),
                         "--time-limit", "10", "--out", str(res), "--no-report"], check=True,
-                       capture_output=True)
+                       capture_output=True, env=env)
         return time.perf_counter() - t0
 
     wall = campaign(4)

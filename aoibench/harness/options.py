@@ -1,13 +1,17 @@
 """Parsing of `aoibench run`'s options that are more than one value: `--option SOLVER.KEY=VALUE`
-items and `--time-limit` lists."""
+items, `--time-limit` lists and `--bound SECONDS|off`."""
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
 from aoibench.problem import InputError
+
+if TYPE_CHECKING:
+    from aoibench.harness.lowerbound import BoundBudget
 
 
 def parse_options(items: list[str], solvers: list[str]) -> dict[str, dict[str, Any]]:
@@ -108,3 +112,30 @@ def parse_time_limits(text: str | float | None) -> tuple[float, ...]:
         if value not in out:
             out.append(value)
     return tuple(out)
+
+
+#: What `--bound` reads to compute no bound at all.
+BOUND_OFF = "off"
+
+
+def parse_bound(text: str | None) -> BoundBudget | None:
+    """`--bound SECONDS|off` -> the run's bound budget: not given, the run's default
+    (`lowerbound.RUN_BOUND`: 20 s / 3000 steps, or `AOIBENCH_BOUND`); SECONDS, those wall
+    seconds under the same cap of subgradient steps (`lowerbound.budget_of_seconds`); `off`,
+    None (no bound). Anything else is an InputError naming `--bound`."""
+    from aoibench.harness.lowerbound import RUN_BOUND, budget_of_seconds
+
+    if text is None:
+        return RUN_BOUND
+    item = str(text).strip()
+    if item.lower() == BOUND_OFF:
+        return None
+    try:
+        value = float(item)
+    except ValueError:
+        raise InputError(f"expected positive seconds or {BOUND_OFF!r}, got {item!r}",
+                         field="--bound") from None
+    if not (value > 0 and math.isfinite(value)):
+        raise InputError(f"expected positive, finite seconds or {BOUND_OFF!r}, got {item!r}",
+                         field="--bound")
+    return budget_of_seconds(value)

@@ -1,10 +1,12 @@
-"""The campaign runner behind `aoibench run`: plan the cells, skip the cached ones, run the rest
-on an executor with a live progress display, store every finished cell, rebuild the table."""
+"""The campaign runner behind `aoibench run`: plan the cells, skip the cached ones, compute the
+missing lower bounds (before any cell, `executors.compute_missing_bounds`), run the cells on an
+executor with a live progress display, store every finished cell, rebuild the table."""
 
 from __future__ import annotations
 
 import json
 import os
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -24,11 +26,18 @@ from rich.progress import (
 
 from aoibench import __version__
 from aoibench.fileio import atomic_write_text
+from aoibench.harness.boundcache import BoundCache
 from aoibench.harness.cell import check_row
 from aoibench.harness.cells import CellSpec, InstanceSource, plan_cells
-from aoibench.harness.executors import EXECUTORS, require_ray, run_local, run_ray
+from aoibench.harness.executors import (
+    EXECUTORS,
+    compute_missing_bounds,
+    require_ray,
+    run_local,
+    run_ray,
+)
 from aoibench.harness.lock import run_lock
-from aoibench.harness.lowerbound import RUN_BOUND, BoundBook, BoundBudget
+from aoibench.harness.lowerbound import CACHE, COMPUTED, FOLDER, RUN_BOUND, BoundBook, BoundBudget
 from aoibench.harness.options import (
     DEFAULT_EXECUTOR,
     DEFAULT_GRACE_S,
@@ -66,8 +75,10 @@ class RunOptions:
     options: dict[str, dict[str, Any]] = field(default_factory=dict)
     wait: bool = False  # wait for another run holding the output folder instead of exit 2
     #: Budget of the one lower bound per instance the cells are checked against (stored in
-    #: OUT/bounds/ under the instance hash and this budget; `harness.lowerbound`).
-    bound: BoundBudget = RUN_BOUND
+    #: OUT/bounds/ under the instance hash and this budget, and in the bound cache;
+    #: `harness.lowerbound`, `harness.boundcache`). None (`--bound off`): no bound at all, so
+    #: no `best_bound`, no `certified_gap` and no bound check.
+    bound: BoundBudget | None = RUN_BOUND
 
     def check(self) -> None:
         if self.seeds < 1:
@@ -88,6 +99,9 @@ class RunOptions:
                              field="--memory-limit")
         if self.address and self.executor != "ray":
             raise InputError("--address is for --executor ray", field="--address")
+        if self.bound is not None and not (self.bound.seconds > 0 and self.bound.iters >= 0):
+            raise InputError(f"expected positive seconds or off, got {self.bound.describe()}",
+                             field="--bound")
         if self.executor == "ray":
             require_ray()
 
@@ -174,11 +188,14 @@ def not_applicable(spec: CellSpec, memory_mb: float = 0,
 
 
 class _Display:
-    """Live counters: done / running / failed, what runs now, elapsed and ETA."""
+    """Live counters: done / running / failed, what runs now, elapsed and ETA; before the
+    cells, the lower bounds being computed. Thread-safe: the executor's slots call it."""
 
     def __init__(self, total: int, console: Console, cached: int = 0) -> None:
         self.done, self.failed, self.cached = cached, 0, cached
         self.running: dict[str, CellSpec] = {}
+        self.lock = threading.RLock()
+        self.bound_task: Any = None
         self.progress = Progress(
             SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
             MofNCompleteColumn(), TextColumn("elapsed"), TimeElapsedColumn(),
@@ -197,11 +214,36 @@ class _Display:
                         f"{len(self.running)} · failed {self.failed}{where}",
         )
 
+    def bounds_start(self, instances: int, jobs: int, slots: int, budget: BoundBudget) -> None:
+        """The bound phase begins: its own bar, in the place of the cells' (which wait for
+        it and come back with `bounds_done`)."""
+        with self.lock:
+            self.progress.update(self.task, visible=False)
+            self.bound_task = self.progress.add_task(
+                f"lower bounds before the cells: {instances} instance(s) in {jobs} job(s), "
+                f"{min(jobs, slots)} at once ({budget.describe()} each)", total=instances)
+
+    def bounds_done(self) -> None:
+        with self.lock:
+            if self.bound_task is not None:
+                self.progress.update(self.bound_task, visible=False)
+            self.progress.update(self.task, visible=True)
+
+    def bounds_advance(self, n: int) -> None:
+        with self.lock:
+            if self.bound_task is not None:
+                self.progress.advance(self.bound_task, n)
+
     def start(self, spec: CellSpec) -> None:
-        self.running[spec.key] = spec
-        self._refresh()
+        with self.lock:
+            self.running[spec.key] = spec
+            self._refresh()
 
     def finish(self, spec: CellSpec, row: CellRow) -> None:
+        with self.lock:
+            self._finish(spec, row)
+
+    def _finish(self, spec: CellSpec, row: CellRow) -> None:
         self.running.pop(spec.key, None)
         self.done += 1
         if row.failed:
@@ -259,7 +301,12 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
         "seeds": opts.seeds, "time_limits_s": list(opts.time_limits_s),
         "executor": opts.executor,
         "jobs": opts.jobs, "memory_mb": opts.memory_mb, "force": opts.force,
-        "bound_budget": opts.bound.to_json(),
+        # "off" (`--bound off`) or the budget; `bounds` says where each instance's came from
+        "bound": "off" if opts.bound is None else opts.bound.to_json(),
+        "bound_budget": None if opts.bound is None else opts.bound.to_json(),
+        "bounds": None,
+        # the cores of the machine that ran the run (each row has its own machine's too)
+        "cpu_count": os.cpu_count(),
         "keys": [c.key for c in plan.cells],
         "cached": [c.key for c in plan.cached],
         "stale": {c.key: why for c, why in plan.stale},
@@ -271,21 +318,29 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
     atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")
 
     display = _Display(len(plan.cells), console, cached=len(plan.cached))
-    # One bound per instance and budget, computed here once (never in a cell's time) and
-    # stored in OUT/bounds/; a later run reads it back.
-    book = BoundBook(out, opts.bound)
+    # One bound per instance and budget, computed once (before the cells, never in a cell's
+    # time) and stored in OUT/bounds/ and in the bound cache shared by every results folder;
+    # a later run, or a run into another folder, reads it back. None: `--bound off`.
+    book = (None if opts.bound is None
+            else BoundBook(out, opts.bound, BoundCache()))
+    jobs = opts.jobs or default_jobs()
 
     def on_done(spec: CellSpec, raw: dict[str, Any] | CellRow) -> None:
+        """The parent's checks of a finished cell, in the slot that ran it (the executor calls
+        it there, before the slot takes the next cell: checking never runs beside N cells)."""
         row = raw if isinstance(raw, CellRow) else CellRow.from_worker(raw, spec.time_limit_s)
         inst = spec.instance.load()
-        row = check_row(inst, row, book)  # a bound above the plan: error
+        if book is not None:
+            row = check_row(inst, row, book)  # a bound above the plan: error
         data = write_cell(out, spec, row)
-        # The worker's row checked against its plan's re-simulation here, while the next cell
-        # runs, as the table would check it read back (the JSON it was stored as).
+        # The worker's row checked against its plan's re-simulation here, as the table would
+        # check it read back (the JSON it was stored as).
         data = json.loads(json.dumps(data, default=str))
-        plan.checked[spec.key] = (data, cell_problem(data, inst, spec.key))
-        manifest["ran"].append(spec.key)
-        display.finish(spec, row)
+        problem = cell_problem(data, inst, spec.key)
+        with display.lock:
+            plan.checked[spec.key] = (data, problem)
+            manifest["ran"].append(spec.key)
+            display.finish(spec, row)
 
     if plan.stale:
         console.print(f"[yellow]{len(plan.stale)} stored cell(s) did not check out against "
@@ -301,14 +356,51 @@ def _run_locked(instances: list[tuple[Instance, InstanceSource]], solvers: list[
             else:
                 display.start(spec)
                 on_done(spec, row)
+        if book is not None:
+            manifest["bounds"] = _bound_phase(todo, book, jobs, opts, display, console)
+            atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")
         if opts.executor == "ray":
             run_ray(todo, jobs=opts.jobs, address=opts.address, memory_mb=opts.memory_mb,
-                    grace_s=opts.grace_s, on_start=display.start, on_done=on_done, book=book)
+                    grace_s=opts.grace_s, on_start=display.start, on_done=on_done)
         else:
-            run_local(todo, jobs=opts.jobs or default_jobs(), memory_mb=opts.memory_mb,
-                      grace_s=opts.grace_s, on_start=display.start, on_done=on_done, book=book)
+            run_local(todo, jobs=jobs, memory_mb=opts.memory_mb,
+                      grace_s=opts.grace_s, on_start=display.start, on_done=on_done)
     os.sync()  # the plan files, written unsynced (`store.write_plan_copy`)
     manifest["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     atomic_write_text(out / "run.json", json.dumps(manifest, indent=1) + "\n")
     return build_table(out, manifest["keys"], {inst.hash: inst for inst, _ in instances},
                        checked=plan.checked)
+
+
+def _bound_phase(todo: list[CellSpec], book: BoundBook, jobs: int, opts: RunOptions,
+                 display: _Display, console: Console) -> dict[str, Any]:
+    """The lower bounds of the instances of the cells to run, before the first cell starts:
+    those the folder or the cache holds (checked: `lowerbound.bound_problem`) are taken, the
+    rest computed in up to `jobs` bound jobs at once (`executors.compute_missing_bounds`). The
+    bound jobs count as jobs: no cell runs beside them, so every cell gets the CPU its budget
+    says. Returns what run.json records: which instances' bounds came from where."""
+    t0 = time.perf_counter()
+    sources = list({c.instance.hash: c.instance for c in todo}.values())
+    computed = compute_missing_bounds(
+        sources, book, jobs=jobs, memory_mb=opts.memory_mb, grace_s=opts.grace_s,
+        on_start=lambda n, k: display.bounds_start(n, k, jobs, book.budget),
+        on_batch=display.bounds_advance)
+    display.bounds_done()
+    seconds = round(time.perf_counter() - t0, 2)
+    names = {c.instance.hash: c.instance_name for c in todo}
+    where: dict[str, list[str]] = {FOLDER: [], CACHE: [], COMPUTED: []}
+    for h in names:
+        where.setdefault(book.source.get(h, COMPUTED), []).append(names[h])
+    for path, why in book.rejected:
+        console.print(f"[yellow]warning[/] stored bound {escape(path)} did not check out "
+                      f"({escape(why)}): computed again and replaced", highlight=False,
+                      soft_wrap=True)
+    if names:
+        console.print(f"lower bounds ({book.budget.describe()}): {len(computed)} computed "
+                      f"in {seconds:g} s before the cells, {len(where[CACHE])} from the bound "
+                      f"cache, {len(where[FOLDER])} already in the folder", highlight=False,
+                      soft_wrap=True)
+    return {"computed": where[COMPUTED], "from_cache": where[CACHE],
+            "in_folder": where[FOLDER], "rejected": [list(r) for r in book.rejected],
+            "seconds": seconds,
+            "cache": None if book.cache is None else str(book.cache.root)}
