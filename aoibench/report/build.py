@@ -28,6 +28,7 @@ from aoibench.report.data import (
     certified_gaps,
     comparison,
     load_results,
+    overloaded_cells,
     ranking,
 )
 from aoibench.report.render import (
@@ -102,7 +103,31 @@ def summary_section(ctx: ReportContext) -> list[Block]:
              f"({', '.join(f'{k}: {v}' for k, v in sorted(counts.items()))}); "
              f"time limit per cell {', '.join(limits)} s; aoibench {__version__}. "
              "Every score is the harness's re-simulation of the solver's plan."),
+        *load_note(res),
     ]
+
+
+#: Most cells a load note names (the rest are counted).
+LOAD_NOTE_MAX = 10
+
+
+def load_note(res: Results) -> list[Block]:
+    """A short note naming the cells that ran with the machine's load above its cores (at the
+    cell's start or end): their wall-clock budget was shared, so a budget-limited solver got
+    less CPU than its budget says. Nothing when every cell ran within the cores."""
+    hot = overloaded_cells(res.table, res.cpu_count)
+    if not len(hot):
+        return []
+    cores = "/".join(str(int(c)) for c in sorted(set(hot["cores"])))
+    names = [f"{r['instance']} / {r['solver']} / seed {r['seed']} (load "
+             f"{_fmt(float(r['load_start']), 2)} → {_fmt(float(r['load_end']), 2)})"
+             for _, r in hot.head(LOAD_NOTE_MAX).iterrows()]
+    more = f" and {len(hot) - LOAD_NOTE_MAX} more" if len(hot) > LOAD_NOTE_MAX else ""
+    return [Para(f"**Load:** {len(hot)} of {len(res.table)} cells ran with the machine's "
+                 f"1-minute load average above the {cores} cores at their start or end: their "
+                 f"wall-clock budgets were shared with other work ({'; '.join(names)}{more}). "
+                 "Rerun them on a quieter machine (or with fewer --jobs) for budget-faithful "
+                 "numbers.")]
 
 
 def certified_gap_section(ctx: ReportContext) -> list[Block]:
@@ -110,7 +135,15 @@ def certified_gap_section(ctx: ReportContext) -> list[Block]:
     its budget named)."""
     gaps = certified_gaps(ctx.res)
     if not gaps:
-        return []
+        if ctx.res.lower_bound:  # bounds, but no plan to hold against them
+            return []
+        why = ("the run was made with `--bound off`: no lower bound was computed and no plan "
+               "was checked against one" if ctx.res.bound_off else
+               "no lower bound is stored in the results folder"
+               + (f" ({ctx.res.lower_bound_note})" if ctx.res.lower_bound_note else ""))
+        return [Heading("Certified gaps"),
+                Para(f"No certified gap was computed: {why}. The comparison's ÷ bound column "
+                     "is empty for that reason, not because a bound failed.")]
     ok = ctx.res.ok()
     best = ok.loc[ok.groupby("instance")["mean_aoi"].idxmin()].set_index("instance")
     names = [n for n in ctx.res.table["instance"].drop_duplicates() if n in gaps]

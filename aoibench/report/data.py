@@ -54,6 +54,10 @@ class Results:
     instances: dict[str, Instance]  # instance name -> Instance
     lower_bound: dict[str, float]  # instance name -> lower bound on mean_aoi (missing: absent)
     lower_bound_note: str  # why bounds are missing, when they are
+    #: the latest run was made with `--bound off` (its run.json says so): no bound, no gap
+    bound_off: bool = False
+    #: cores of the machine that ran the latest run (run.json), for rows that lack their own
+    cpu_count: int | None = None
 
     @property
     def solvers(self) -> list[str]:
@@ -87,6 +91,35 @@ def certified_gaps(res: Results) -> dict[str, float]:
     best = res.ok().groupby("instance")["mean_aoi"].min().to_dict()
     return {name: float(best[name]) / lb for name, lb in res.lower_bound.items()
             if name in best and lb > 0}
+
+
+def overloaded_cells(table: pd.DataFrame, cpu_count: int | None = None) -> pd.DataFrame:
+    """The rows of cells that ran with the 1-minute load average above the core count of their
+    machine, at their start or at their end (`load_start`, `load_end`, `cpu_count`; the
+    latter from run.json, `cpu_count`, for rows without it): their wall-clock budget was shared
+    with other work, so their wall-time-limited results may be worse than the budget says.
+    Rows without a recorded load (older tables, `n/a` cells) are never flagged. The rows come
+    with a `cores` column (the core count each was held to)."""
+    if "load_start" not in table or "load_end" not in table:
+        return table.iloc[0:0].assign(cores=pd.Series(dtype="float64"))
+    cores = (pd.to_numeric(table["cpu_count"], errors="coerce") if "cpu_count" in table
+             else pd.Series(math.nan, index=table.index)).astype("float64")
+    if cpu_count:
+        cores = cores.fillna(float(cpu_count))
+    load = pd.concat([pd.to_numeric(table["load_start"], errors="coerce"),
+                      pd.to_numeric(table["load_end"], errors="coerce")], axis=1).max(axis=1)
+    hot = (load > cores).fillna(False).astype(bool)
+    return table[hot].assign(cores=cores[hot])
+
+
+def _run_info(root: Path) -> dict[str, Any]:
+    """The results folder's run.json (what the latest run was asked for), {} when unreadable:
+    a report never fails for it."""
+    try:
+        d = json.loads((root / "run.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return d if isinstance(d, dict) else {}
 
 
 def _lower_bounds(root: Path, instances: dict[str, Instance]) -> tuple[dict[str, float], str]:
@@ -138,7 +171,15 @@ def load_results(root: Path) -> Results:
         if h in by_hash:
             instances[by_hash[h].name] = by_hash[h]
     lb, note = _lower_bounds(root, instances)
-    return Results(root, table, cells, instances, best_bounds(table, instances, lb), note)
+    run = _run_info(root)
+    bound_off = run.get("bound") == "off"
+    best = best_bounds(table, instances, lb)
+    if bound_off and not best:
+        note = ("none: the run was made with `--bound off`, so no lower bound was computed and "
+                "no certified gap either")
+    cores = run.get("cpu_count")
+    return Results(root, table, cells, instances, best, note, bound_off=bound_off,
+                   cpu_count=int(cores) if isinstance(cores, int) else None)
 
 
 def status_summary(statuses: pd.Series) -> str:
