@@ -14,7 +14,9 @@ Layout of an output folder `OUT/`:
 - `instances/<hash>.json` — the YAML text of every instance, so reports can re-simulate plans
   without the original files.
 - `bounds/<hash>__<budget>.json` — the one lower bound of each instance under the run's bound
-  budget (`lowerbound.py`), written by the run only; `aoibench verify` recomputes it.
+  budget (`lowerbound.py`), written by the run only (computed, or copied from the bound cache
+  `$AOIBENCH_CACHE/bounds/` that every folder shares, `boundcache.py`); `aoibench verify`
+  recomputes it.
 - `results.parquet`, `results.csv` — the tidy table, rebuilt from the cell files of the latest
   run (one row per cell).
 - `run.json` — the latest run's arguments and which cells it ran, found cached or found stale.
