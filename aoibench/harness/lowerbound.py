@@ -254,7 +254,7 @@ def parse_bound_file(path: Path) -> tuple[StoredBound | None, str | None]:
     (None, why) when it does not parse."""
     try:
         text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         return None, None
     except OSError as exc:
         return None, f"unreadable: {exc}"

@@ -395,6 +395,10 @@ def _bound_phase(todo: list[CellSpec], book: BoundBook, jobs: int, opts: RunOpti
         console.print(f"[yellow]warning[/] stored bound {escape(path)} did not check out "
                       f"({escape(why)}): computed again and replaced", highlight=False,
                       soft_wrap=True)
+    for path, why in getattr(book.cache, "unwritable", ())[:1]:
+        console.print(f"[yellow]warning[/] the bound cache cannot be written ({escape(path)}: "
+                      f"{escape(why)}): the next run into another folder computes its bounds "
+                      "again", highlight=False, soft_wrap=True)
     if names:
         console.print(f"lower bounds ({book.budget.describe()}): {len(computed)} computed "
                       f"in {seconds:g} s before the cells, {len(where[CACHE])} from the bound "
