@@ -393,7 +393,7 @@ def _bound_phase(todo: list[CellSpec], book: BoundBook, jobs: int, opts: RunOpti
         where.setdefault(book.source.get(h, COMPUTED), []).append(names[h])
     for path, why in book.rejected:
         console.print(f"[yellow]warning[/] stored bound {escape(path)} did not check out "
-                      f"({escape(why)}): computed again and replaced", highlight=False,
+                      f"({escape(why)}): not used, replaced", highlight=False,
                       soft_wrap=True)
     for path, why in getattr(book.cache, "unwritable", ())[:1]:
         console.print(f"[yellow]warning[/] the bound cache cannot be written ({escape(path)}: "
@@ -407,4 +407,4 @@ def _bound_phase(todo: list[CellSpec], book: BoundBook, jobs: int, opts: RunOpti
     return {"computed": where[COMPUTED], "from_cache": where[CACHE],
             "in_folder": where[FOLDER], "rejected": [list(r) for r in book.rejected],
             "seconds": seconds,
-            "cache": None if book.cache is None else str(book.cache.root)}
+            "cache": str(getattr(book.cache, "root", "")) or None}
