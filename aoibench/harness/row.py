@@ -66,6 +66,12 @@ class CellRow:
     #: seconds the worker spent warming this solver up (`Solver.warm_up`, once per worker,
     #: before any clock): shown per solver, charged to no cell
     warmup_s: float | None = None
+    # the 1-minute load average of the machine that ran the cell process, as it started and
+    # as it ended, and that machine's cores (`executors.run_measured`): a load above the cores
+    # means the cell's wall-clock budget was shared (the report lists such cells)
+    load_start: float | None = None
+    load_end: float | None = None
+    cpu_count: int | None = None
     # what went wrong or is worth knowing
     warnings: tuple[str, ...] = ()
     traceback: str | None = None
@@ -97,7 +103,7 @@ class CellRow:
         for k, v in d.items():
             if v is None and k in ("plan", "traceback", "stderr", "best_bound",
                                    "certified_gap", "bound_budget", "peak_rss_mib",
-                                   "warmup_s"):
+                                   "warmup_s", "load_start", "load_end", "cpu_count"):
                 continue
             if k in ("anytime", "anytime_plans", "anytime_plan") and self.plan is None:
                 continue
