@@ -94,7 +94,7 @@ def test_a_warm_up_that_raises_fails_each_of_its_cells_and_the_run_goes_on(
     proc = subprocess.run(
         [str(AOIBENCH), "run", *map(str, files), "--solver-file", str(solver_file),
          "--solvers", "test-slow-warm,random-walk", "--option", "test-slow-warm.fail=true",
-         "--time-limit", "1", "--out", str(out), "--no-report"],
+         "--time-limit", "1", "--out", str(out), "--no-report", "--bound", "off"],
         capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "test-slow-warm" in proc.stderr and "failed" in proc.stderr  # the warm-up line

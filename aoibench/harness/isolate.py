@@ -578,7 +578,8 @@ def bound_isolated(instance: dict[str, Any], *, budget: BoundBudget,
                    ) -> StoredBound | None:
     """`lowerbound.compute_bound(inst, budget)` of `instance` (an `InstanceSource.to_json()`),
     computed in a forked child of the cell server under the same memory limit and deadline
-    rule as a cell (so it runs beside the cells, not in the caller); None when there is no
+    rule as a cell (a job of the run's bound phase, before the timed cells, out of the
+    caller's process); None when there is no
     server or the child did not return a bound (the caller computes it itself then)."""
     if os.environ.get(FORKSERVER_ENV, "1") == "0" or not hasattr(os, "fork"):
         return None
