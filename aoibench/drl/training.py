@@ -76,6 +76,43 @@ def torch_threads(n: int) -> Iterator[None]:
         torch.set_num_threads(before)
 
 
+_TORCH_WARM: list[bool] = []  # [True] once `warm_torch` ran in this process
+
+
+def warm_torch() -> None:
+    """Pay, once per process, what torch loads lazily on the first training step of any
+    learner here: `import torch`, then a tiny module's forward, MSE backward, gradient clip and
+    foreach Adam step (the first Adam constructor imports torch._dynamo: seconds), a
+    log-softmax under no_grad and an in-memory `torch.save` / `torch.load(weights_only=True)`
+    round trip (the checkpoint path). Instance-independent, so a solver's `warm_up` runs it
+    before any clock; a solve calls it too and pays it only when no warm-up did. The global
+    torch RNG is left as it was (the module is built inside `fork_rng`), and the thread
+    setting is the caller's: a warm-up sets one thread first, so no pool starts before a
+    fork. Later calls return at once."""
+    if _TORCH_WARM:
+        return
+    import io
+
+    import torch
+
+    with torch.random.fork_rng(devices=[]):
+        net = torch.nn.Sequential(torch.nn.Linear(4, 8), torch.nn.ReLU(), torch.nn.Linear(8, 2))
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3, eps=1e-5, foreach=True)
+    x = torch.ones(3, 4)
+    loss = torch.nn.functional.mse_loss(net(x), torch.zeros(3, 2))
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+    opt.step()
+    with torch.no_grad():
+        torch.log_softmax(net(x), dim=1).argmax(dim=1).numpy()
+    buf = io.BytesIO()
+    torch.save({"state_dict": net.state_dict(), "stats": {"wall_s": 0.0}}, buf)
+    buf.seek(0)
+    net.load_state_dict(torch.load(buf, map_location="cpu", weights_only=True)["state_dict"])
+    _TORCH_WARM.append(True)
+
+
 @contextmanager
 def seeded_torch(seed: int) -> Iterator[None]:
     """torch.manual_seed(seed) inside `torch.random.fork_rng`: network initialisation in the

@@ -18,13 +18,14 @@ class Dqn(DrlSolver):
     device of largest weighted age (`schedule=rule`; `schedule=learned` learns it too).
 
     Budget-true and cached as every DRL solver (`aoibench.solvers.drl_base`): without
-    `checkpoint` it trains until the time limit (default 60 s) less 0.5 s + 10 % (the torch
-    import counted), or until `total_steps` when that is set, and caches the result
-    ($AOIBENCH_CACHE, default ~/.cache/aoibench/dqn) under this instance hash, config, code
-    fingerprint and seed. Every evaluation during training is an anytime point: the kept greedy
-    plan (seconds since solve() started, its re-simulated weighted_aoi), re-simulated again by
-    the harness; a cache hit returns the stored trace (`cached: true`). A checkpoint of another
-    instance, config or code is refused with an `InputError`.
+    `checkpoint` it trains until the time limit (default 60 s) less 0.5 s + 10 %, or until
+    `total_steps` when that is set, and caches the result ($AOIBENCH_CACHE, default
+    ~/.cache/aoibench/dqn) under this instance hash, config, code fingerprint and seed. torch
+    and the DQN are loaded by `warm_up`, before any clock. Every evaluation during training is
+    an anytime point: the kept greedy plan (seconds since solve() started, its re-simulated
+    weighted_aoi), re-simulated again by the harness; a cache hit returns the stored trace
+    (`cached: true`). A checkpoint of another instance, config or code is refused with an
+    `InputError`.
     """
 
     name: ClassVar[str] = "dqn"
@@ -34,6 +35,7 @@ class Dqn(DrlSolver):
     cache_tag: ClassVar[str] = ""
     checkpoint_format: ClassVar[str] = "aoibench-dqn/1"
     checkpoint_kind: ClassVar[str] = "DQN "
+    warm_modules: ClassVar[tuple[str, ...]] = ("aoibench.drl.dqn",)
 
     def demonstration(self, inst: Instance, cfg: Any) -> np.ndarray | None:
         """Learned components per slot [T, K] to seed the replay with; None for the pure DQN."""

@@ -23,6 +23,7 @@ class DqnDemo(Dqn):
     family: ClassVar[str] = "hybrid"
     summary: ClassVar[str] = "HYBRID: dqn with greedy-max-age demonstrations in the replay"
     cache_tag: ClassVar[str] = "demo-"
+    warm_modules: ClassVar[tuple[str, ...]] = ("aoibench.drl.dqn", "aoibench.solvers.greedy")
 
     def demonstration(self, inst: Instance, cfg: Any) -> np.ndarray:
         from aoibench.solvers.greedy import GreedyMaxAge

@@ -1,9 +1,16 @@
 """The one base of the DRL solvers (`dqn`, `dqn-demo`, `ppo`): the same share of the same time
 limit, one checkpoint cache rule, one anytime trace, one device check and the same meta fields.
 
+Before any clock (the timing contract, `Solver.warm_up`): `warm_up` sets torch to one thread,
+imports torch and the learner's modules and takes one tiny Adam step
+(`aoibench.drl.training.warm_torch`: the first Adam constructor imports torch._dynamo, seconds
+on a loaded machine), once per worker; the cells forked from it inherit all of it. None of it
+sees an instance, so none of it is charged to a cell.
+
 A solve, for every learner:
-1. The clock starts; torch and what the first Adam step pulls in (torch._dynamo: seconds on a
-   loaded machine) are imported at once, so their time counts against the budget.
+1. The clock starts at the call. What `warm_up` does is done again only if no warm-up ran in
+   this process (a test or a notebook calling `solve` directly then pays the imports inside
+   its own limit, before training starts).
 2. The options resolve into the algorithm's config for this instance; its device is checked.
 3. The checkpoint: `checkpoint=PATH` when the solver takes that option and it is given (an
    input file of the cell key, `input_files`), else the cache file
@@ -17,7 +24,7 @@ A solve, for every learner:
 4. Training runs until `train_limit_s(budget)` seconds after the clock started (or until
    `total_steps`): the budget (the time limit, `DEFAULT_BUDGET_S` without one) less
    `reserve_s(budget)` = 0.5 s + 10 %, kept for the last evaluation, saving and reloading the
-   checkpoint, the greedy rollout and the harness's re-simulation.
+   checkpoint and the greedy rollout.
 5. The plan is the greedy rollout of the checkpoint's weights, stopped at `finish_s(budget)`
    before the budget ends (`aoibench.drl.training.plan_until`: from there the UAVs hover and
    serve by the max-age rule). A rollout cut so is replaced by the plan the trainer's last
@@ -94,7 +101,7 @@ def cell_memory_mb() -> float:
 
 def reserve_s(budget_s: float) -> float:
     """Seconds of a budget kept back from training, the same for every DRL solver: 0.5 s plus
-    10 % (the last evaluation, saving and reloading, the rollout, the harness's scoring)."""
+    10 % (the last evaluation, saving and reloading, the final rollout, returning)."""
     return RESERVE_FIXED_S + RESERVE_SHARE * budget_s
 
 
@@ -102,14 +109,6 @@ def train_limit_s(budget_s: float) -> float:
     """Seconds from the solve's start that training may run: the budget less `reserve_s`
     (at least 0.1 s, so a tiny budget still yields a trained-for-a-moment plan)."""
     return max(budget_s - reserve_s(budget_s), 0.1)
-
-
-def warm_torch() -> None:
-    """Import torch and what the first Adam constructor pulls in, so their time is spent
-    inside the solve's clock rather than inside the training limit's first step."""
-    import torch
-
-    torch.optim.Adam([torch.zeros(1, requires_grad=True)])
 
 
 class DrlSolver(Solver):
@@ -129,6 +128,31 @@ class DrlSolver(Solver):
     checkpoint_format: ClassVar[str] = ""
     #: The algorithm's name in checkpoint errors, with a trailing space ("DQN ").
     checkpoint_kind: ClassVar[str] = ""
+    #: Modules the solve imports lazily (the learner's: "aoibench.drl.dqn"), imported by
+    #: `warm_up` so that no cell pays for them.
+    warm_modules: ClassVar[tuple[str, ...]] = ()
+
+    def warm_up(self) -> None:
+        """Torch at one thread (a pool started before the harness forks a cell hangs it), the
+        learner's modules and what the solve itself imports (checkpoints, the anytime trace,
+        the cell memory limit), one tiny Adam step (`aoibench.drl.training.warm_torch`), and
+        this solver's code fingerprint once, so the caches of `aoibench.fingerprint` are warm.
+        Nothing here sees an instance, and the device is not touched: a CUDA context made
+        before a fork is unusable in the child."""
+        import importlib
+
+        import torch
+
+        torch.set_num_threads(1)  # before any op: no OpenMP pool in the forking process
+        from aoibench.drl.checkpoint import solver_code
+        from aoibench.drl.training import warm_torch
+
+        for name in ("aoibench.problem.anytime", "aoibench.harness.options",
+                     *self.warm_modules):
+            importlib.import_module(name)
+        warm_torch()
+        solver_code(self)
+
 
     # -- the algorithm's hooks ---------------------------------------------------------------
 
@@ -195,10 +219,11 @@ class DrlSolver(Solver):
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
-        t0 = time.perf_counter()
-        warm_torch()
+        t0 = time.perf_counter()  # the cell's clock (warm_up ran before it, if at all)
         from aoibench.drl.checkpoint import load_model_checkpoint
-        from aoibench.drl.training import check_device
+        from aoibench.drl.training import check_device, warm_torch
+
+        warm_torch()  # free after a warm-up; without one this solve pays it, before training
 
         cfg = self.make_config(inst)
         check_device(cfg.device)

@@ -22,8 +22,9 @@ class Ppo(DrlSolver):
     three 1-UAV instances in 300 s).
 
     Budget-true and cached as every DRL solver (`aoibench.solvers.drl_base`): it trains until
-    the time limit (default 60 s) less 0.5 s + 10 % (the torch import counted), never starting
-    an iteration that would end past it, or to `total_steps` when that is set. The checkpoint is
+    the time limit (default 60 s) less 0.5 s + 10 %, never starting an iteration that would
+    end past it, or to `total_steps` when that is set (torch and the PPO are loaded by
+    `warm_up`, before any clock). The checkpoint is
     cached in `aoibench.drl.checkpoint.cache_dir()` keyed on instance hash, config, code
     fingerprint and seed; a complete one (all `total_steps` trained) is always reused, one cut
     short by a time limit is reused unless this call has a larger budget; one of another
@@ -38,6 +39,7 @@ class Ppo(DrlSolver):
     cache_tag: ClassVar[str] = "ppo-"
     checkpoint_format: ClassVar[str] = FORMAT
     checkpoint_kind: ClassVar[str] = "PPO "
+    warm_modules: ClassVar[tuple[str, ...]] = ("aoibench.drl.ppo",)
 
     @classmethod
     def check_options(cls, options: dict[str, Any]) -> None:

@@ -62,8 +62,9 @@ class PpoGeneral(Solver):
     rollouts starts only when the previous round's duration says it fits in 90 % of the budget
     less 0.05 s and is dropped if it runs past 90 %, and the greedy round itself hovers the
     UAVs for the slots left once 80 % of the budget is gone (status `timeout`), so the solver
-    returns within its limit. `anytime`
-    has one point per improvement.
+    returns within its limit. The limit counts from the call: the checkpoint, torch and the
+    first forward are loaded by `warm_up`, before any clock (a direct call without one pays
+    them inside its limit). `anytime` has one point per improvement.
 
     Decoding at scale (an instance of the training ranges whose UAVs never share a cell,
     energy and mode is decoded as before): each UAV reads its `candidates` nearest devices
@@ -128,9 +129,44 @@ class PpoGeneral(Solver):
             return f"no checkpoint at {path} (train one: make train-general)"
         return None
 
+    def warm_up(self) -> None:
+        """Torch at one thread (before any op: a pool started before the harness forks a cell
+        hangs it), the decoding modules, the checkpoint read into `_load`'s cache (the forked
+        cells find it there) and one greedy and one sampled play of a made-up 5x5 instance
+        through the network and the symmetry mapping, so the first forward's one-off costs are
+        paid too. Nothing here sees the cell's instance. Without a checkpoint file it loads
+        nothing (`applicable` makes every cell `n/a`, saying why)."""
+        import torch
+
+        torch.set_num_threads(1)
+        from aoibench.drl.ppo_general import play
+        from aoibench.problem import initial_state, parse_instance, weighted_aoi_batch
+        from aoibench.problem.anytime import AnytimeTrace  # noqa: F401 - the solve's imports
+        from aoibench.problem.geometry import cover_geometry
+        from aoibench.problem.symmetry import map_instance, unmap_moves
+
+        path = self.checkpoint_path()
+        if not path.is_file():
+            return
+        net, blob = _load(str(path.resolve()), path.stat().st_mtime_ns)
+        toy = parse_instance({"name": "warm-up", "grid": {"size": 5}, "horizon": 4,
+                              "uav": {"count": 2}, "devices": {"count": 3, "seed": 0}})
+        k = self.candidates(blob)
+        k = k if k and k < toy.n_devices else None
+        views = [toy, map_instance(toy, 1)]
+        for view in views:
+            cover_geometry(view)
+        rng = np.random.default_rng(0)
+        for sampled, copies in ((False, 1), (True, 2)):
+            plans = play(views, [initial_state(v, copies) for v in views], net,
+                         rng if sampled else None, candidates=k,
+                         sequential=bool(self.options.get("sequential", True)))
+            if plans is not None:  # always, without a deadline
+                weighted_aoi_batch(toy, unmap_moves(plans[1][0], 1), plans[1][1])
+
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
-        t0 = time.perf_counter()  # the limit counts from here, imports included
+        t0 = time.perf_counter()  # the cell's clock (warm_up ran before it, if at all)
         import torch
 
         from aoibench.drl.ppo_general import play
