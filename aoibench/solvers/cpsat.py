@@ -112,6 +112,16 @@ class CpSat(TimeExpandedSolver):
         self.max_vars = int(max_vars)
         self.workers = int(workers)
 
+    def warm_up(self) -> None:
+        """OR-Tools CP-SAT's Python layer (about a second to import) and the incumbent
+        callback class, besides the shared warm-up; no model is solved (CP-SAT would start its
+        worker threads in the process the harness forks cells from)."""
+        super().warm_up()
+        from ortools.sat.python import cp_model
+
+        cp_model.CpModel()
+        _incumbent_class()
+
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
         from ortools.sat.python import cp_model

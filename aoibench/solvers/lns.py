@@ -128,6 +128,22 @@ class Lns(Solver):
         self.window, self.sub_time_s = int(window), float(sub_time_s)
         self.starts = tuple(s.strip() for s in starts.split(",") if s.strip())
 
+    def warm_up(self) -> None:
+        """OR-Tools CP-SAT (about a second to import; the windows' engine) and the warm-ups of
+        the start heuristics (`tour`'s routing modules); a start that fails to load is left to
+        the solve, which reports it."""
+        from ortools.sat.python import cp_model
+
+        import aoibench.solvers.cpsat  # noqa: F401 - `_solve_window` imports it
+        from aoibench.solvers.registry import make_solver
+
+        cp_model.CpModel()
+        for name in self.starts:
+            try:
+                make_solver(name).warm_up()
+            except Exception:  # noqa: BLE001 - the solve says what is wrong with a start
+                continue
+
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)

@@ -105,6 +105,18 @@ class Milp(TimeExpandedSolver):
         self.mip_gap = float(mip_gap)
         self.threads = int(threads)
 
+    def warm_up(self) -> None:
+        """Pyomo (`pyomo.environ` loads every plugin), its APPSI HiGHS interface and highspy,
+        and one `Highs()` asked whether it is available, besides the shared warm-up; no model
+        is solved (HiGHS keeps a thread pool, which a forked cell would inherit broken)."""
+        super().warm_up()
+        import highspy  # noqa: F401 - what the APPSI interface loads, imported before any clock
+        import pyomo.environ  # noqa: F401
+        from pyomo.contrib.appsi.base import TerminationCondition  # noqa: F401
+        from pyomo.contrib.appsi.solvers import Highs
+
+        Highs().available()
+
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
         import pyomo.environ as pyo

@@ -316,6 +316,21 @@ class TimeExpandedSolver(Solver):
     max_vars: int
     warm_start: str | None
 
+    def warm_up(self) -> None:
+        """The problem bound's module (`problem_bound`) and the warm-start solver's own
+        warm-up; a warm start that fails to load is left to the solve, which goes on without
+        it (`warm_start_plan`). Subclasses add their engine's imports."""
+        import aoibench.problem.bounds  # noqa: F401 - imported here, before any clock
+
+        if not self.warm_start:
+            return
+        from aoibench.solvers.registry import make_solver
+
+        try:
+            make_solver(self.warm_start).warm_up()
+        except Exception:  # noqa: BLE001 - a broken warm start must not break the exact solver
+            return
+
     def applicable(self, inst: Instance) -> str | None:
         """Refused when the model would exceed `max_vars`, decided from `model_size` (the
         exact count of `Network.n_variables`, without building the network)."""

@@ -271,6 +271,13 @@ class Tour(Solver):
         self.metaheuristic = metaheuristic
         self.span_cost = int(span_cost)
 
+    def warm_up(self) -> None:
+        """The OR-Tools routing modules `route_stops` imports and their default search
+        parameters (nothing about an instance)."""
+        from ortools.constraint_solver import pywrapcp, routing_enums_pb2  # noqa: F401
+
+        pywrapcp.DefaultRoutingSearchParameters()
+
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
         clock = Deadline(time_limit_s)
