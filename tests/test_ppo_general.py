@@ -48,7 +48,9 @@ def test_beats_the_random_walk_on_unseen_grids_and_fleets(n: int, u: int, d: int
                                                           dirs: int) -> None:
     inst = unseen(n, u, d, dirs)
     inst.tables  # noqa: B018 - set-up is the loader's work, not the solver's
-    res = PpoGeneral().solve(inst, seed=0, time_limit_s=1.5)  # greedy + symmetries + samples
+    solver = PpoGeneral()
+    solver.warm_up()  # as a cell's worker does before the clock (checkpoint, torch)
+    res = solver.solve(inst, seed=0, time_limit_s=1.5)  # greedy + symmetries + samples
     ours = evaluate(inst, res.plan).weighted_aoi
     walks = [evaluate(inst, RandomWalk().solve(inst, seed=s).plan).weighted_aoi
              for s in range(3)]
@@ -83,6 +85,35 @@ def test_a_tight_limit_still_returns_a_plan_in_time() -> None:
     assert time.perf_counter() - start < 2.0  # the limit plus slack for a loaded machine
     assert res.status == "timeout" and "time limit" in res.meta["message"]
     assert len(res.plan.moves) == inst.horizon
+
+
+def test_a_play_cut_by_its_deadline_ends_by_it_hover_tail_included() -> None:
+    """Past the point where the slots left could no longer all be hovered by the deadline the
+    network is not asked again: the plan, hover tail and all, is back by the deadline (plus a
+    slot's slack), and every slot from the cut on hovers."""
+    from aoibench.drl.ppo_general import play
+    from aoibench.drl.training import torch_threads
+    from aoibench.problem import initial_state
+    from aoibench.problem.geometry import cover_geometry
+    from aoibench.solvers.ppo_general import _load
+
+    net, _ = _load(str(SHIPPED.resolve()), SHIPPED.stat().st_mtime_ns)
+    inst = unseen(41, 4, 80, 9)  # 123 slots
+    inst.tables  # noqa: B018 - set-up is not what is timed here (the solver builds it first)
+    cover_geometry(inst)
+    stats: dict = {}
+    with torch_threads(1):  # as the solver plays (more threads only wait on a busy machine)
+        begin = time.perf_counter()
+        play([inst], [initial_state(inst, 1)], net, None, candidates=30, sequential=True)
+        whole = time.perf_counter() - begin
+        deadline = time.perf_counter() + whole / 4
+        plans = play([inst], [initial_state(inst, 1)], net, None, deadline=deadline,
+                     stats=stats, candidates=30, sequential=True)
+        assert time.perf_counter() < deadline + 0.15
+    cut = stats["stopped_at"]
+    assert cut is not None and 0 < cut < inst.horizon
+    moves = plans[0][0][0]
+    assert moves.shape == (inst.horizon, inst.n_uav) and (moves[cut:] == 0).all()
 
 
 def test_candidates_read_the_nearest_devices_and_all_when_k_covers_d() -> None:

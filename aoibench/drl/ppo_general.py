@@ -172,13 +172,18 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
     """Play every instance from its state to its horizon, all in one forward per slot; return
     each one's plan (moves, schedule [B, T, U]) and weighted AoI [B] as simulated (the score
     of the plan on the instance played, from its initial state). With `buffers`, record what
-    PPO needs. Past `deadline` (a `time.perf_counter()` reading) the network is no longer
-    asked: every UAV hovers for the remaining slots (still scheduled by the rule), so a plan
-    comes back in time; `stats["stopped_at"]` is then the first slot the network did not
-    decide (None when it decided all). With `abort`, a play past its deadline returns None
-    at once instead (a search round that no longer fits is worth nothing). `candidates`: each
-    UAV reads its K nearest devices (`tokens.observe`; None: all). `sequential` (not with
-    `buffers`): twin UAVs choose in turn (`break_ties`)."""
+    PPO needs. Once the slots left could not all be hovered by `deadline` (a
+    `time.perf_counter()` reading; a hovered slot costs what the schedule and simulator part of
+    a slot does: twice the least it took in the slots after the first, counted once two were
+    timed, so neither the first slot's one-off costs nor one slow slot cut the play) the
+    network is no longer asked: every UAV hovers for the remaining slots (still scheduled by
+    the rule), so a plan, hover tail included, comes back by the deadline;
+    `stats["stopped_at"]` is then the first slot the network did not decide (None when it
+    decided all). With `abort`, a play whose next slot would end past its
+    deadline (it takes about as long as the last one) returns None at once instead (a search
+    round that no longer fits is worth nothing; it has no tail).
+    `candidates`: each UAV reads its K nearest devices (`tokens.observe`; None: all).
+    `sequential` (not with `buffers`): twin UAVs choose in turn (`break_ties`)."""
     if sequential and buffers is not None:
         raise ValueError("sequential decoding records no rollout")
     stopped_at = None
@@ -186,25 +191,36 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
     plans = [(np.zeros((s.batch, i.horizon, i.n_uav), np.int64),
               np.zeros((s.batch, i.horizon, i.n_uav), np.int64), np.zeros(s.batch))
              for i, s in zip(insts, states, strict=True)]
-    for t in range(max(i.horizon for i in insts)):
+    horizon = max(i.horizon for i in insts)
+    hover_s = math.inf  # the least a slot's schedule and simulator steps took: a hover's cost
+    timed = 0  # slots after the first whose schedule and simulator steps were timed
+    slot_s = 0.0  # how long the last slot took: with `abort`, the next one is about as long
+    for t in range(horizon):
+        slot_begin = time.perf_counter()
         live = [k for k, i in enumerate(insts) if t < i.horizon]
-        late = deadline is not None and time.perf_counter() > deadline and buffers is None
+        if abort:
+            tail = slot_s
+        else:
+            tail = 2.0 * hover_s * (horizon - t) if timed >= 2 else 0.0
+        late = stopped_at is not None or (deadline is not None and buffers is None
+                                          and time.perf_counter() + tail > deadline)
         if late and abort:
             return None
         if late and stopped_at is None:
             stopped_at = t
         toks = [observe(insts[k], states[k], candidates) for k in live] if not late else [
             _Rows(states[k].batch * insts[k].n_uav) for k in live]
-        if late:
-            n = sum(tok.rows for tok in toks)
-            logits, value = torch.zeros(n, MOVES), torch.zeros(n)
-            moves = np.zeros(n, dtype=np.int64)  # hover
+        if late:  # never with buffers: a hovered slot asks torch nothing
+            moves = np.zeros(sum(tok.rows for tok in toks), dtype=np.int64)  # hover
         else:
             with torch.no_grad():
                 logits, value = net.run(stack(toks))
             moves = choose(logits, rng)
-        logp = torch.log_softmax(logits, 1).gather(1, torch.as_tensor(moves)[:, None])[:, 0]
+            if buffers is not None:
+                logp = torch.log_softmax(logits, 1).gather(
+                    1, torch.as_tensor(moves)[:, None])[:, 0]
         start = 0
+        sim_s = 0.0
         for k, tok in zip(live, toks, strict=True):
             inst, state = insts[k], states[k]
             rows = slice(start, start + tok.rows)
@@ -212,8 +228,10 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
             m = moves[rows].reshape(state.batch, inst.n_uav)
             if sequential and not late:
                 m = break_ties(inst, state, m, net, rng, candidates)
+            begin = time.perf_counter()
             w = schedule_by_index(inst, state, weighted_age(inst, state))
             nxt, info = step(inst, state, m, w)
+            sim_s += time.perf_counter() - begin
             plans[k][0][:, t], plans[k][1][:, t] = m, w
             plans[k][2][:] += info.weighted_age / inst.horizon
             if buffers is not None:
@@ -225,6 +243,9 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
                 wsum = float(inst.tables.weights.sum()) or 1.0
                 buf.reward.append(-info.weighted_age / wsum / inst.aoi_max * reward_scale)
             states[k] = nxt
+        if t > 0 and not late:
+            hover_s, timed = min(hover_s, sim_s), timed + 1
+        slot_s = time.perf_counter() - slot_begin
     if stats is not None:
         stats["stopped_at"] = stopped_at
     return plans

@@ -60,11 +60,13 @@ class PpoGeneral(Solver):
     instance); "sample" (default) then draws sampled rollouts of all 8 symmetries until the
     time limit (POMO-style multi-start), keeping the best re-simulated plan. A round of
     rollouts starts only when the previous round's duration says it fits in 90 % of the budget
-    less 0.05 s and is dropped if it runs past 90 %, and the greedy round itself hovers the
-    UAVs for the slots left once 80 % of the budget is gone (status `timeout`), so the solver
-    returns within its limit. The limit counts from the call: the checkpoint, torch and the
-    first forward are loaded by `warm_up`, before any clock (a direct call without one pays
-    them inside its limit). `anytime` has one point per improvement.
+    less 0.05 s and is dropped if it runs past 90 % (the symmetry round plays as many of the 7
+    as fit, meta `symmetries_decoded`), and the greedy round itself hovers the UAVs for the
+    slots left once hovering them would end past 80 % of the budget (status `timeout`; its
+    hover tail is budgeted too), so the solver returns within its limit. The limit counts
+    from the call: the checkpoint, torch and the first forward are loaded by `warm_up`,
+    before any clock (a direct call without one pays them inside its limit). `anytime`
+    has one point per improvement.
 
     Decoding at scale (an instance of the training ranges whose UAVs never share a cell,
     energy and mode is decoded as before): each UAV reads its `candidates` nearest devices
@@ -188,6 +190,7 @@ class PpoGeneral(Solver):
         rng = np.random.default_rng(seed)
         best: dict[str, Any] = {"score": np.inf}
         rounds = {"greedy": 0, "symmetry": 0, "sample": 0}
+        decoded = 1  # symmetries whose greedy plan was played (the identity's always is)
         plans_tried = 0
         round_s: list[float] = []
         played: dict[str, Any] = {}
@@ -234,8 +237,9 @@ class PpoGeneral(Solver):
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # one core per solve; small nets gain nothing from more
         try:
-            # Round 0, always: the greedy plan of the instance itself. Past 80 % of the budget
-            # the UAVs hover for the slots left (status `timeout`), so a plan is back in time.
+            # Round 0, always: the greedy plan of the instance itself. Once the slots left could
+            # not all be hovered by 80 % of the budget, the UAVs hover for them (status
+            # `timeout`), so a plan, tail included, is back in time.
             # Later rounds start only when the last round's time, scaled by the instances they
             # play, still fits, and one that runs past 90 % is dropped.
             one = run([0], 1, False, hard=t0 + 0.8 * budget, abort=False)
@@ -243,15 +247,19 @@ class PpoGeneral(Solver):
             round_s.append(one)
             stopped_at = played.get("stopped_at")
             drop = t0 + 0.9 * budget
-            # Seven instances in one batch cost about four greedy rounds; a guess that is too
+            # A mapped instance in one batch costs about 0.6 greedy rounds (seven cost about
+            # four): the symmetry round plays as many of the seven as fit (a long horizon's
+            # greedy round at a 1 s limit leaves room for a few, not all). A guess that is too
             # low only costs a dropped round.
-            more = time.perf_counter() + 0.6 * one * (n_sym - 1) < deadline
-            if stopped_at is None and n_sym > 1 and more:
-                took = run(list(range(1, n_sym)), 1, False, hard=drop)
+            fit = int((deadline - time.perf_counter()) / max(0.6 * one, 1e-9))
+            views_left = min(n_sym - 1, fit)
+            if stopped_at is None and views_left >= 1:
+                took = run(list(range(1, views_left + 1)), 1, False, hard=drop)
                 if took is not None:
                     round_s.append(took)
                     rounds["symmetry"] += 1
-            if search == "sample" and stopped_at is None and (n_sym == 1 or rounds["symmetry"]):
+                    decoded += views_left
+            if search == "sample" and stopped_at is None and decoded == n_sym:
                 # Copies per symmetry start small and double while a round takes under a
                 # quarter of the time left (the token budget caps memory on big instances).
                 size = inst.n_uav * max(k or inst.n_devices, 1)
@@ -274,7 +282,7 @@ class PpoGeneral(Solver):
         meta = {
             "checkpoint": str(path), "search": search, "symmetries": n_sym,
             "candidates": k or inst.n_devices, "sequential": sequential,
-            "rounds": rounds, "plans_tried": plans_tried,
+            "rounds": rounds, "symmetries_decoded": decoded, "plans_tried": plans_tried,
             "round_s": [round(x, 3) for x in round_s],
             "learned": "moves (schedule: covered device of max theta*A)",
             "pretrained": True,  # reports: no training on this instance
