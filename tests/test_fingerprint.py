@@ -33,7 +33,7 @@ solver = make_solver("dqn")
 cfg = DqnConfig.from_options({}).resolve(inst)
 code = solver_code(solver)
 print(json.dumps({"key": cell.key, "code": code, "greedy": greedy.key,
-                  "path": str(cache_path("", inst, config_hash(cfg), 0, code))}))
+                  "path": str(cache_path("", inst, config_hash(cfg), 0, code, budget_s=5.0))}))
 """
 
 

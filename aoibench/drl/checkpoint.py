@@ -12,8 +12,10 @@ one trained by other code is refused.
 
 from __future__ import annotations
 
+import glob
 import hashlib
 import json
+import math
 import os
 import platform
 from dataclasses import dataclass
@@ -72,16 +74,47 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "aoibench" / "dqn"
 
 
-def cache_path(tag: str, inst: Instance, config_id: str, seed: int, code: str) -> Path:
+def budget_tag(budget_s: float) -> str:
+    """A budget as it appears in a cache file name: seconds to the microsecond, without an
+    exponent or trailing zeros ("3", "20", "2.5"), so that equal budgets give equal names."""
+    return f"{float(budget_s):.6f}".rstrip("0").rstrip(".") or "0"
+
+
+def cache_path(tag: str, inst: Instance, config_id: str, seed: int, code: str, *,
+               budget_s: float) -> Path:
     """The cache file of a DRL solver's checkpoint:
-    `<tag><instance>-<hash>-<config>-<code>-s<seed>.pt` in `cache_dir()`, built by
+    `<tag><instance>-<hash>-<config>-<code>-s<seed>-b<budget>.pt` in `cache_dir()`, built by
     `aoibench.safepath.safe_join` (instance names are user data). `code` is the solver's
     `code_fingerprint`: a checkpoint trained by other code (an edited drl/ module, another torch)
-    is never found, so it is trained again."""
+    is never found, so it is trained again. `budget_s` is the budget it was trained for
+    (`budget_tag`): a time-limited run is that budget's result only, so checkpoints of a 3 s
+    and a 20 s cell of the same instance, config and seed are two files."""
     from aoibench.safepath import safe_join
 
-    return safe_join(cache_dir(),
-                     f"{tag}{inst.name}-{inst.hash}-{config_id}-{code}-s{int(seed)}.pt")
+    return safe_join(cache_dir(), f"{_cache_stem(tag, inst, config_id, seed, code)}"
+                                  f"{budget_tag(budget_s)}.pt")
+
+
+def _cache_stem(tag: str, inst: Instance, config_id: str, seed: int, code: str) -> str:
+    return f"{tag}{inst.name}-{inst.hash}-{config_id}-{code}-s{int(seed)}-b"
+
+
+def cached_budgets(tag: str, inst: Instance, config_id: str, seed: int, code: str
+                   ) -> list[tuple[float, Path]]:
+    """(budget in the name, path) of every cache file of this solver, instance, config, code
+    and seed, whatever its budget, by budget: where a solve looks for a checkpoint of another
+    budget that serves it (`aoibench.solvers.drl_base`). A name whose budget does not parse is
+    left out."""
+    stem = _cache_stem(tag, inst, config_id, seed, code)
+    out = []
+    for path in cache_dir().glob(glob.escape(stem) + "*.pt"):
+        try:
+            budget = float(path.name[len(stem):-len(".pt")])
+        except ValueError:
+            continue
+        if math.isfinite(budget):
+            out.append((budget, path))
+    return sorted(out)
 
 
 def solver_code(solver: Any) -> str:

@@ -29,7 +29,8 @@ the shared head outputs the same layout of branch utilities, one UAV's block per
 Design choices fixed here:
 - Ages enter as 1 - exp(-(A - 1) / (D / U)) rather than A / A_max (`env.age_features`).
 - Epsilon falls linearly from 1 to eps_min over the first `eps_fraction` (30%) of the run, of
-  the time limit or of total_steps, so that exploration fits the budget whatever it is; the
+  total_steps when set (a capped run then owes nothing to the clock), else of the time limit,
+  so that exploration fits the budget whatever it is; the
   paper's per-episode decay (`eps = max(eps_min, 0.995^episodes)`, episodes counted over all
   copies and fractionally, transitions / T) is `eps_fraction=None` (`preset=paper`).
 - Adam at lr 1e-3 with target copies every 100 updates by default (Table II's 4e-4 and 250 in
@@ -531,6 +532,7 @@ class _Trainer:
         self.time_limit_s: float | None = None
         self.eval_s = 0.0  # how long the last evaluation took: the final one is about as long
         self.eval_vstep = -1  # the vector step of the last evaluation
+        self.deadline_cuts = 0  # evaluations whose rollout the time limit cut
 
     def _observe(self, state: SimState) -> None:
         self.state = state
@@ -538,14 +540,15 @@ class _Trainer:
         self.mask = state_mask(self.inst, state, self.cfg)
 
     def progress(self) -> float:
-        """Fraction of the run done: of total_steps, or of the time limit, whichever is further
-        (by steps alone without a time limit, so a capped run is reproducible)."""
-        done = 0.0
+        """Fraction of the run done: of total_steps when set, else of the time limit. A capped
+        run counts steps alone, so its epsilon, and its weights, owe nothing to the clock: the
+        same seed and steps train the same weights whatever the budget (a complete checkpoint
+        serves every larger budget, `aoibench.solvers.drl_base.budget_free`)."""
         if self.cfg.total_steps is not None:
-            done = self.env_steps / self.cfg.total_steps
+            return min(self.env_steps / self.cfg.total_steps, 1.0)
         if self.time_limit_s is not None:
-            done = max(done, (time.perf_counter() - self.t0) / max(self.time_limit_s, 1e-9))
-        return min(done, 1.0)
+            return min((time.perf_counter() - self.t0) / max(self.time_limit_s, 1e-9), 1.0)
+        return 0.0
 
     def _epsilon(self) -> float:
         cfg = self.cfg
@@ -644,6 +647,7 @@ class _Trainer:
                                                                 self.cfg), deadline)
         score = plan_score(self.inst, "dqn", moves, sched)
         self.plans.add(moves, sched, score, cut=cut)
+        self.deadline_cuts += cut is not None
         if score < self.best[0]:
             self.best = (score, {k: v.detach().cpu().clone()
                                  for k, v in self.online.state_dict().items()})
@@ -701,7 +705,7 @@ class _Trainer:
         stats = {
             "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
             "wall_s": round(wall, 3), "stopped_by": stopped_by,
-            "complete": stopped_by == "steps",
+            "complete": stopped_by == "steps", "deadline_cuts": self.deadline_cuts,
             "env_steps_per_s": round(self.env_steps / max(wall, 1e-9), 1),
             "updates_per_s": round(self.updates / max(wall, 1e-9), 1),
             "best_weighted_aoi": self.best[0],

@@ -590,7 +590,7 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
             mb_s = time.perf_counter() - begin
         if out_of_time or (cfg.target_kl is not None and kl > cfg.target_kl):
             break
-    return {"updates": steps, "approx_kl": kl, "entropy": ent_mean}
+    return {"updates": steps, "approx_kl": kl, "entropy": ent_mean, "cut": float(out_of_time)}
 
 
 def train(
@@ -647,14 +647,18 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
 
     deadline = None if time_limit_s is None else t0 + time_limit_s
     eval_s = 0.0  # how long the last evaluation took: the final one is about as long
+    # Rollouts, updates and evaluations the deadline cut short: a complete run without any
+    # owes nothing to its budget (`stats["deadline_cuts"]`).
+    cuts = 0
 
     def evaluate_now() -> None:
-        nonlocal best, eval_s
+        nonlocal best, eval_s, cuts
         begin = time.perf_counter()
         # Stopped at the time limit (hover by the max-age rule from there): never past it.
         moves, sched, cut = plan_until(inst, greedy_policy(inst, agent, cfg), deadline)
         score = plan_score(inst, "ppo", moves, sched)
         plans.add(moves, sched, score, cut=cut)
+        cuts += cut is not None
         if score < best[0]:
             best = (score, {k: v.detach().clone() for k, v in agent.state_dict().items()})
         now = time.perf_counter()
@@ -686,9 +690,11 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
             break
         collect_s = time.perf_counter() - begin
         env_steps += ro.rew.size  # fewer than per_iter when the deadline cut the rollout
+        cuts += ro.rew.size < per_iter
         info = update(agent, opt, cfg, sizes, ro, rng, until,
                       first_mb_s=collect_s * UPDATE_COST / cfg.num_minibatches)
         updates += int(info["updates"])
+        cuts += bool(info["cut"])
         it += 1
         if it % cfg.eval_every == 0:
             evaluate_now()
@@ -700,6 +706,7 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     if cfg.keep_best and best[1] is not None and best[0] < curve[-1]["greedy_weighted_aoi"]:
         weights = best[1]
     stats = _stats(cfg, curve[-1], wall, stopped_by, seed)
+    stats["deadline_cuts"] = cuts
     # The kept plan's score against seconds since the solve started: the solver's anytime trace.
     stats["anytime"] = anytime_of(curve, cfg.keep_best)
     stats.update(plans.stats())  # ... and the plan of each point, for the harness

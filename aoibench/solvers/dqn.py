@@ -20,12 +20,13 @@ class Dqn(DrlSolver):
     Budget-true and cached as every DRL solver (`aoibench.solvers.drl_base`): without
     `checkpoint` it trains until the time limit (default 60 s) less 0.5 s + 10 %, or until
     `total_steps` when that is set, and caches the result ($AOIBENCH_CACHE, default
-    ~/.cache/aoibench/dqn) under this instance hash, config, code fingerprint and seed. torch
-    and the DQN are loaded by `warm_up`, before any clock. Every evaluation during training is
-    an anytime point: the kept greedy plan (seconds since solve() started, its re-simulated
-    weighted_aoi), re-simulated again by the harness; a cache hit returns the stored trace
-    (`cached: true`). A checkpoint of another instance, config or code is refused with an
-    `InputError`.
+    ~/.cache/aoibench/dqn) under this instance hash, config, code fingerprint, seed and budget
+    (a complete run also serves larger budgets). torch and the DQN are loaded by `warm_up`,
+    before any clock. Every evaluation during training is an anytime point: the kept greedy
+    plan (seconds since solve() started, its re-simulated weighted_aoi), re-simulated again by
+    the harness; a cache hit returns the stored trace (`cached: true`). A given checkpoint of
+    another instance or config is refused with an `InputError`; a cached file that does not
+    read as this solver's is trained again.
     """
 
     name: ClassVar[str] = "dqn"

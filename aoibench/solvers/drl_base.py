@@ -13,14 +13,20 @@ A solve, for every learner:
    its own limit, before training starts).
 2. The options resolve into the algorithm's config for this instance; its device is checked.
 3. The checkpoint: `checkpoint=PATH` when the solver takes that option and it is given (an
-   input file of the cell key, `input_files`), else the cache file
-   `<tag><instance>-<hash>-<config identity hash>-<code>-s<seed>.pt` in
-   `aoibench.drl.checkpoint.cache_dir()`, `<code>` being the solver's code fingerprint
-   (`aoibench.drl.checkpoint.solver_code`: its import closure, library versions and input
-   files), also stored in the file. A cached checkpoint is reused when it is complete (all its
-   `total_steps` trained) or was trained for at least this budget; otherwise (none, or cut
-   short by a smaller budget) the solver trains afresh and overwrites it. One of another
-   instance, config or code is refused with an `InputError` (`load_model_checkpoint`).
+   input file of the cell key, `input_files`), else a cache file in
+   `aoibench.drl.checkpoint.cache_dir()`,
+   `<tag><instance>-<hash>-<config identity hash>-<code>-s<seed>-b<budget>.pt`, `<code>` being
+   the solver's code fingerprint (`aoibench.drl.checkpoint.solver_code`: its import closure,
+   library versions and input files), also stored in the file, and `<budget>` the budget it
+   was trained for. A cell's result never depends on what ran before it: a cached checkpoint
+   serves a cell of the budget it was trained for, or, when its training was budget-free
+   (`budget_free`: it completed its `total_steps` and no deadline cut a rollout, an update or
+   an evaluation), any cell of at least that budget, since that cell would train the same
+   weights (same seed, same steps). Anything else is trained afresh and written under this
+   budget's name, beside the others. A cached file that cannot be read, or is of another
+   format, instance, config or code, is never trusted: it is trained again and overwritten
+   (meta `cache_refused` says why). A given `checkpoint=PATH` of another instance or config
+   is refused with an `InputError` (`load_model_checkpoint`).
 4. Training runs until `train_limit_s(budget)` seconds after the clock started (or until
    `total_steps`): the budget (the time limit, `DEFAULT_BUDGET_S` without one) less
    `reserve_s(budget)` = 0.5 s + 10 %, kept for the last evaluation, saving and reloading the
@@ -111,6 +117,30 @@ def train_limit_s(budget_s: float) -> float:
     return max(budget_s - reserve_s(budget_s), 0.1)
 
 
+def budget_free(stats: dict[str, Any]) -> bool:
+    """Whether a training run's weights owe nothing to its budget: it completed its
+    `total_steps` and no deadline cut a rollout, an update or an evaluation (`deadline_cuts`
+    0, no cut anytime plan). Such a checkpoint is what a cell of any larger budget would train
+    too (the same seed and steps give the same weights), so it serves those cells; any other
+    serves only the budget it was trained for."""
+    cuts = stats.get("anytime_plans_cut") or []
+    return (stats.get("complete") is True and stats.get("deadline_cuts") == 0
+            and all(c is None for c in cuts))
+
+
+def serves(stats: dict[str, Any], budget_s: float) -> bool:
+    """Whether a checkpoint trained with these stats is the result of a cell of `budget_s`:
+    trained for that very budget, or budget-free (`budget_free`) with a budget at most this."""
+    from aoibench.drl.checkpoint import budget_tag
+
+    trained = stats.get("budget_s")
+    if not isinstance(trained, (int, float)) or isinstance(trained, bool):
+        return False
+    if budget_tag(trained) == budget_tag(budget_s):
+        return True
+    return budget_free(stats) and float(trained) <= budget_s
+
+
 class DrlSolver(Solver):
     """Base of the solvers that train a network per instance and seed (see the module doc).
 
@@ -152,7 +182,6 @@ class DrlSolver(Solver):
             importlib.import_module(name)
         warm_torch()
         solver_code(self)
-
 
     # -- the algorithm's hooks ---------------------------------------------------------------
 
@@ -229,12 +258,13 @@ class DrlSolver(Solver):
         check_device(cfg.device)
         budget = float(time_limit_s) if time_limit_s else DEFAULT_BUDGET_S
         explicit = self.options.get("checkpoint")
+        refused = None
         if explicit is not None:
             path, cached = str(explicit), True
             ck = load_model_checkpoint(path, fmt=self.checkpoint_format, inst=inst,
                                        identity=cfg.identity(), kind=self.checkpoint_kind)
         else:
-            path, ck, cached = self._cached_or_trained(inst, cfg, seed, budget, t0)
+            path, ck, cached, refused = self._cached_or_trained(inst, cfg, seed, budget, t0)
         # The rollout under the trainer's thread setting: as fast as its evaluations were (the
         # default thread count makes these tiny nets many times slower on a busy machine), and
         # the same arithmetic, so the plan scores what the last stored evaluation said.
@@ -252,6 +282,8 @@ class DrlSolver(Solver):
             "env_steps_per_s": st.get("env_steps_per_s"),
             "updates_per_s": st.get("updates_per_s"),
         }
+        if refused is not None:
+            meta["cache_refused"] = f"a cached checkpoint was retrained: {refused}"
         status = "feasible"
         # Not one gradient step within the budget (a large instance's first PPO iteration is
         # predicted to end past it, or the DQN never reached learning_starts): the plan is a
@@ -314,17 +346,42 @@ class DrlSolver(Solver):
                 trace.record_plan(plans[i][0], plans[i][1], float(s), wall_s=float(w))
         return trace.points()
 
-    def cache_file(self, inst: Instance, cfg: Any, seed: int, code: str) -> Path:
+    def cache_file(self, inst: Instance, cfg: Any, seed: int, code: str, budget_s: float
+                   ) -> Path:
         """The cache path of this solver's checkpoint for (instance, config identity, code
-        fingerprint, seed)."""
+        fingerprint, seed, budget)."""
         from aoibench.drl.checkpoint import cache_path, identity_hash
 
-        return cache_path(self.cache_tag, inst, identity_hash(cfg.identity()), seed, code)
+        return cache_path(self.cache_tag, inst, identity_hash(cfg.identity()), seed, code,
+                          budget_s=budget_s)
+
+    def _read_cached(self, path: Path, inst: Instance, cfg: Any, code: str
+                     ) -> tuple[dict[str, Any] | None, str | None]:
+        """(checkpoint dict, None) of a cache file that reads as this solver's for this
+        instance, config and code, else (None, why): a cached file is never trusted past
+        that, whatever it holds (garbage bytes, a truncated write, another format)."""
+        from aoibench.drl.checkpoint import load_model_checkpoint
+        from aoibench.problem import InputError
+
+        try:
+            ck = load_model_checkpoint(path, fmt=self.checkpoint_format, inst=inst,
+                                       identity=cfg.identity(), kind=self.checkpoint_kind,
+                                       code=code)
+        except InputError as exc:
+            return None, exc.detail
+        if not isinstance(ck.get("state_dict"), dict) or not isinstance(ck.get("stats"), dict):
+            return None, "not a checkpoint of weights and stats"
+        return ck, None
 
     def _cached_or_trained(self, inst: Instance, cfg: Any, seed: int, budget: float,
-                           t0: float) -> tuple[Path, dict[str, Any], bool]:
-        """(path, checkpoint dict, cached): a reusable cached checkpoint, else a fresh one."""
+                           t0: float) -> tuple[Path, dict[str, Any], bool, str | None]:
+        """(path, checkpoint dict, cached, why a cached file was refused or None): the cached
+        checkpoint that serves this budget (`serves`: this budget's own file, else the
+        budget-free one of the largest smaller budget), else a fresh one, written under this
+        budget's name."""
         from aoibench.drl.checkpoint import (
+            cached_budgets,
+            identity_hash,
             load_model_checkpoint,
             save_model_checkpoint,
             solver_code,
@@ -332,16 +389,18 @@ class DrlSolver(Solver):
 
         fmt, kind, identity = self.checkpoint_format, self.checkpoint_kind, cfg.identity()
         code = solver_code(self)  # a checkpoint of other code is never found, and refused
-        path = self.cache_file(inst, cfg, seed, code)
-        ck = (load_model_checkpoint(path, fmt=fmt, inst=inst, identity=identity, kind=kind,
-                                    code=code)
-              if path.exists() else None)
-        if ck is not None:
-            st = ck.get("stats", {})
-            # Complete, or cut short by a budget at least this large: more time now could not
-            # be used (complete) or was not given (the same or a smaller budget).
-            if st.get("complete", False) or budget <= float(st.get("budget_s", 0.0)) + 1e-9:
-                return path, ck, True
+        path = self.cache_file(inst, cfg, seed, code, budget)
+        refused = None
+        if path.exists():
+            ck, refused = self._read_cached(path, inst, cfg, code)
+            if ck is not None and serves(ck["stats"], budget):
+                return path, ck, True, None
+        others = cached_budgets(self.cache_tag, inst, identity_hash(identity), seed, code)
+        for trained, other in reversed(others):
+            if trained < budget and other != path:
+                ck, _ = self._read_cached(other, inst, cfg, code)
+                if ck is not None and serves(ck["stats"], budget):
+                    return other, ck, True, refused
         limit = train_limit_s(budget)
         res = self.train_model(inst, cfg, seed=seed, time_limit_s=limit, t0=t0)
         res.stats["budget_s"], res.stats["limit_s"] = budget, round(limit, 4)
@@ -349,4 +408,4 @@ class DrlSolver(Solver):
                               identity=identity, seed=seed, stats=res.stats, code=code)
         # Read back what was written, so a fresh solve and a cache hit return the same thing.
         return path, load_model_checkpoint(path, fmt=fmt, inst=inst, identity=identity,
-                                           kind=kind, code=code), False
+                                           kind=kind, code=code), False, refused

@@ -24,11 +24,11 @@ class Ppo(DrlSolver):
     Budget-true and cached as every DRL solver (`aoibench.solvers.drl_base`): it trains until
     the time limit (default 60 s) less 0.5 s + 10 %, never starting an iteration that would
     end past it, or to `total_steps` when that is set (torch and the PPO are loaded by
-    `warm_up`, before any clock). The checkpoint is
-    cached in `aoibench.drl.checkpoint.cache_dir()` keyed on instance hash, config, code
-    fingerprint and seed; a complete one (all `total_steps` trained) is always reused, one cut
-    short by a time limit is reused unless this call has a larger budget; one of another
-    instance, config or code is refused (`InputError`). The plan is the argmax rollout;
+    `warm_up`, before any clock). The checkpoint is cached in
+    `aoibench.drl.checkpoint.cache_dir()` keyed on instance hash, config, code fingerprint, seed
+    and budget; one serves the cells of its own budget, and a complete one that no deadline
+    cut (all `total_steps` trained) also those of any larger budget; one of another instance,
+    config or code is retrained. The plan is the argmax rollout;
     `anytime` holds the best greedy plan so far at each evaluation, with its score (seconds
     since the solve started; a cache hit returns the stored trace).
     """
