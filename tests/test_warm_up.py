@@ -1,6 +1,7 @@
 """`Solver.warm_up` of the timing contract: every solver warms up without an instance, the torch
 solvers leave torch at one thread (no OpenMP pool before the harness forks a cell), and a cell
-forked after the warm-ups solves, with more threads, without hanging."""
+forked after the warm-ups (torch, OR-Tools, Pyomo/HiGHS) solves, torch with more threads,
+without hanging."""
 
 from __future__ import annotations
 
@@ -28,8 +29,9 @@ def test_every_solver_warms_up_without_an_instance_and_twice(name: str) -> None:
         torch.set_num_threads(threads)
 
 
-# The server's part of the contract, in a fresh process: warm up, fork, solve in the child at
-# two threads (the solve's own setting), and exit; a pool started before the fork would hang.
+# The server's part of the contract, in a fresh process: warm up, fork, solve in the child (the
+# torch learners at two threads, their own setting) and exit; a thread pool started before the
+# fork (torch's OpenMP, CP-SAT's workers, HiGHS's) would hang the child.
 FORKED = r"""
 import os, sys, tempfile
 os.environ["AOIBENCH_CACHE"] = tempfile.mkdtemp()
@@ -40,7 +42,8 @@ from aoibench.solvers.registry import make_solver
 solvers = [make_solver("dqn", total_steps=96, num_envs=8, learning_starts=32, hidden=[8],
                        threads=2),
            make_solver("ppo", total_steps=96, num_envs=8, hidden=[8], threads=2),
-           make_solver("ppo-general", search="greedy")]
+           make_solver("ppo-general", search="greedy"),
+           *(make_solver(name) for name in ("cpsat", "milp", "lns", "tour"))]
 for s in solvers:
     s.warm_up()
 assert torch.get_num_threads() == 1
@@ -51,7 +54,7 @@ if pid == 0:
     torch.set_num_threads(2)
     torch.ones(256, 256) @ torch.ones(256, 256)  # a parallel op in the child
     for s in solvers:
-        s.solve(inst, seed=0, time_limit_s=5.0)
+        s.solve(inst, seed=0, time_limit_s=2.0)
     os._exit(0)
 _, status = os.waitpid(pid, 0)
 sys.exit(os.waitstatus_to_exitcode(status))
