@@ -52,13 +52,26 @@ def test_time_limited_milp_reports_feasible_with_gap(make_instance) -> None:
         grid={"size": 6, "cell_m": 100}, horizon=24, directions=9, uav={"count": 1},
         devices={"count": 5, "seed": 2, "coverage_radius_m": 150},
     )
-    res = Milp().solve(inst, time_limit_s=0.5)
+    # 1 s: below that the model's translation into HiGHS would not fit, and the solve
+    # returns its warm start as `timeout` without running HiGHS (tested below)
+    res = Milp().solve(inst, time_limit_s=1.0)
     assert res.status == "feasible"
     assert res.meta["gap"] is None or res.meta["gap"] > 0
     score = evaluate(inst, res.plan).weighted_aoi
     assert score <= res.meta["objective"] + 1e-9
     if res.meta["bound"] is not None:
         assert res.meta["bound"] <= res.meta["objective"] + 1e-9
+
+
+def test_milp_that_cannot_start_highs_in_its_limit_says_so(make_instance) -> None:
+    inst = make_instance(
+        grid={"size": 6, "cell_m": 100}, horizon=24, directions=9, uav={"count": 1},
+        devices={"count": 5, "seed": 2, "coverage_radius_m": 150},
+    )
+    res = Milp().solve(inst, time_limit_s=0.05)
+    assert res.status == "timeout" and "HiGHS did not run" in res.meta["message"]
+    assert res.meta["incumbent"] == "warm start (greedy-max-age)"
+    assert evaluate(inst, res.plan).weighted_aoi == pytest.approx(res.meta["objective"])
 
 
 def test_milp_refuses_a_model_over_its_size_limit() -> None:

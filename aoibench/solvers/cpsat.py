@@ -25,6 +25,7 @@ from aoibench.solvers.timeexpanded import (
     TimeExpandedSolver,
     build_network,
     check_size,
+    engine_seconds,
     index_sets,
     merge_bounds,
     plan_from_solution,
@@ -229,7 +230,7 @@ class CpSat(TimeExpandedSolver):
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
         pbound = problem_bound(inst, limit) if self.root_bound else None
         solver = cp_model.CpSolver()
-        solver.parameters.max_time_in_seconds = max(0.01, limit - (time.perf_counter() - t_start))
+        solver.parameters.max_time_in_seconds = engine_seconds(limit, t_start)
         solver.parameters.num_workers = self.workers
         solver.parameters.random_seed = int(seed) % (2**31)
         # Full LP relaxation in the search: on the tiny instances it is ~10x faster than the

@@ -53,6 +53,7 @@ from aoibench.solvers.timeexpanded import (
     TimeExpandedSolver,
     build_network,
     check_size,
+    engine_seconds,
     index_sets,
     merge_bounds,
     problem_bound,
@@ -60,6 +61,10 @@ from aoibench.solvers.timeexpanded import (
     status_from,
     warm_start_plan,
 )
+
+#: Seconds Pyomo's translation of the model into HiGHS takes per second of building it
+#: (measured on plan-11x11-u1-d6-r250-5dir: built in 2.9 s, translated in 8.7 s).
+TRANSLATE_FACTOR = 3.0
 
 
 class Milp(TimeExpandedSolver):
@@ -250,8 +255,20 @@ class Milp(TimeExpandedSolver):
                 for idx in var:
                     var[idx].set_value(val[name].get(idx, 0), skip_validation=True)
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
+        built_s = time.perf_counter() - t_start  # the model and its warm start
         # The root bound: the fleet bound first (the LP root of this model is weak at scale)
         pbound = problem_bound(inst, limit) if self.root_bound else None
+        if limit - (time.perf_counter() - t_start) < TRANSLATE_FACTOR * built_s:
+            # Translating the Pyomo model into HiGHS (`set_instance`) would end past the limit
+            # (it cannot be interrupted): stop here with what there is, and say so.
+            meta = {"engine": "highs", "termination": "not started"}
+            out = self.result(inst, net, ix, None, start, val,
+                              merge_bounds(meta, None, "highs", pbound), "timeout", meta)
+            out.meta["message"] = (
+                f"building the model took {built_s:.1f} s of the {limit:g} s limit and its "
+                f"translation into HiGHS takes about {TRANSLATE_FACTOR:g}x that: HiGHS did not "
+                "run; the plan is " + ("the warm start" if start is not None else "all-hover"))
+            return SolveResult(out.plan, status="timeout", meta=out.meta)
         opt = Highs()
         opt.config.warmstart = start is not None
         opt.config.mip_gap = self.mip_gap
@@ -266,7 +283,7 @@ class Milp(TimeExpandedSolver):
                      "update_constraints", "update_vars", "update_params",
                      "update_named_expressions", "update_objective"):
             setattr(opt.update_config, flag, False)  # nothing changes between set and solve
-        opt.config.time_limit = max(0.01, limit - (time.perf_counter() - t_start))
+        opt.config.time_limit = engine_seconds(limit, t_start)
         res = opt.solve(m)
         has = res.best_feasible_objective is not None and math.isfinite(
             res.best_feasible_objective

@@ -390,12 +390,30 @@ BOUND_SHARE = 0.1
 BOUND_MAX_S = 20.0
 
 
-def problem_bound(inst: Instance, limit_s: float) -> tuple[float, str]:
-    """(best lower bound on weighted_aoi, its method) within BOUND_SHARE of `limit_s`."""
+#: Below this budget the exact solvers skip the root bound: its relaxation R is held to no
+#: clock (about 0.5 s on an 11x11 instance, more on a loaded machine), so a 1 s solve spent it
+#: all there and overran its limit; their meta bound is then the engine's own.
+ROOT_BOUND_MIN_S = 2.0
+
+
+def problem_bound(inst: Instance, limit_s: float) -> tuple[float, str] | None:
+    """(best lower bound on weighted_aoi, its method) within BOUND_SHARE of `limit_s`; None
+    under ROOT_BOUND_MIN_S."""
     from aoibench.problem.bounds import lower_bound
 
+    if limit_s < ROOT_BOUND_MIN_S:
+        return None
     lb = lower_bound(inst, time_limit_s=max(0.2, min(BOUND_MAX_S, BOUND_SHARE * limit_s)))
     return lb.weighted_aoi, lb.method
+
+
+def engine_seconds(limit_s: float, t_start: float) -> float:
+    """What the engine (CP-SAT, HiGHS) may spend of a solve started at `t_start` with limit
+    `limit_s`: the rest of the limit less a reserve for reading back the solution and building
+    the plan (0.1 s + 5 %), at least 0.01 s."""
+    import time
+
+    return max(0.01, limit_s - (time.perf_counter() - t_start) - (0.1 + 0.05 * limit_s))
 
 
 def merge_bounds(meta: dict[str, Any], engine_bound: float | None, engine: str,
