@@ -220,8 +220,9 @@ class HarnessRun:
 def harness_command(files: Sequence[Path], out: Path, solvers: Sequence[str], *,
                     time_limit: float, jobs: int, seeds: int | None = None,
                     options: dict[str, dict[str, Any]] | None = None,
-                    force: bool = False) -> HarnessRun:
-    """The `aoibench run` command of `files` x `solvers` into `out` (not run yet)."""
+                    force: bool = False, bound: str | None = None) -> HarnessRun:
+    """The `aoibench run` command of `files` x `solvers` into `out` (not run yet); `bound`:
+    its `--bound` (seconds or `off`; None: the run's default)."""
     import json
     import shlex
 
@@ -232,6 +233,8 @@ def harness_command(files: Sequence[Path], out: Path, solvers: Sequence[str], *,
         for k, v in opts.items():
             args += ["--option", f"{solver}.{k}={v if isinstance(v, str) else json.dumps(v)}"]
     args += ["--out", shown_path(out), "--no-report", "--jobs", str(jobs)]
+    if bound is not None:
+        args += ["--bound", bound]
     if force:
         args.append("--force")
     prog = aoibench_cmd()

@@ -33,9 +33,10 @@ Resumable as `aoibench run` is: a run started again reuses its stored cells whos
 fingerprint matches and runs only the missing or stale ones, so the parts can run at
 different times (`--parts`) and a killed regeneration goes on where it stopped; `--redo
 SOLVERS` passes `--force` to those solvers' runs; `--fresh` deletes OUT/runs and
-OUT/instances first. The first run of a set computes the set's lower bounds (the harness
-checks every plan against them); later runs of the set find them stored in their folder
-(copied from the set's earlier runs: the same files, keyed by instance hash and budget).
+OUT/instances first. The runs compute no lower bound (`--bound off`, the default of `--bound`):
+the tables are ratios to the best classical planner, not certified gaps, and 240 bounds would
+cost 25 min of a regeneration; `--bound SECONDS` computes them (once: the harness caches
+bounds under $AOIBENCH_CACHE, shared by every run).
 
 `--sets` picks the sets to run and report on, `--test-count`, `--ood-count`, `--hard-count`,
 `--paper-count`, `--subset` and `--drl-subset` their sizes (a smaller regeneration), `--jobs`
@@ -206,23 +207,6 @@ def run_dir(out: Path, set_name: str, row: Row) -> Path:
     return out / "runs" / set_name / row.slug
 
 
-def seed_bounds(target: Path) -> int:
-    """Copy the bounds the set's other runs stored (OUT/runs/SET/*/bounds/, keyed by instance
-    hash and budget: the harness reads them instead of computing them again) into `target`'s
-    bounds/ folder; returns how many."""
-    n = 0
-    for other in sorted(target.parent.glob("*/bounds")):
-        if other.parent == target:
-            continue
-        for f in other.glob("*.json"):
-            dest = target / "bounds" / f.name
-            if not dest.exists():
-                dest.parent.mkdir(parents=True, exist_ok=True)
-                shutil.copyfile(f, dest)
-                n += 1
-    return n
-
-
 def run_parts(a: argparse.Namespace, parts: set[str], files: dict[str, list[Path]]) -> None:
     redo = set(filter(None, a.redo.split(",")))
     for set_name, set_files in files.items():
@@ -235,11 +219,11 @@ def run_parts(a: argparse.Namespace, parts: set[str], files: dict[str, list[Path
             target = run_dir(a.out, set_name, row)
             run = harness_command(chosen, target, [row.solver], time_limit=row.limit,
                                   jobs=a.jobs, options={row.solver: row.options}
-                                  if row.options else None, force=row.solver in redo)
+                                  if row.options else None, force=row.solver in redo,
+                                  bound=a.bound)
             if a.dry_run:
                 print(f"$ {run.shown}")
                 continue
-            seed_bounds(target)
             if row.scope == "drl":  # train afresh: no checkpoint of an earlier run
                 with tempfile.TemporaryDirectory(prefix="general-drl-") as cache:
                     harness_run(run, env={**os.environ, "AOIBENCH_CACHE": cache},
@@ -527,6 +511,8 @@ def main() -> None:
     ap.add_argument("--drl-subset", type=int, default=40,
                     help="test instances of the per-instance `dqn` and `ppo`")
     ap.add_argument("--jobs", type=int, default=2, help="cells at once (aoibench run --jobs)")
+    ap.add_argument("--bound", default="off",
+                    help="the runs' --bound: off (default: the tables need none) or seconds")
     ap.add_argument("--fresh", action="store_true",
                     help="delete OUT/runs and OUT/instances first")
     ap.add_argument("--redo", default="",
