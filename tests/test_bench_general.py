@@ -30,7 +30,7 @@ def test_the_dry_run_lists_one_aoibench_run_per_set_and_row(tmp_path):
     runs = [line[2:] for line in proc.stdout.splitlines() if " run " in line]
     # test: 5 classical + 4 ppo-general + 2 lns + 2 per-instance DRL; hard: 5 + 4
     assert len(runs) == 13 + 9
-    assert all(r.endswith("--no-report --jobs 2") for r in runs)
+    assert all(r.endswith("--no-report --jobs 2 --bound off") for r in runs)
     greedy = next(r for r in runs if "runs/test/ppo-general-greedy" in r)
     assert f"{out}/instances/test/*.yaml --solvers ppo-general --time-limit 10 " in greedy
     assert "--option ppo-general.search=greedy" in greedy
