@@ -3,7 +3,12 @@ PY      ?= python3.11
 VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
-PYTEST  := $(BIN)/python -m pytest
+# Bytecode on: with PYTHONDONTWRITEBYTECODE set, every pytest worker rewrites every test file's
+# asserts and every `aoibench` process compiles the package again (7 s more per `make test` on
+# the 2-core machine); the caches go to __pycache__/ (git-ignored), the venv's are there already.
+PYTEST  := PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest
+# pytest exits 5 when it collects no test: for a tier that is a broken selection, said so.
+NONE_COLLECTED = { rc=$$?; [ $$rc -ne 5 ] || echo "$@: no test collected (pytest exit 5)" >&2; exit $$rc; }
 
 .PHONY: venv demo paper test test-fast test-slow lint bench paper-report tiny-report clean \
         train-general general-report scaling-report
@@ -32,16 +37,20 @@ paper: venv
 	$(BIN)/aoibench run instances/paper/*.yaml $(PAPER_ARGS) --out results/paper
 	@echo "report: results/paper/report/report.md"
 
-## What CI runs: the fast suite and the small budget of slow tests (those marked `ci` as well)
-## in one session on two workers, one test file each at a time.
+## The fast tier: one test per capability (every test file, every feature), on two workers, one
+## test file each at a time. CI (.ci/run) runs it, then `make test-slow`.
 test: venv
-	$(PYTEST) -q -n 2 --dist loadfile -m "not slow or ci"
+	$(PYTEST) -q -n 2 --dist loadfile -m "not slow" || $(NONE_COLLECTED)
 
+## The same tests in one process (for a debugger, or -x / --lf).
 test-fast: venv
 	$(PYTEST) -q
 
+## The slow tier: every other case (the heavy exact-agreement instances, the two-node Ray
+## cluster losing a node, the DQN learning a paper instance, the statistics report through
+## `aoibench run`, ...). CI runs it after `make test`.
 test-slow: venv
-	$(PYTEST) -q -m slow
+	$(PYTEST) -q -n 2 --dist loadfile -m slow || $(NONE_COLLECTED)
 
 lint: venv
 	$(BIN)/ruff check aoibench tests benchmarks

@@ -11,6 +11,16 @@ from aoibench.problem import Instance, load_instance
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def slow_except(values, *fast):
+    """Parametrize `values` with only those in `fast` in the fast tier (`make test`), the rest
+    marked slow (`make test-slow`): one case of a capability is enough for the fast tier, CI
+    runs every case in the slow tier. A tuple value is one case of several arguments."""
+    missing = [f for f in fast if f not in values]
+    assert not missing, f"not among the cases: {missing}"
+    return [pytest.param(*(v if isinstance(v, tuple) else (v,)),
+                         marks=() if v in fast else pytest.mark.slow) for v in values]
+
+
 def write_instance(tmp_path: Path, data: dict, name: str = "inst") -> Path:
     p = tmp_path / f"{name}.yaml"
     p.write_text(yaml.safe_dump({"name": name, **data}, sort_keys=False))

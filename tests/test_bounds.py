@@ -29,13 +29,11 @@ TINY = sorted((ROOT / "instances" / "tiny").glob("*.yaml"))
 HEAVY_DP = {"tiny-3x3-u2-d2-9dir-lowbat", "tiny-3x3-u2-d3-5dir-r100", "tiny-5x5-u1-d3-9dir-w"}
 
 
-# The heavy ones are slow, and part of CI's budget: exactness is never skipped.
-SLOW_CI = [pytest.mark.slow, pytest.mark.ci]
-
-
+# The heavy ones are slow (CI runs the slow tier too): exactness is never skipped.
 @pytest.mark.parametrize(
     "path",
-    [pytest.param(p, id=p.stem, marks=SLOW_CI if p.stem in HEAVY_DP else []) for p in TINY],
+    [pytest.param(p, id=p.stem, marks=pytest.mark.slow if p.stem in HEAVY_DP else [])
+     for p in TINY],
 )
 def test_bound_is_at_most_the_dp_optimum(path) -> None:
     inst = load_instance(path)
@@ -43,6 +41,7 @@ def test_bound_is_at_most_the_dp_optimum(path) -> None:
     assert lower_bound(inst).weighted_aoi <= opt + 1e-9
 
 
+@pytest.mark.slow  # the fast tier has the light ones against the DP
 @pytest.mark.parametrize("path", [p for p in TINY if p.stem in HEAVY_DP], ids=lambda p: p.stem)
 def test_bound_is_at_most_the_milp_optimum_on_the_heavy_ones(path) -> None:
     # Same check without the slow DP: the MILP's optimum equals the DP's (agreement test).
@@ -157,6 +156,7 @@ SMALL = dict(
 )
 
 
+@pytest.mark.slow  # the fast tier: the tiny instances against the DP, above
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(**SMALL)
 def test_bound_never_exceeds_the_dp_optimum_on_generated_instances(
@@ -194,6 +194,7 @@ def test_bound_is_below_every_plan_found_on_the_hard_instances(path) -> None:
         assert lb <= evaluate(inst, plan).weighted_aoi + 1e-9, name
 
 
+@pytest.mark.slow  # a hard instance (seconds); the fast tier: the tiny ones
 def test_a_bound_cut_by_its_budget_says_so_and_stays_valid() -> None:
     inst = load_instance(HARD[0])
     lb = lower_bound(inst, time_limit_s=0.6)
@@ -213,6 +214,7 @@ def test_a_method_refused_for_size_names_the_method_and_the_limit(monkeypatch) -
     assert lb.method.startswith("relaxation-R")
 
 
+@pytest.mark.slow  # seconds of DP; the fast tier: the tiny ones against the DP
 def test_fleet_bound_sees_the_battery(make_instance) -> None:
     # One UAV, 24 quanta (about 8 slots of flight) on a horizon of 30: relaxation R lets it
     # deliver in every slot; the fleet bound knows it lands by slot ~8 and ages then climb.
@@ -226,30 +228,34 @@ def test_fleet_bound_sees_the_battery(make_instance) -> None:
     assert opt - 0.01 <= f.weighted_aoi <= opt + 1e-9  # here the fleet bound is nearly exact
 
 
+@pytest.mark.slow  # bad input exits 2: tests/test_cli.py
 def test_bound_command_refuses_a_bad_budget(aoibench_cmd) -> None:
     proc = subprocess.run([*aoibench_cmd, "bound", str(TINY[0]), "--time-limit", "0"],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "--time-limit" in proc.stderr + proc.stdout
 
 
-def test_batched_bounds_are_the_bounds_one_by_one(make_instance) -> None:
+@pytest.mark.parametrize("every", [False, pytest.param(True, marks=pytest.mark.slow)],
+                         ids=["three", "every"])
+def test_batched_bounds_are_the_bounds_one_by_one(make_instance, every) -> None:
     """compute_bounds steps small instances together (bounds.fleet_bounds, relaxation_r_values):
     every value, step count and method is compute_bound's exactly (the stored bounds of a
-    batch recompute one by one in `aoibench verify`)."""
+    batch recompute one by one in `aoibench verify`). The fast tier batches two tiny ones and
+    one without devices; the slow tier every tiny one and three generated ones."""
     from dataclasses import replace
 
     from aoibench.harness.lowerbound import BoundBudget, compute_bound, compute_bounds
     from aoibench.problem.bounds import relaxation_r, relaxation_r_values
 
-    insts = [load_instance(p) for p in TINY]
+    insts = [load_instance(p) for p in (TINY if every else TINY[:2])]
     insts += [
         make_instance(name="many", grid={"size": 5}, horizon=24, directions=9,
                       uav={"count": 2}, devices={"count": 11, "seed": 3}),
         make_instance(name="short", grid={"size": 6}, horizon=30, directions=5,
                       uav={"count": 1}, devices={"count": 6, "seed": 1},
                       energy={"battery_j": 2500.0, "quanta": 50}),
-        make_instance(name="none", grid={"size": 4}, horizon=12, devices={"count": 0}),
-    ]
+    ] if every else []
+    insts.append(make_instance(name="none", grid={"size": 4}, horizon=12, devices={"count": 0}))
     budget = BoundBudget(1e6, 400)  # no clock cut: the steps decide
     batched = compute_bounds(insts, budget)
     for inst, b in zip(insts, batched, strict=True):

@@ -102,6 +102,7 @@ def test_fleet_data_equals_the_dense_masks(make_instance, data) -> None:
     assert (fd.device_ok == device_ok).all()
 
 
+@pytest.mark.slow  # seconds; the fast tier: the data and the DPs of the fleet bound (above)
 def test_fleet_seeded_from_r_is_never_below_r(make_instance) -> None:
     # 12 devices, 2 UAVs: R takes its Lagrangian; its multipliers seed F.
     inst = make_instance(grid={"size": 9}, horizon=50, uav={"count": 2},
@@ -115,6 +116,7 @@ def test_fleet_seeded_from_r_is_never_below_r(make_instance) -> None:
     assert f.weighted_aoi >= r.weighted_aoi - 1e-9 and "from R's multipliers" in f.detail
 
 
+@pytest.mark.slow  # the fast tier: the fleet bound seeded from R on 9x9 / 2 UAVs (above)
 def test_a_mid_size_bound_returns_within_its_budget_between_r_and_a_plan(make_instance) -> None:
     inst = make_instance(grid={"size": 25}, horizon=150, uav={"count": 4},
                          devices={"count": 40, "seed": 5, "coverage_radius_m": 400})

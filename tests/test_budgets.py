@@ -39,6 +39,25 @@ def aoibench(tmp: Path, *args: object) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, env=e, timeout=300)
 
 
+def test_one_cell_per_budget(tmp_path):
+    """The fast tier's budgets: the cells and plan files of two budgets, no report (the slow
+    test below: the report's answer per budget and its anytime figure)."""
+    inst = write_instance(tmp_path, {"grid": {"size": 4}, "horizon": 10,
+                                     "devices": {"count": 2, "seed": 1}}, "small")
+    out = tmp_path / "out"
+    proc = aoibench(tmp_path, "run", inst, "--solvers", "greedy-max-age,dqn-fake",
+                    "--time-limit", "5,10", "--out", out, "--no-report")
+    assert proc.returncode == 0, proc.stderr
+    df = pd.read_csv(out / "results.csv")
+    assert sorted(df["time_limit_s"].tolist()) == [5.0] * 2 + [10.0] * 2
+    assert df.groupby(["solver", "time_limit_s"]).size().eq(1).all()
+    plans = sorted(p.name for p in (out / "plans").glob("*.json"))
+    assert "small__greedy-max-age__s0__t5.json" in plans
+    assert "small__greedy-max-age__s0__t10.json" in plans and len(plans) == 4
+    assert json.loads((out / "run.json").read_text())["time_limits_s"] == [5.0, 10.0]
+
+
+@pytest.mark.slow  # the fast tier: the cells of two budgets (above)
 def test_one_cell_per_budget_and_the_anytime_figure(tmp_path):
     inst = write_instance(tmp_path, {"grid": {"size": 5}, "horizon": 12,
                                      "devices": {"count": 3, "seed": 1}}, "small")
@@ -68,6 +87,7 @@ def test_one_cell_per_budget_and_the_anytime_figure(tmp_path):
     assert "![anytime](figures/anytime.png)" in md
 
 
+@pytest.mark.slow  # bad input exits 2: tests/test_cli.py
 @pytest.mark.parametrize("bad", ["10,abc", "10,-1", "0", "", "inf", "10,,20"])
 def test_a_bad_time_limit_list_exits_2_with_nothing_written(tmp_path, bad):
     inst = write_instance(tmp_path, {"horizon": 10, "devices": {"count": 2}}, "inst")

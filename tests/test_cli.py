@@ -16,6 +16,7 @@ def run(*args, cwd=None):
                           timeout=120)
 
 
+@pytest.mark.slow  # one process test per file (below)
 def test_validate_prints_a_summary(tmp_path):
     p = write_instance(tmp_path, {"uav": {"count": 2}}, "ok")
     r = run("validate", p)
@@ -42,6 +43,7 @@ def test_solve_then_evaluate_json(tmp_path):
         assert solved[key] == score[key]
 
 
+@pytest.mark.slow  # the fast tier: `aoibench solvers` in tests/test_plugin_path.py
 def test_solvers_lists_the_random_walks():
     r = run("solvers")
     assert r.returncode == 0
@@ -69,6 +71,9 @@ BAD = {
 }
 
 
+# The fast tier: one process test per file (solve, then evaluate); bad input that exits 2
+# naming the field or option: tests/test_train_cli.py, tests/test_paths.py (one case each).
+@pytest.mark.slow
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_bad_instance_exits_2_naming_file_and_field(tmp_path, case):
     text, field, words = BAD[case]
@@ -85,6 +90,7 @@ def test_bad_instance_exits_2_naming_file_and_field(tmp_path, case):
     assert not plan.exists()
 
 
+@pytest.mark.slow  # the fast tier: a bad instance (above)
 def test_huge_file_is_refused_before_reading(tmp_path):
     p = tmp_path / "huge.yaml"
     with open(p, "wb") as fh:  # a sparse 100 MB file: costs no disk
@@ -93,6 +99,7 @@ def test_huge_file_is_refused_before_reading(tmp_path):
     assert r.returncode == 2 and "limit" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow  # the fast tier's bad input: test_bad_instance_exits_2_... (one case)
 def test_missing_file_and_unknown_solver(tmp_path):
     r = run("validate", tmp_path / "nope.yaml")
     assert r.returncode == 2 and "cannot read" in r.stderr
@@ -101,6 +108,7 @@ def test_missing_file_and_unknown_solver(tmp_path):
     assert r.returncode == 2 and "unknown solver" in r.stderr
 
 
+@pytest.mark.slow  # the fast tier: a bad instance (above)
 def test_bad_plan_exits_2(tmp_path):
     p = write_instance(tmp_path, {"horizon": 3}, "ok")
     plan = tmp_path / "plan.json"
@@ -114,13 +122,19 @@ def test_bad_plan_exits_2(tmp_path):
     assert r.returncode == 2 and "instance" in r.stderr
 
 
+@pytest.mark.slow
 def test_usage_error_exits_2():
     r = run("evaluate")
     assert r.returncode == 2
 
 
-@pytest.mark.parametrize("solver", ["random-walk", "greedy-max-age", "tour", "dp", "milp",
-                                    "cpsat", "lns", "dqn", "ppo", "dqn-demo", "ppo-general"])
+ALL_SOLVERS = ["random-walk", "greedy-max-age", "tour", "dp", "milp", "cpsat", "lns", "dqn", "ppo",
+               "dqn-demo", "ppo-general"]
+
+
+# The fast tier: tests/test_dqn.py (a bad option exits 2 before training, in process).
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ALL_SOLVERS)
 def test_unknown_solver_option_exits_2_before_any_cell(tmp_path, solver):
     inst = write_instance(tmp_path, {"horizon": 10, "devices": {"count": 2}})
     out = tmp_path / "out"
@@ -131,6 +145,7 @@ def test_unknown_solver_option_exits_2_before_any_cell(tmp_path, solver):
     assert not out.exists()
 
 
+@pytest.mark.slow  # the fast tier: an unknown option (above)
 def test_ill_typed_solver_option_exits_2(tmp_path):
     inst = write_instance(tmp_path, {"horizon": 10, "devices": {"count": 2}})
     out = tmp_path / "out"

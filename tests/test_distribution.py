@@ -85,6 +85,7 @@ def test_bad_distribution_is_refused_naming_file_and_field(
     assert exc.value.source == str(src) and field in str(exc.value)
 
 
+@pytest.mark.slow  # in process: test_bad_distribution_is_refused_naming_file_and_field
 def test_bad_distribution_exits_2_and_writes_nothing(tmp_path: Path,
                                                      aoibench_cmd: list[str]) -> None:
     src = write(tmp_path, {**BASE, "grid": {"min": 9, "max": 7}})
@@ -96,6 +97,7 @@ def test_bad_distribution_exits_2_and_writes_nothing(tmp_path: Path,
     assert not out.exists()
 
 
+@pytest.mark.slow  # bad input exits 2: tests/test_train_cli.py
 def test_train_distribution_bad_input_exits_2(tmp_path: Path, aoibench_cmd: list[str]) -> None:
     src = write(tmp_path, {**BASE, "uavs": {"min": 3, "max": 1}})
     out = tmp_path / "m.pt"

@@ -79,9 +79,15 @@ OPTIONS = [
 ]
 
 
-@pytest.mark.parametrize(("options", "head"), OPTIONS,
-                         ids=[",".join(o) or "paper" for o, _ in OPTIONS])
-@pytest.mark.parametrize("uavs", [1, 2])
+# The fast tier: the paper's config with two UAVs (the factored and shared heads train in
+# test_factored_head_... and test_shared_head_...); the slow tier: every option, 1 and 2 UAVs.
+FAST_OPTIONS = (0,)
+
+
+@pytest.mark.parametrize(("uavs", "options", "head"), [
+    pytest.param(u, o, h, id=f"{u}-{','.join(o) or 'paper'}",
+                 marks=() if u == 2 and k in FAST_OPTIONS else pytest.mark.slow)
+    for u in (1, 2) for k, (o, h) in enumerate(OPTIONS)])
 def test_each_option_trains(options: dict, head: str, uavs: int) -> None:
     inst = inst_of(uavs)
     # keep_best off: the returned weights are the trained ones (with it, the untrained net's
@@ -142,6 +148,7 @@ def test_greedy_action_attains_the_masked_max(head: str, schedule: str) -> None:
     assert (qf.best(q, None) >= qf.best(q, mask) - 1e-6).all()
 
 
+@pytest.mark.slow  # the fast tier: PPO's seeding (tests/test_ppo.py)
 def test_same_seed_same_weights_other_seed_other_weights() -> None:
     inst = inst_of(1)
     a = train(inst, TINY, seed=3)
@@ -299,8 +306,7 @@ def test_training_leaves_global_torch_state_alone() -> None:
     torch.testing.assert_close(torch.rand(3), expect)
 
 
-@pytest.mark.slow
-@pytest.mark.ci
+@pytest.mark.slow  # CI runs it (the slow tier); the fast tier's DRL run that learns: test_ppo.py
 def test_fast_preset_learns_the_paper_instance() -> None:
     """A fixed number of steps (not a time budget): the greedy plan must beat the random walk
     with uniform scheduling by 20% and come within 10% of greedy-max-age."""
@@ -316,6 +322,7 @@ def test_fast_preset_learns_the_paper_instance() -> None:
         assert res.stats["best_weighted_aoi"] <= 1.10 * ref
 
 
+@pytest.mark.slow  # the fast tier: a DQN cell's share of its limit (tests/test_drl_shape.py)
 def test_budget_true_training_stops_at_the_time_limit_with_a_trace(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """total_steps unset: the time limit stops training; the anytime trace is the evaluations'

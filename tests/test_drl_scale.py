@@ -134,8 +134,11 @@ linear_geometry = pytest.mark.skipif(
     reason="needs the O(C * D) geometry of the DRL features (aoibench.problem.geometry)")
 
 
+# Slow (10 s each): the fast tier keeps the refusals and budgets above and the cut at the
+# deadline (test_plan_until_hovers_from_the_deadline; tests/test_ppo.py's 3 s limit).
+@pytest.mark.slow
 @linear_geometry
-@pytest.mark.parametrize("solver", [pytest.param("dqn", marks=pytest.mark.slow), "ppo"])
+@pytest.mark.parametrize("solver", ["dqn", "ppo"])
 def test_a_large_instance_gets_a_plan_within_the_limit(tmp_path, solver):
     """61x61 / 8 UAVs / 150 devices / T=200 with 10 s, in a cell process under the 8 GB limit:
     a plan (trained a little, or the untrained one with status timeout), never `overtime` or
@@ -167,6 +170,7 @@ def test_cover_distance_from_matches_cover_geometry():
     assert (got[:, ~covered] == UNREACHABLE).all()
 
 
+@pytest.mark.slow  # the fast tier: `solve` refusing an oversize instance (above)
 def test_validate_warns_about_a_device_no_uav_can_reach(tmp_path):
     # One depot in a corner of a 61x61 grid (6 km) with 100 quanta: ~16 moves out and back.
     doc = spread(61, 1, 20, 200, battery=100, name="far")

@@ -84,6 +84,7 @@ def test_import_registers_the_env_without_torch() -> None:
     assert proc.stdout.strip() == "aoibench.drl.env:UAVAoIEnv"
 
 
+@pytest.mark.slow  # one process test per file (the import without torch, above)
 def test_module_qualified_id_from_a_bare_interpreter() -> None:
     proc = _python(textwrap.dedent("""
         import sys
@@ -110,6 +111,7 @@ def test_registration_twice_is_harmless() -> None:
     assert gym.spec(aoibench.drl.ENV_ID).entry_point == aoibench.drl.ENTRY_POINT
 
 
+@pytest.mark.slow  # the fast tier: the MaskablePPO lines (below), the same env through SB3
 def test_readme_ppo_lines_run() -> None:
     pytest.importorskip("stable_baselines3")
     assert "total_timesteps=50_000" in README_PPO
@@ -121,8 +123,7 @@ def test_readme_ppo_lines_run() -> None:
     assert ret < 0  # the reward is minus the weighted age: never positive over an episode
 
 
-def test_readme_maskable_ppo_lines_run() -> None:
-    pytest.importorskip("sb3_contrib")
+def _maskable_code() -> str:
     code = README_MASKABLE_PPO.replace("total_timesteps=50_000", "total_timesteps=64").replace(
         'seed=0, verbose=0', 'seed=0, verbose=0, n_steps=32, batch_size=32, n_epochs=1')
     # The rollout must never take a masked action: a move off the grid is flown as a hover and
@@ -133,7 +134,22 @@ def test_readme_maskable_ppo_lines_run() -> None:
                         "\n        assert masks[start + action[k]]\n        start += n\n"
                         "    obs, reward, terminated, truncated, info = env.step(action)\n")
     assert "assert masks[" in code
-    proc = _python(code)
+    return code
+
+
+def test_readme_maskable_ppo_lines_run_in_process(monkeypatch, capsys) -> None:
+    """The fast tier's SB3 check: the same lines, in this process (no fresh interpreter to
+    import torch and SB3 again); the slow test below runs them as a user would."""
+    pytest.importorskip("sb3_contrib")
+    monkeypatch.chdir(ROOT)
+    exec(compile(_maskable_code(), "README.md", "exec"), {"__name__": "__main__"})
+    assert float(capsys.readouterr().out.split("episode return")[1]) < 0
+
+
+@pytest.mark.slow  # the fast tier: the same lines in process (above)
+def test_readme_maskable_ppo_lines_run() -> None:
+    pytest.importorskip("sb3_contrib")
+    proc = _python(_maskable_code())
     assert proc.returncode == 0, proc.stderr
     assert float(proc.stdout.split("episode return")[1]) < 0
 
@@ -151,6 +167,7 @@ def test_action_masks_is_the_flat_info_mask() -> None:
     assert not flat.all()  # a corner depot: some moves leave the grid
 
 
+@pytest.mark.slow  # one process test per file; PettingZoo in process: tests/test_pettingzoo.py
 def test_readme_pettingzoo_lines_run() -> None:
     proc = _python(README_PETTINGZOO + "print(len(env.possible_agents))\n", timeout=120)
     assert proc.returncode == 0, proc.stderr

@@ -12,12 +12,11 @@ from aoibench.solvers.milp import Milp
 from tests.conftest import ROOT
 
 TINY = sorted((ROOT / "instances" / "tiny").glob("*.yaml"))
-# Two-UAV instances whose DP takes several seconds: slow, and part of CI's budget.
-HEAVY = {"tiny-3x3-u2-d2-9dir-lowbat", "tiny-3x3-u2-d3-5dir-r100"}
-CASES = [
-    pytest.param(p, id=p.stem, marks=[pytest.mark.slow, pytest.mark.ci] if p.stem in HEAVY else [])
-    for p in TINY
-]
+# The fast tier proves the agreement on one instance (two UAVs, a short battery: about 1 s);
+# the slow tier, which CI runs too, on every instance.
+FAST = {"tiny-4x4-u2-d2-5dir-lowbat"}
+CASES = [pytest.param(p, id=p.stem, marks=[] if p.stem in FAST else [pytest.mark.slow])
+         for p in TINY]
 
 
 def test_tiny_set_is_complete() -> None:

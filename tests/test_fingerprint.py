@@ -57,6 +57,7 @@ def test_dqn_closure_holds_the_learner_modules_it_imports_inside_solve() -> None
     assert "highspy" in fingerprint_parts(get_solver("milp"))["libraries"]
 
 
+@pytest.mark.slow  # a fresh interpreter; the fast tier: an edited module (below)
 def test_fingerprint_imports_nothing() -> None:
     code = ("import sys; from aoibench.fingerprint import code_fingerprint;"
             "from aoibench.solvers.registry import get_solver;"
@@ -69,6 +70,7 @@ def test_fingerprint_imports_nothing() -> None:
     assert out.stdout.strip() == "[]"
 
 
+@pytest.mark.slow  # two runs; the fast tier: the keys in process (the tests below)
 def test_editing_a_drl_module_changes_the_dqn_key_and_refuses_the_old_checkpoint(
         tmp_path: Path) -> None:
     pkg = tmp_path / "copy"

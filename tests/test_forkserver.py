@@ -51,7 +51,10 @@ def _alive(pid: int) -> bool:
         return False
 
 
-@pytest.mark.parametrize("forked", [True, False], ids=["forkserver", "spawned"])
+# The fast tier: the fork server (what every run uses); spawned cells: the next test, and here
+# in the slow tier.
+@pytest.mark.parametrize("forked", [True, pytest.param(False, marks=pytest.mark.slow)],
+                         ids=["forkserver", "spawned"])
 def test_every_failure_becomes_its_status(tmp_path, plugins, monkeypatch, forked) -> None:
     if not forked:
         monkeypatch.setenv(isolate.FORKSERVER_ENV, "0")
@@ -72,6 +75,7 @@ def test_every_failure_becomes_its_status(tmp_path, plugins, monkeypatch, forked
         assert isolate._SERVER is not None and isolate._SERVER.alive()
 
 
+@pytest.mark.slow  # the fast tier: the fork server's rows
 def test_forked_and_spawned_rows_are_the_same(tmp_path, monkeypatch) -> None:
     spec = _cell(tmp_path, "random-walk", seed=1)
     forked = isolate.run_isolated(spec)
@@ -105,6 +109,7 @@ def _sleeping_cell(tmp_path):
     return server, th, result, next(iter(server.pending.values())).pid
 
 
+@pytest.mark.slow  # the fast tier: every failure of a cell in the server (above)
 def test_a_dead_server_loses_its_running_cell_and_is_restarted(tmp_path, plugins) -> None:
     server, th, result, child = _sleeping_cell(tmp_path)
     os.kill(server.proc.pid, signal.SIGKILL)
@@ -119,6 +124,7 @@ def test_a_dead_server_loses_its_running_cell_and_is_restarted(tmp_path, plugins
     assert isolate._SERVER is not server and isolate._SERVER.alive()
 
 
+@pytest.mark.slow  # the fast tier: a dead server (above)
 def test_closing_the_pipe_ends_the_server_and_its_cells(tmp_path, plugins) -> None:
     server, th, result, child = _sleeping_cell(tmp_path)
     server.close()  # what the parent's exit does: the server kills its cells and exits

@@ -40,6 +40,7 @@ def test_product_of_lists_gives_loadable_named_files(tmp_path: Path) -> None:
     assert len(cells) == 8 and all(len(v) == 2 for v in cells.values())
 
 
+@pytest.mark.slow  # the fast tier: lists of several options (above)
 def test_every_option_takes_a_list(tmp_path: Path) -> None:
     r = _generate("--grid", "7", "--uavs", "2", "--devices", "4", "--radius", "150,300",
                   "--horizon", "30,40", "--directions", "5,9", "--battery", "100,200",
@@ -54,11 +55,16 @@ def test_every_option_takes_a_list(tmp_path: Path) -> None:
     assert set(by_name["gen-7x7-u2-d4-r300-t40-9dir-s0"].weights) == {1.0}
 
 
-@pytest.mark.parametrize(("option", "value"), [
+BAD_VALUES = [
     ("--grid", "0"), ("--uavs", "x"), ("--devices", "5,-1"), ("--radius", "nan"),
     ("--horizon", "10,,20"), ("--directions", "7"), ("--battery", "0"), ("--weights", "0"),
     ("--weights", "heavy"), ("--seeds", "0"), ("--devices", "200"), ("--depots", "ring"),
-])
+]
+
+
+# The fast tier: one process test per file (the product, above); every case in the slow tier.
+@pytest.mark.slow
+@pytest.mark.parametrize(("option", "value"), BAD_VALUES)
 def test_bad_value_exits_2_naming_the_option_and_writes_nothing(
         tmp_path: Path, option: str, value: str) -> None:
     args = {"--grid": "11", "--uavs": "1", "--devices": "5", "--radius": "250",
@@ -70,6 +76,7 @@ def test_bad_value_exits_2_naming_the_option_and_writes_nothing(
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow  # the fast tier: the product of lists (above)
 def test_spread_depots_cover_the_area_one_block_per_uav(tmp_path: Path) -> None:
     r = _generate("--grid", "101", "--uavs", "16", "--devices", "50", "--depots", "corners,spread",
                   "--out", "o", cwd=tmp_path)
@@ -85,6 +92,7 @@ def test_spread_depots_cover_the_area_one_block_per_uav(tmp_path: Path) -> None:
     assert not set(spread.device_cells) & set(spread.depots)
 
 
+@pytest.mark.slow  # the fast tier: a bad value exits 2 (above)
 def test_out_that_is_a_file_exits_2(tmp_path: Path) -> None:
     (tmp_path / "taken").write_text("x")
     r = _generate("--grid", "5", "--out", "taken", cwd=tmp_path)

@@ -109,6 +109,32 @@ def _table(out: Path) -> pd.DataFrame:
     return pd.read_parquet(out / "results.parquet").drop(columns=list(MEASURED_COLUMNS))
 
 
+@pytest.mark.slow  # the fast tier: one process test per file (misbehaving solvers, above)
+def test_a_killed_run_resumes_with_exactly_the_missing_cells(tmp_path, small):
+    """The fast tier's resume: one instance, four slow cells one at a time, SIGKILL once one is
+    stored; the rerun runs exactly the others (the slow test below: two instances, the torn
+    plan copies, a clean run to compare with, dry runs)."""
+    args = [str(small[0]), "--solvers", "test-slow-walk", "--seeds", "4", "--time-limit", "30",
+            "--jobs", "1", "--no-report"]
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "aoibench", "run", *args, "--out", str(out)],
+                            env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not list((out / "cells").glob("*.json")):
+        assert time.monotonic() < deadline and proc.poll() is None, "run ended too early"
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done_before = {p.stem for p in (out / "cells").glob("*.json")}
+    assert 1 <= len(done_before) < 4
+    aoibench("run", *args, "--out", str(out))
+    run = json.loads((out / "run.json").read_text())
+    assert set(run["cached"]) == done_before and len(run["keys"]) == 4
+    assert set(run["ran"]) == set(run["keys"]) - done_before
+    assert len(pd.read_parquet(out / "results.parquet")) == 4
+
+
+@pytest.mark.slow  # the smaller resume above, and more
 def test_sigkill_then_restart_runs_exactly_the_missing_cells(tmp_path, small):
     args = [*map(str, small), "--solvers", "test-slow-walk,random-walk", "--seeds", "2",
             "--time-limit", "30", "--jobs", "2", "--no-report"]
@@ -150,6 +176,20 @@ def test_sigkill_then_restart_runs_exactly_the_missing_cells(tmp_path, small):
     assert f"{total} to run, 0 cached" in dry
 
 
+def test_a_solver_option_or_limit_is_part_of_the_key(small):
+    """In process (the fast tier's cache keys; the slow test below goes through dry runs)."""
+    from aoibench.harness.cells import load_sources, plan_cells
+
+    insts = load_sources(small)
+    keys = [{c.key for c in plan_cells(insts, ["tour"], seeds=1, time_limit_s=limit,
+                                       options=opts)}
+            for opts, limit in (({}, 5.0), ({"tour": {"span_cost": 101}}, 5.0), ({}, 6.0))]
+    assert len(keys[0]) == 2 and keys[0].isdisjoint(keys[1]) and keys[0].isdisjoint(keys[2])
+    again = {c.key for c in plan_cells(load_sources(small), ["tour"], seeds=1, time_limit_s=5.0)}
+    assert again == keys[0]  # the same cells, the same keys
+
+
+@pytest.mark.slow  # the fast tier: the keys in process above
 def test_changed_instance_or_limit_gets_new_keys(tmp_path, small):
     out = tmp_path / "out"
     base = ["--solvers", "random-walk", "--time-limit", "5", "--out", str(out)]
@@ -176,15 +216,16 @@ def test_changed_instance_or_limit_gets_new_keys(tmp_path, small):
     assert len(list((out / "cells").glob("*.json"))) == 2
 
 
-@pytest.mark.parametrize(
-    ("extra", "needle"),
-    [
-        (["--solvers", "no-such-solver"], "--solver"),
-        (["--seeds", "0"], "--seeds"),
-        (["--executor", "spark"], "--executor"),
-        (["--time-limit", "-1"], "--time-limit"),
-    ],
-)
+BAD_OPTIONS = [
+    (["--solvers", "no-such-solver"], "--solver"),
+    (["--seeds", "0"], "--seeds"),
+    (["--executor", "spark"], "--executor"),
+    (["--time-limit", "-1"], "--time-limit"),
+]
+
+
+@pytest.mark.slow  # the fast tier: `run` refuses bad input writing nothing (tests/test_paths.py)
+@pytest.mark.parametrize(("extra", "needle"), BAD_OPTIONS)
 def test_bad_options_exit_2_before_anything_runs(tmp_path, small, extra, needle):
     out = tmp_path / "out"
     proc = aoibench("run", str(small[0]), "--out", str(out), *extra, check=False)
@@ -193,6 +234,7 @@ def test_bad_options_exit_2_before_anything_runs(tmp_path, small, extra, needle)
     assert not out.exists()
 
 
+@pytest.mark.slow  # the fast tier: tests/test_cli.py
 def test_bad_instance_file_exit_2_names_file_and_field(tmp_path, small):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: bad\ndirections: 7\n")

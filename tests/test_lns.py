@@ -16,6 +16,7 @@ from tests.conftest import ROOT
 HARD = ROOT / "instances" / "hard" / "hard-11x11-u2-d10-r150-5dir.yaml"
 
 
+@pytest.mark.slow  # a 4 s limit; the fast tier: an lns cell (below)
 def test_lns_is_at_least_as_good_as_every_heuristic_and_stops_at_its_limit() -> None:
     inst = load_instance(HARD)
     heur = {n: evaluate(inst, make_solver(n).solve(inst).plan).weighted_aoi for n in STARTS}

@@ -145,6 +145,7 @@ def _solves(log: Path) -> Counter:
     return Counter(tuple(line.split()[:2]) for line in log.read_text().splitlines())
 
 
+@pytest.mark.slow  # the fast tier: the lock in process, a locked folder refused
 def test_two_runs_together_one_waits_and_no_cell_runs_twice(tmp_path, inst):
     out, log = tmp_path / "out", tmp_path / "log"
     a, b = _together([_run_cmd(inst, out, "--wait"), _run_cmd(inst, out, "--wait")], log)
@@ -160,6 +161,7 @@ def test_two_runs_together_one_waits_and_no_cell_runs_twice(tmp_path, inst):
     assert read_holder(out) == {} and lock_path(out).exists()
 
 
+@pytest.mark.slow  # the fast tier: a locked folder exits 2 (above), two runs with --wait
 def test_two_runs_together_without_wait_one_exits_2(tmp_path, inst):
     out, log = tmp_path / "out", tmp_path / "log"
     a, b = _together([_run_cmd(inst, out), _run_cmd(inst, out)], log)

@@ -17,6 +17,7 @@ from tests.conftest import ROOT
 TINY = ROOT / "instances" / "tiny"
 
 
+@pytest.mark.slow  # the fast tier: a low-battery instance in tests/test_exact_agreement.py
 def test_low_battery_optimum_lands_and_never_needs_a_forced_return() -> None:
     # With 20 quanta the UAV must land; the model's landing is a hover on the depot that the
     # simulator turns into a landing, so every override must happen on a depot.
@@ -88,6 +89,7 @@ def test_milp_conforms() -> None:
     assert res is not None and res.status == "optimal" and res.meta["engine"] == "highs"
 
 
+@pytest.mark.slow  # the fast tier runs the root bound (the default) in the time-limited test
 def test_milp_root_bound_is_the_better_of_highs_and_the_fleet_bound(make_instance) -> None:
     inst = make_instance(
         grid={"size": 6, "cell_m": 100}, horizon=30, directions=9, uav={"count": 1},

@@ -22,7 +22,7 @@ from aoibench.harness.store import cell_path, read_cell
 from aoibench.problem import InputError, parse_instance
 from aoibench.problem.instance import load_instance
 from aoibench.safepath import NAME_MAX, check_name, is_safe_name, plan_file, safe_join
-from tests.conftest import ROOT
+from tests.conftest import ROOT, slow_except
 
 GOOD = st.from_regex(r"[A-Za-z0-9_][A-Za-z0-9._-]{0,40}", fullmatch=True)
 PIECES = ["..", ".", "/", "\\", "\x00", "\n", "\r", "\t", " ", "a", "B", "7", "_", "-", "é",
@@ -62,9 +62,21 @@ def _by_the_issue(name: str) -> bool:
     return 1 <= len(name) <= NAME_MAX and set(name) <= alphabet and name[0] not in ".-"
 
 
-@settings(max_examples=400, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(NAMES)
 def test_a_name_is_accepted_only_if_it_is_one_plain_file_name(name):
+    """The fast tier's 100 names; the slow tier's copy below draws 400."""
+    _check_the_rule(name)
+
+
+@pytest.mark.slow
+@settings(max_examples=400, deadline=None)
+@given(NAMES)
+def test_a_name_is_accepted_only_if_it_is_one_plain_file_name_400_names(name):
+    _check_the_rule(name)
+
+
+def _check_the_rule(name: str) -> None:
     assert is_safe_name(name) == _by_the_issue(name)
     if is_safe_name(name):
         assert name.isascii() and name not in (".", "..")
@@ -72,9 +84,21 @@ def test_a_name_is_accepted_only_if_it_is_one_plain_file_name(name):
         assert Path(name).name == name and len(Path(name).parts) == 1
 
 
-@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(NAMES, min_size=1, max_size=3), st.integers(0, 10**6))
 def test_safe_join_stays_inside_its_root(parts, seed):
+    """The fast tier's 100 cases; the slow tier's copy below draws 300."""
+    _safe_join_stays_inside(parts, seed)
+
+
+@pytest.mark.slow
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(NAMES, min_size=1, max_size=3), st.integers(0, 10**6))
+def test_safe_join_stays_inside_its_root_300_cases(parts, seed):
+    _safe_join_stays_inside(parts, seed)
+
+
+def _safe_join_stays_inside(parts: list[str], seed: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "out"
         try:
@@ -211,7 +235,10 @@ def _run_named(name: str, *extra: str) -> tuple[subprocess.CompletedProcess, Pat
 HOSTILE_EXAMPLES = ["../../../some/dir/escaped", "a/b\nc", "a\x00b", "y" * 10_000, "..", "é"]
 
 
-@pytest.mark.parametrize("name", [*HOSTILE_EXAMPLES, "ok-name.1"], ids=lambda n: repr(n[:20]))
+# The fast tier: a path out of OUT (refused); every case in the slow tier.
+@pytest.mark.parametrize("name", slow_except([*HOSTILE_EXAMPLES, "ok-name.1"],
+                                             "../../../some/dir/escaped"),
+                         ids=lambda n: repr(n[:20]))
 def test_run_with_a_hostile_name_writes_only_inside_out(name):
     proc, _, valid = _run_named(name, "--no-report")
     assert proc.returncode == (0 if valid else 2), proc.stderr
@@ -232,21 +259,28 @@ def test_run_with_report_writes_only_inside_out():
     assert proc.returncode == 0
 
 
-def test_dry_run_and_bad_input_write_nothing(tmp_path):
+# The fast tier: one process test per file (a hostile name, above).
+@pytest.mark.slow
+@pytest.mark.parametrize("every", [False, True], ids=["path", "every"])
+def test_dry_run_and_bad_input_write_nothing(tmp_path, every):
     f = tmp_path / "inst.yaml"
     f.write_text(yaml.safe_dump({"name": "ok", **TINY}))
     out = tmp_path / "out"
     before = _snapshot(tmp_path, out)
     assert _aoibench("run", str(f), "--solvers", "random-walk", "--out", str(out),
                      "--dry-run").returncode == 0
-    for bad in (["--solvers", "no-such-solver"], ["--solvers", "../x"], ["--seeds", "0"],
-                ["--solvers", "random-walk", "--time-limit", "0"]):
+    bads = [["--solvers", "../x"]]
+    if every:
+        bads += [["--solvers", "no-such-solver"], ["--seeds", "0"],
+                 ["--solvers", "random-walk", "--time-limit", "0"]]
+    for bad in bads:
         proc = _aoibench("run", str(f), "--out", str(out), *bad)
         assert proc.returncode == 2, (bad, proc.stderr)
     assert not out.exists()
     assert _snapshot(tmp_path, out) == before
 
 
+@pytest.mark.slow  # the fast tier: a hostile name (above), the symlink refused in process
 def test_a_plans_folder_linked_out_of_out_is_refused_before_anything_is_written(tmp_path):
     f = tmp_path / "inst.yaml"
     f.write_text(yaml.safe_dump({"name": "ok", **TINY}))

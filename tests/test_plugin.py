@@ -8,12 +8,38 @@ import subprocess
 import sys
 
 import pandas as pd
+import pytest
 
 from tests.conftest import ROOT, write_instance
 
 EXAMPLE = ROOT / "examples" / "aoibench-plugin-example"
 
 
+def test_the_example_entry_point_is_found_and_its_solver_conforms(tmp_path, monkeypatch):
+    """The fast tier's plugin test, in process: the example's entry point as its pyproject.toml
+    declares it, found as an installed package's would be, and its solver through check_solver
+    (the slow test below builds and installs it with pip and runs it through `aoibench run`)."""
+    import tomllib
+    from importlib.metadata import EntryPoint
+
+    from aoibench.problem import load_instance
+    from aoibench.solvers import check_solver, get_solver, registry, solver_names
+
+    meta = tomllib.loads((EXAMPLE / "pyproject.toml").read_text())
+    ((name, value),) = meta["project"]["entry-points"][registry.ENTRY_POINT_GROUP].items()
+    monkeypatch.syspath_prepend(str(EXAMPLE))
+    monkeypatch.setattr(registry, "entry_points", lambda group: [
+        EntryPoint(name=name, value=value, group=group)])
+    assert name == "chase-oldest" and name in solver_names()
+    inst = load_instance(write_instance(tmp_path, {"grid": {"size": 5}, "horizon": 15,
+                                                   "devices": {"count": 3}}, "plug"))
+    res = check_solver(get_solver(name)(), inst, time_limit_s=5.0)
+    assert res is not None and res.plan.solver == name
+
+
+# Slow (a pip build and install, then two commands: seconds of CPU); the fast tier: the
+# entry point in process (above).
+@pytest.mark.slow
 def test_example_plugin_installs_and_runs_through_aoibench_run(tmp_path):
     # Build from a copy so that the build leaves nothing in the repository, and install into
     # a target folder on PYTHONPATH so the test environment itself is left as it was.

@@ -84,6 +84,7 @@ def test_check_passes_a_good_solver_file(tmp_path: Path) -> None:
     assert "deterministic, the same seed gives the same plan" in proc.stdout
 
 
+@pytest.mark.slow  # the fast tier's time limit: test_harness.py (overtime), test_forkserver.py
 def test_check_fails_a_solver_that_sleeps_past_its_limit(tmp_path: Path) -> None:
     # test-sleeps never returns: it is stopped at the deadline and fails.
     proc = aoibench("check", "test-sleeps", TINY, "--time-limit", "0.5", "--grace", "1")
@@ -99,6 +100,7 @@ def test_check_fails_a_solver_that_sleeps_past_its_limit(tmp_path: Path) -> None
     assert "under a time limit of 0.5 s" in proc.stderr
 
 
+@pytest.mark.slow  # the fast tier: a failing cell in tests/test_harness.py
 def test_check_lists_every_failure_of_a_misbehaving_solver(tmp_path: Path) -> None:
     proc = aoibench("check", "test-raises", TINY)
     assert proc.returncode == 1
@@ -107,6 +109,7 @@ def test_check_lists_every_failure_of_a_misbehaving_solver(tmp_path: Path) -> No
     assert proc.returncode == 1 and "family 'unset'" in proc.stderr
 
 
+@pytest.mark.slow  # as above
 def test_solve_stops_a_late_solver() -> None:
     proc = aoibench("solve", TINY, "--solver", "test-sleeps", "--time-limit", "0.5",
                     "--grace", "0.5", "--json")
@@ -116,6 +119,8 @@ def test_solve_stops_a_late_solver() -> None:
     assert "time limit of 0.5 s" in row["message"]
 
 
+@pytest.mark.slow  # the fast tier: `check --solver-file` (above), `run --solver-file`
+# (tests/test_executors.py), the file's text in the cell (below)
 def test_solve_loads_a_file_only_solver(tmp_path: Path) -> None:
     plan = tmp_path / "plan.json"
     proc = aoibench("solve", TINY, "--solver-file", write(tmp_path, "good.py", GOOD),
@@ -126,6 +131,17 @@ def test_solve_loads_a_file_only_solver(tmp_path: Path) -> None:
     assert json.loads(plan.read_text())["solver"] == "file-hover"
 
 
+@pytest.mark.slow  # as the slow test below, one run
+def test_run_fail_on_a_failed_cell_exits_1(tmp_path: Path) -> None:
+    """The fast tier's --fail-on: one run (the slow test below: without the flag, cached cells,
+    a status list that does not match)."""
+    proc = aoibench("run", TINY, "--solvers", "random-walk,test-raises", "--out", tmp_path / "out",
+                    "--no-report", "--fail-on", "error")
+    assert proc.returncode == 1
+    assert "test-raises" in proc.stderr and "1 of 2 cells" in proc.stderr
+
+
+@pytest.mark.slow  # the fast tier: the one run above
 def test_run_fail_on(tmp_path: Path) -> None:
     out = tmp_path / "out"
     base = ["run", TINY, "--solvers", "random-walk,test-raises", "--out", out, "--no-report"]
@@ -138,6 +154,8 @@ def test_run_fail_on(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+@pytest.mark.slow  # the fast tier: `solve --solver-file` above, `run --solver-file` in
+# tests/test_executors.py (local and Ray)
 def test_run_with_a_solver_file(tmp_path: Path) -> None:
     out = tmp_path / "out"
     proc = aoibench("run", TINY, "--solvers", "random-walk", "--solver-file",
@@ -150,7 +168,7 @@ def test_run_with_a_solver_file(tmp_path: Path) -> None:
     assert sorted(df["solver"]) == ["file-hover", "random-walk"]
 
 
-@pytest.mark.parametrize(("args", "needle"), [
+BAD_INPUT = [
     (["run", TINY, "--solvers", "random-walk", "--fail-on", "error,bogus"],
      "unknown status 'bogus'"),
     (["run", TINY, "--solvers", "random-walk", "--fail-on", ","], "--fail-on"),
@@ -158,7 +176,11 @@ def test_run_with_a_solver_file(tmp_path: Path) -> None:
     (["solve", TINY, "--solver-file", "TWO"], "defines 2 Solver subclasses"),
     (["run", TINY, "--solver-file", "CLASH"], "already registered"),
     (["check", "--solver-file", "BROKEN"], "does not import"),
-])
+]
+
+
+@pytest.mark.slow  # bad input exits 2: tests/test_cli.py
+@pytest.mark.parametrize(("args", "needle"), BAD_INPUT)
 def test_bad_input_exits_2(tmp_path: Path, args: list, needle: str) -> None:
     files = {
         "NONE": "import numpy\nfrom aoibench.solvers import Solver\n",
@@ -192,6 +214,7 @@ def test_the_file_text_travels_with_the_cell(tmp_path: Path, file_registry: None
     assert row["plan"]["solver"] == "file-travels"
 
 
+@pytest.mark.slow  # runs `aoibench solvers`; the fast tier: one process test per file
 def test_family_has_no_silent_default(tmp_path: Path, file_registry: None) -> None:
     from aoibench.report.data import solver_family
     from aoibench.solvers import get_solver, solver_names

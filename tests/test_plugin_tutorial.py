@@ -11,6 +11,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.conftest import ROOT
 
 DOC = ROOT / "docs" / "plugins.md"
@@ -55,6 +57,7 @@ def test_the_scoring_example_runs_as_written() -> None:
     assert "best of 256 random plans:" in proc.stdout
 
 
+@pytest.mark.slow  # the fast tier: the tutorial's class through check_solver, in process (below)
 def test_the_tutorial_solver_checks_solves_and_runs(tmp_path: Path) -> None:
     _solver_file(tmp_path)
     (commands,) = [b for b in _blocks("bash") if "aoibench check --solver-file" in b]

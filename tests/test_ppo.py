@@ -26,16 +26,28 @@ from aoibench.drl.ppo import (
     sample,
     train,
 )
-from aoibench.problem import InputError, evaluate, initial_state, parse_instance
+from aoibench.problem import (
+    InputError,
+    evaluate,
+    initial_state,
+    load_instance,
+    parse_instance,
+)
 from aoibench.problem.anytime import check_trace
 from aoibench.solvers.ppo import FORMAT, Ppo
 from aoibench.solvers.registry import make_solver
 from aoibench.solvers.testing import check_solver
+from tests.conftest import ROOT
 
-# The first Adam of a process imports torch._dynamo (seconds, tens of seconds on a loaded
-# machine); the solver counts that against its budget, but a 3 s budget cannot absorb it, so
-# the test process pays it here, as any process that has trained before has.
-torch.optim.Adam([torch.zeros(1, requires_grad=True)])
+
+@pytest.fixture(scope="module", autouse=True)
+def _adam_imported() -> None:
+    """The first Adam of a process imports torch._dynamo (seconds, tens of seconds on a loaded
+    machine); the solver counts that against its budget, but a 3 s budget cannot absorb it, so
+    the test process pays it here, as any process that has trained before has (in a fixture,
+    not at import: a worker that never runs these tests does not pay it when collecting)."""
+    torch.optim.Adam([torch.zeros(1, requires_grad=True)])
+
 
 TINY = {"num_envs": 8, "hidden": [16, 16], "total_steps": 8 * 12 * 3, "eval_every": 1}
 
@@ -129,6 +141,20 @@ def test_training_improves_weights_and_counts(schedule: str) -> None:
     assert res.stats["best_weighted_aoi"] == min(r["greedy_weighted_aoi"] for r in res.curve)
 
 
+def test_a_short_training_learns_the_paper_instance() -> None:
+    """A DRL run that learns, in the fast tier (a few seconds): PPO scheduling by its own policy
+    (no rule to lean on) on the paper's fig. 3 instance, a fixed 20,000 environment steps: the
+    greedy plan's weighted AoI ends below 0.7 of the untrained policy's (seed 0 ends at 0.31;
+    seeds 0-4 at 0.25-0.62). The DQN's 200,000-step run against the random walk and
+    greedy-max-age is in the slow tier (tests/test_dqn.py), which CI runs too."""
+    inst = load_instance(ROOT / "instances" / "paper" / "fig3-9dir-u1-d5.yaml")
+    res = train(inst, PpoConfig.from_options({"schedule": "learned", "total_steps": 20_000}),
+                seed=0)
+    assert res.stats["complete"] and res.stats["env_steps"] <= 20_000
+    untrained = res.curve[0]["greedy_weighted_aoi"]
+    assert res.stats["best_weighted_aoi"] <= 0.7 * untrained, (untrained, res.stats)
+
+
 def test_same_seed_same_plan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     inst = inst_of()
     plans = []
@@ -141,6 +167,7 @@ def test_same_seed_same_plan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     assert np.array_equal(plans[0].schedule, plans[1].schedule)
 
 
+@pytest.mark.slow  # the fast tier: PPO's share of its limit (tests/test_drl_shape.py)
 def test_trace_is_well_formed_and_within_a_3s_limit() -> None:
     inst = parse_instance({"name": "ppo-3s", "grid": {"size": 3}, "horizon": 10,
                            "uav": {"count": 1}, "devices": {"count": 2, "seed": 0}})

@@ -18,6 +18,7 @@ from aoibench.problem import InputError, evaluate, parse_instance
 from aoibench.problem.distribution import content_hash, load_distribution, parse_distribution
 from aoibench.solvers.ppo_general import SHIPPED, PpoGeneral
 from aoibench.solvers.random_walk import RandomWalk
+from tests.conftest import slow_except
 
 torch = pytest.importorskip("torch")
 
@@ -42,8 +43,11 @@ def unseen(n: int, u: int, d: int, dirs: int, seed: int = 7):
                     "weights": [float(1 + k % 3) for k in range(d)]}})
 
 
-@pytest.mark.parametrize(("n", "u", "d", "dirs"), [(7, 1, 6, 9), (7, 6, 8, 5), (27, 1, 40, 9),
-                                                   (27, 6, 60, 5)])
+UNSEEN = [(7, 1, 6, 9), (7, 6, 8, 5), (27, 1, 40, 9), (27, 6, 60, 5)]
+
+
+# The fast tier: a small grid with a fleet larger than any of uav-mixed's; the slow tier: all.
+@pytest.mark.parametrize(("n", "u", "d", "dirs"), slow_except(UNSEEN, (7, 6, 8, 5)))
 def test_beats_the_random_walk_on_unseen_grids_and_fleets(n: int, u: int, d: int,
                                                           dirs: int) -> None:
     inst = unseen(n, u, d, dirs)
@@ -58,6 +62,7 @@ def test_beats_the_random_walk_on_unseen_grids_and_fleets(n: int, u: int, d: int
     assert res.meta["out_of_distribution"]  # none of these is in uav-mixed's ranges
 
 
+@pytest.mark.slow  # the fast tier: the default search (greedy, symmetries, samples) above
 def test_greedy_is_deterministic_and_search_never_worse() -> None:
     inst = load_distribution("uav-mixed").instance("test", 0)
     a = PpoGeneral(search="greedy").solve(inst, seed=0, time_limit_s=10)
@@ -198,6 +203,7 @@ def test_stale_checkpoint_is_refused_with_how_to_retrain(tmp_path: Path) -> None
     assert PpoGeneral(checkpoint=str(tmp_path / "none.pt")).applicable(inst)
 
 
+@pytest.mark.slow  # the fast tier trains (test_training_is_reproducible_with_steps, below)
 def test_killed_training_resumes_from_its_checkpoint(tmp_path: Path) -> None:
     src = tmp_path / "tiny.yaml"
     src.write_text(yaml.safe_dump(TINY))

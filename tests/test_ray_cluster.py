@@ -32,7 +32,8 @@ RAY = Path(sys.executable).with_name("ray")
 SOLVERS = "test-slow-greedy,random-walk,whittle"
 KEY = ["instance", "solver", "seed"]
 
-pytestmark = [pytest.mark.slow, pytest.mark.ci,
+# The slow tier (CI runs it: .ci/run); the fast tier has a local Ray (tests/test_executors.py).
+pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not RAY.exists(), reason="no ray command in this venv")]
 
 

@@ -329,19 +329,39 @@ def cases(draw):
     return inst, moves, sched
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cases())
 def test_simulator_matches_reference(case):
+    """The fast tier's 50 cases; the slow tier's copy below draws 200."""
     inst, moves, sched = case
     assert_same(inst, moves, sched)
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.slow
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(cases())
+def test_simulator_matches_reference_on_200_cases(case):
+    inst, moves, sched = case
+    assert_same(inst, moves, sched)
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cases())
 def test_positions_and_modes_match_reference(case):
     """Beyond the scores: the cell and mode of every UAV at every t = 1..T+1 (a return path that
-    differs only in its cells can leave every score unchanged)."""
-    inst, moves, sched = case
+    differs only in its cells can leave every score unchanged). The fast tier's 30 cases; the
+    slow tier's copy below draws 100."""
+    _same_positions_and_modes(*case)
+
+
+@pytest.mark.slow
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(cases())
+def test_positions_and_modes_match_reference_on_100_cases(case):
+    _same_positions_and_modes(*case)
+
+
+def _same_positions_and_modes(inst, moves, sched) -> None:
     traj = simulate_batch(inst, np.asarray(moves)[None], np.asarray(sched)[None])
     ref = reference_scores(inst, moves, sched)
     want_pos = [[inst.cell_index(c) for c in row] for row in ref["pos_trace"]]

@@ -68,6 +68,7 @@ def _aoibench(*args: str, extra: str) -> subprocess.CompletedProcess:
                           text=True, env=env, timeout=120)
 
 
+@pytest.mark.slow  # the fast tier: running one exits 2 (below)
 def test_aoibench_solvers_lists_a_refused_plugin_with_its_reason():
     proc = _aoibench("solvers", extra=f"../x={WALK},[red]y={WALK}")
     assert proc.returncode == 0, proc.stderr

@@ -7,6 +7,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import math
+import os
 import re
 import subprocess
 import sys
@@ -38,10 +39,11 @@ def run_dir(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report")
     files = [str(write_instance(tmp, {"horizon": 60, **d}, name)) for name, d in PAPER.items()]
     out = tmp / "out"
+    # A cheap bound budget: any budget gives a valid bound, and the report's checks hold.
     proc = subprocess.run(
         [sys.executable, "-m", "aoibench", "run", *files, "--solvers",
          "random-walk,random-walk-uniform,dp", "--jobs", "2", "--out", str(out)],
-        capture_output=True, text=True, timeout=600,
+        capture_output=True, text=True, timeout=600, env={**os.environ, "AOIBENCH_BOUND": "1,20"},
     )
     assert proc.returncode == 0, proc.stderr
     return out
@@ -69,6 +71,25 @@ def test_run_writes_the_report_with_every_figure_and_the_verdict(run_dir):
     assert md.count("| p-") >= len(PAPER) * 2
 
 
+def test_the_pdf_is_typeset_with_the_ranking_an_outline_and_page_numbers(run_dir):
+    """The fast tier's PDF check, on the run's own report (tests/test_report_pdf.py, slow:
+    the same and more on a report of its own)."""
+    pypdf = pytest.importorskip("pypdf")
+    from aoibench.report.build import ranking_table
+
+    reader = pypdf.PdfReader(run_dir / "report" / "report.pdf")
+    pages = [page.extract_text() for page in reader.pages]
+    assert reader.metadata.title == "aoibench report"
+    for k, page in enumerate(pages, 1):
+        assert f"page {k}" in page
+    titles = str(reader.outline)
+    assert "Ranking" in titles and "Comparison per instance and solver" in titles
+    text = re.sub(r"\s+", " ", " ".join(pages))
+    for row in ranking_table(ranking(comparison(load_results(run_dir)))).itertuples(index=False):
+        assert " ".join(row) in text, row  # one table row, as text in the body font
+    assert "Dolan–Moré performance profile" in text  # a caption is text, not in an image
+
+
 @pytest.mark.slow
 def test_report_command_into_another_folder(run_dir, tmp_path):
     dest = tmp_path / "elsewhere"
@@ -78,6 +99,7 @@ def test_report_command_into_another_folder(run_dir, tmp_path):
     assert {p.name for p in dest.iterdir()} >= {"report.md", "report.html", "report.pdf"}
 
 
+@pytest.mark.slow  # bad input exits 2: tests/test_cli.py
 def test_report_of_a_folder_without_results_is_bad_input(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "aoibench", "report", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)
@@ -179,6 +201,7 @@ def test_html_parses_and_every_image_is_inline(run_dir):
     assert "Ranking" in heads and "Comparison per instance and solver" in heads
 
 
+@pytest.mark.slow  # draws every figure again (seconds)
 def test_legends_never_cover_data(run_dir):
     res = load_results(run_dir)
     figs = [b.fig for b in build_blocks(res) if isinstance(b, FigureBlock)]
@@ -226,6 +249,7 @@ def _with_flaky(res, failing: list[str]):
     return dataclasses.replace(res, table=pd.concat([t, flaky], ignore_index=True))
 
 
+@pytest.mark.slow  # builds every block again; the fast tier: test_ranking_counts_...
 def test_every_ranking_follows_one_rule_with_a_solver_that_fails_on_some_instances(run_dir):
     from aoibench.report.anytime import budget_ranking
     from aoibench.report.data import RANKING_RULE

@@ -19,6 +19,9 @@ from tests.conftest import ROOT
 
 pypdf = pytest.importorskip("pypdf")
 
+# The slow tier (CI runs it); the fast tier checks the PDF of tests/test_report.py's run.
+pytestmark = pytest.mark.slow
+
 INSTANCES = ["instances/tiny/tiny-3x3-u1-d2-5dir.yaml", "instances/paper/fig2-5dir-u1-d5.yaml"]
 
 

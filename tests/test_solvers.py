@@ -18,7 +18,13 @@ OPTIONS: dict[str, dict] = {"dqn": {"total_steps": 2000}, "dqn-demo": {"total_st
                            "ppo": {"total_steps": 1920}, "ppo-general": {"search": "symmetry"}}
 
 
-@pytest.mark.parametrize("name", solver_names())
+# These run check_solver (or, lns, a harder check) in their own fast-tier tests (test_milp.py,
+# test_cpsat.py, test_dqn.py, test_ppo.py, test_lns.py): here, in the slow tier only.
+CHECKED_ELSEWHERE = {"milp", "cpsat", "dqn", "dqn-demo", "ppo", "lns"}
+
+
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow)
+                                  if n in CHECKED_ELSEWHERE else n for n in solver_names()])
 def test_check_solver(name):
     inst = parse_instance(SMALL)
     cls = get_solver(name)

@@ -118,8 +118,35 @@ class SeededUnderDrlId(RandomWalk):
     family = "drl"
 
 
-@pytest.mark.slow
-@pytest.mark.ci
+def test_the_section_renders_in_markdown_and_html() -> None:
+    """The report's section, in process from a table with three seeds: its tables, its figure
+    and the DRL-against-classical table in the Markdown and the HTML (the fast tier's copy of
+    the slow test below, which goes through `aoibench run`)."""
+    import io
+    from types import SimpleNamespace
+
+    from aoibench.report.build import FigureBlock, stats_section
+    from aoibench.report.render import render_html, render_markdown
+
+    t = table({"dqn": [1.0, 1.2, 1.1], "greedy-max-age": 1.5})
+    blocks = stats_section(SimpleNamespace(res=SimpleNamespace(table=t)))
+    figs = [b for b in blocks if isinstance(b, FigureBlock)]
+    assert [b.name for b in figs] == ["iqm"]
+    for b in figs:
+        buf = io.BytesIO()
+        b.fig.savefig(buf, format="png", dpi=40)
+        b.png = buf.getvalue()
+    md = re.sub(r" +", " ", render_markdown(blocks, "figures"))  # tables are padded
+    assert "## Statistics over seeds" in md and "95%" in md
+    assert "| solver | kind | IQM normalised score | 95% CI | runs | instances |" in md
+    assert "| dqn | DRL | 1.100 |" in md and "| greedy-max-age | classical | 1.500 |" in md
+    assert "| dqn | greedy-max-age | 1.000 |" in md and "P(DRL beats classical)" in md
+    assert "figures/iqm.png" in md
+    page = render_html(blocks)
+    assert "P(DRL beats classical)" in page and "data:image/png;base64," in page
+
+
+@pytest.mark.slow  # CI runs it (the slow tier); the fast tier renders the section in process
 def test_report_has_the_section_with_three_seeds(tmp_path) -> None:
     """Through `aoibench run` (about 30 s: eight cells and a report)."""
     files = [str(write_instance(tmp_path, {"grid": {"size": 5}, "horizon": 20, "devices": {

@@ -8,6 +8,7 @@ import pytest
 
 from aoibench.problem import evaluate, parse_instance
 from aoibench.solvers.registry import make_solver
+from tests.conftest import slow_except
 
 LIMIT_S = 0.5
 
@@ -23,7 +24,9 @@ def big():
     return inst
 
 
-@pytest.mark.parametrize("solver", ["greedy-max-age", "max-weight", "whittle", "tour"])
+# The fast tier: tour (the planner with the most work per slot); the slow tier: all four.
+@pytest.mark.parametrize("solver", slow_except(["greedy-max-age", "max-weight", "whittle", "tour"],
+                                               "tour"))
 def test_returns_within_its_limit(big, solver):
     t0 = time.perf_counter()
     res = make_solver(solver).solve(big, seed=0, time_limit_s=LIMIT_S)
@@ -43,6 +46,7 @@ def test_without_a_limit_nothing_times_out(make_instance):
         assert res.status == "feasible" and "stopped_at_slot" not in res.meta
 
 
+@pytest.mark.slow  # the fast tier: lns at its limit in tests/test_lns.py
 def test_lns_stops_at_its_limit_on_a_big_grid():
     inst = parse_instance({
         "name": "lns-big", "grid": {"size": 41}, "horizon": 400, "uav": {"count": 4},

@@ -7,17 +7,20 @@ import subprocess
 
 import pytest
 
-from tests.conftest import write_instance
+from tests.conftest import slow_except, write_instance
 
-
-@pytest.mark.parametrize(("args", "option"), [
+BAD = [
     (["--steps", "-5"], "--steps"),
     (["--steps", "0"], "--steps"),
     (["--time-limit", "0"], "--time-limit"),
     (["--time-limit", "-2.5"], "--time-limit"),
     (["--device", "tpu"], "--device"),
     (["--device", "cuda:first"], "--device"),
-])
+]
+
+
+# The fast tier: a bad device (train's own option); every case in the slow tier.
+@pytest.mark.parametrize(("args", "option"), slow_except(BAD, BAD[4]))
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, aoibench_cmd, args, option) -> None:
     inst = write_instance(tmp_path, {"horizon": 10, "grid": {"size": 5}}, "t")
     before = sorted(tmp_path.rglob("*"))

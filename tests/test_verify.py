@@ -73,6 +73,7 @@ def _edit(p: Path, **changes) -> None:
     p.write_text(json.dumps(d))
 
 
+@pytest.mark.slow  # exit 0 and 1 are in the fast tier (test_a_feasible_cell_without_a_plan_...)
 def test_verify_is_0_on_a_clean_run_and_2_on_a_folder_that_is_not_one(done, tmp_path):
     out, _ = done
     proc = aoibench("verify", out)
@@ -84,6 +85,7 @@ def test_verify_is_0_on_a_clean_run_and_2_on_a_folder_that_is_not_one(done, tmp_
         assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow  # the fast tier: the report's reading in process (next test), reruns below
 def test_a_tampered_cell_is_rerun_and_never_reaches_the_table(done):
     out, args = done
     cell = _cell(out, "greedy-max-age")
@@ -108,6 +110,33 @@ def test_a_tampered_cell_is_rerun_and_never_reaches_the_table(done):
     assert aoibench("verify", out).returncode == 0
 
 
+def test_a_tampered_cell_never_reaches_what_a_report_reads(done, capsys):
+    """In process, what `aoibench report` loads (the slow test above goes through the commands
+    and the rerun): the tampered row is left out, named on stderr; the honest one stays."""
+    from aoibench.report.data import load_results
+
+    out, _ = done
+    _edit(_cell(out, "greedy-max-age"), weighted_aoi=-5)
+    table = load_results(out).table
+    assert list(table["solver"]) == ["random-walk"] and table.attrs["stale"] == 1
+    err = capsys.readouterr().err
+    assert "greedy-max-age" in err and "left out of the report" in err and "-5" in err
+
+
+@pytest.mark.slow  # one process test per file: the module's run
+def test_a_stale_cell_is_run_again(done):
+    """The fast tier's rerun (one `aoibench run`; the slow test below: verify and a dry run
+    before it, verify after)."""
+    out, args = done
+    cell = _cell(out, "random-walk")
+    _edit(cell, plan=None)
+    proc = aoibench("run", *args)
+    assert proc.returncode == 0, proc.stderr
+    assert "1 cells run, 1 stale run again, 1 cached" in proc.stdout
+    assert "plan" in json.loads(cell.read_text())
+
+
+@pytest.mark.slow  # the fast tier: the rerun alone (above)
 def test_a_feasible_cell_without_a_plan_is_stale(done):
     out, args = done
     cell = _cell(out, "random-walk")
@@ -122,6 +151,7 @@ def test_a_feasible_cell_without_a_plan_is_stale(done):
     assert aoibench("verify", out).returncode == 0
 
 
+@pytest.mark.slow  # in process: test_every_kind_of_tampering_...
 def test_a_failed_cell_with_a_score_is_stale(done):
     out, _ = done
     _edit(_cell(out, "random-walk"), status="error", plan=None)
@@ -129,6 +159,7 @@ def test_a_failed_cell_with_a_score_is_stale(done):
     assert proc.returncode == 1 and "without a plan but with weighted_aoi" in proc.stderr
 
 
+@pytest.mark.slow  # the fast tier: a DRL module's edit (tests/test_fingerprint.py)
 def test_editing_a_solver_module_changes_its_key(tmp_path):
     mod = tmp_path / "plugin_dir" / "edited_solver.py"
     mod.parent.mkdir()
@@ -177,6 +208,7 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
+@pytest.mark.slow  # the fast tier: tests/test_bounds.py (a stored bound recomputes, in process)
 def test_the_run_stores_one_bound_and_verify_recomputes_it(done):
     out, _ = done
     (bound,) = (out / "bounds").glob("*.json")
@@ -204,6 +236,7 @@ def test_the_run_stores_one_bound_and_verify_recomputes_it(done):
     assert "is not its instance's stored bound" in proc.stderr
 
 
+@pytest.mark.slow  # the fast tier: in process (above)
 def test_a_tampered_anytime_point_is_caught_by_verify(done):
     out, _ = done
     cell = _cell(out, "greedy-max-age")
