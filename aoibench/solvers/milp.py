@@ -261,9 +261,9 @@ class Milp(TimeExpandedSolver):
         if limit - (time.perf_counter() - t_start) < TRANSLATE_FACTOR * built_s:
             # Translating the Pyomo model into HiGHS (`set_instance`) would end past the limit
             # (it cannot be interrupted): stop here with what there is, and say so.
-            meta = {"engine": "highs", "termination": "not started"}
-            out = self.result(inst, net, ix, None, start, val,
-                              merge_bounds(meta, None, "highs", pbound), "timeout", meta)
+            meta: dict[str, Any] = {"engine": "highs", "termination": "not started"}
+            meta["bound"] = merge_bounds(meta, None, "highs", pbound)
+            out = self.result(inst, net, ix, None, start, val, meta["bound"], "timeout", meta)
             out.meta["message"] = (
                 f"building the model took {built_s:.1f} s of the {limit:g} s limit and its "
                 f"translation into HiGHS takes about {TRANSLATE_FACTOR:g}x that: HiGHS did not "
