@@ -23,7 +23,8 @@ from pathlib import Path
 import aoibench
 assert Path(aoibench.__file__).resolve().is_relative_to(Path(sys.argv[1]).resolve())
 from aoibench.harness.cells import load_sources, plan_cells
-from aoibench.drl.checkpoint import cache_path, config_hash, solver_code
+from aoibench.drl.checkpoint import cache_path, config_hash
+from aoibench.solvers.drl_base import solver_code
 from aoibench.drl.dqn import DqnConfig
 from aoibench.solvers.registry import make_solver
 insts = load_sources([Path(sys.argv[2])])

@@ -117,14 +117,6 @@ def cached_budgets(tag: str, inst: Instance, config_id: str, seed: int, code: st
     return sorted(out)
 
 
-def solver_code(solver: Any) -> str:
-    """The code fingerprint of a solver instance with its options (what a cached checkpoint is
-    keyed and checked on)."""
-    from aoibench.fingerprint import code_fingerprint
-
-    return code_fingerprint(type(solver), dict(getattr(solver, "options", {}) or {}))
-
-
 def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnConfig],
                     code: str = "") -> Path:
     """Write a DQN checkpoint atomically and return its path (`code`: the training solver's

@@ -16,7 +16,7 @@ A solve, for every learner:
    input file of the cell key, `input_files`), else a cache file in
    `aoibench.drl.checkpoint.cache_dir()`,
    `<tag><instance>-<hash>-<config identity hash>-<code>-s<seed>-b<budget>.pt`, `<code>` being
-   the solver's code fingerprint (`aoibench.drl.checkpoint.solver_code`: its import closure,
+   the solver's code fingerprint (`solver_code` here: its import closure,
    library versions and input files), also stored in the file, and `<budget>` the budget it
    was trained for. A cell's result never depends on what ran before it: a cached checkpoint
    serves a cell of the budget it was trained for, or, when its training was budget-free
@@ -75,6 +75,15 @@ FINISH_SHARE = 0.02  # ... plus this share of it (building the plan and the meta
 BASE_MB = 1200.0
 MB = 1 << 20
 CELL_MEMORY_ENV = "AOIBENCH_CELL_MEMORY_MB"  # the cell's --memory-limit, set by the cell process
+
+
+def solver_code(solver: Any) -> str:
+    """The code fingerprint of a solver instance with its options (what a cached checkpoint is
+    keyed and checked on). Computed here, in solvers/, and handed down: drl/ imports nothing
+    above it (`aoibench.fingerprint` reads the solver registry)."""
+    from aoibench.fingerprint import code_fingerprint
+
+    return code_fingerprint(type(solver), dict(getattr(solver, "options", {}) or {}))
 
 
 def finish_s(budget_s: float) -> float:
@@ -174,7 +183,6 @@ class DrlSolver(Solver):
         import torch
 
         torch.set_num_threads(1)  # before any op: no OpenMP pool in the forking process
-        from aoibench.drl.checkpoint import solver_code
         from aoibench.drl.training import warm_torch
 
         for name in ("aoibench.problem.anytime", "aoibench.harness.options",
@@ -384,7 +392,6 @@ class DrlSolver(Solver):
             identity_hash,
             load_model_checkpoint,
             save_model_checkpoint,
-            solver_code,
         )
 
         fmt, kind, identity = self.checkpoint_format, self.checkpoint_kind, cfg.identity()
