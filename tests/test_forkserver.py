@@ -142,3 +142,23 @@ def test_a_bound_job_gives_the_in_process_bound(tmp_path) -> None:
     assert bound is not None and bound.instance_hash == inst.hash
     assert bound.weighted_aoi == pytest.approx(compute_bound(inst, RUN_BOUND).weighted_aoi,
                                                rel=1e-12)
+
+
+def test_a_spawned_cell_peak_is_not_its_parents(tmp_path) -> None:
+    """Linux carries a process's peak RSS across exec (`ru_maxrss`): a cell spawned by a large
+    parent (here 600 MB touched, then freed) must report its own peak (VmHWM of its new
+    address space), not the parent's."""
+    import json
+    import subprocess
+
+    spec = _cell(tmp_path, "random-walk", seed=1)
+    code = (
+        "import json, os, sys, numpy as np\n"
+        "a = np.ones(75_000_000); a[:] = 2; del a\n"
+        f"os.environ[{isolate.FORKSERVER_ENV!r}] = '0'\n"
+        "from aoibench.harness import isolate\n"
+        "print(json.dumps(isolate.run_isolated(json.loads(sys.argv[1]))['peak_rss_mib']))\n")
+    r = subprocess.run([sys.executable, "-c", code, json.dumps(spec)], capture_output=True,
+                       text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert 0 <= json.loads(r.stdout.strip().splitlines()[-1]) < 200

@@ -856,6 +856,7 @@ def _enter_job(spec: dict[str, Any]) -> int:
     own size checks hold to (`drl_base.cell_memory_mb`)."""
     global _INHERITED
     _exit_with_parent()
+    _reset_peak_rss()
     _INHERITED = _statm_mib()
     memory_mb = int(spec.get("memory_mb") or 0)
     os.environ["AOIBENCH_CELL_MEMORY_MB"] = str(memory_mb)
@@ -867,13 +868,36 @@ def _enter_job(spec: dict[str, Any]) -> int:
     return memory_mb
 
 
-def own_peak_rss_mib() -> float:
-    """The job's own peak resident memory in MiB: its high-water mark (which, in a forked
-    child, starts at the resident set inherited at the fork) less what it inherited."""
+def _reset_peak_rss() -> None:
+    """Reset this process's resident high-water mark to its current resident set. A forked
+    child's mark starts at the *server's* peak (the kernel copies it with the address space),
+    so a server that once held a large instance or a DRL learner would inflate every later
+    cell's peak; `5` in clear_refs resets it (Linux 4.0+; elsewhere the mark stays)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        pass
+
+
+def _peak_rss_mib() -> float:
+    """VmHWM (which `_reset_peak_rss` resets), else ru_maxrss."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except (OSError, ValueError, IndexError):
+        pass
     import resource
 
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    return round(max(peak - _INHERITED[1], 0.0), 1)
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def own_peak_rss_mib() -> float:
+    """The job's own peak resident memory in MiB: its high-water mark (reset at its start to
+    the resident set inherited at the fork) less what it inherited."""
+    return round(max(_peak_rss_mib() - _INHERITED[1], 0.0), 1)
 
 
 def _write_result(path: str, text: str) -> None:
