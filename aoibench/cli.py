@@ -297,7 +297,7 @@ def solvers_cmd(solver_file: SolverFiles = None) -> None:
 
 @app.command()
 def run(
-    files: Annotated[list[Path], typer.Argument(help="instance YAML files")],
+    files: Annotated[list[Path] | None, typer.Argument(help="instance YAML files")] = None,
     solvers: Annotated[
         str, typer.Option(help="comma-separated solver ids, or 'all' (those that do not apply "
                                "to an instance are recorded n/a at no cost)")
@@ -349,6 +349,13 @@ def run(
                  "every results folder; 'off': no bound, so no certified gap and no bound "
                  "check")
     ] = None,
+    library: Annotated[
+        str | None, typer.Option(
+            "--library", metavar="SET",
+            help="also run every instance of this reference-library set (`aoibench library` "
+                 "lists them; written to OUT/library/SET/); rows get their gaps to its "
+                 "best-known plans and bounds")
+    ] = None,
 ) -> None:
     """Run every (instance, solver, budget, seed) cell, each in its own process; resumable.
 
@@ -375,6 +382,14 @@ def run(
                           memory_mb=memory_limit, grace_s=grace,
                           options=parse_options(option or [], names), wait=wait,
                           bound=D.parse_bound(bound))
+        files = list(files or [])
+        if library is not None:
+            from aoibench.library.improve import write_sources
+            from aoibench.library.store import load_set
+
+            files += write_sources(load_set(library), out_dir / "library" / library)
+        if not files:
+            raise InputError("give instance files or --library SET", field="FILES")
         insts = load_sources(files)
         plan = prepare(insts, names, opts, out_dir)
     except Exception as exc:  # noqa: BLE001
@@ -628,6 +643,16 @@ def generate(
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     out.print(f"{len(paths)} instances -> {out_dir}", highlight=False)
+
+
+def _register_library() -> None:
+    from aoibench.library.command import leaderboard_cmd, library_app
+
+    app.add_typer(library_app, name="library")
+    app.command("leaderboard")(leaderboard_cmd)
+
+
+_register_library()
 
 
 def main() -> None:

@@ -75,6 +75,11 @@ def build_table(out: Path, keys: list[str], instances: dict[str, Instance],
     for col in ("peak_aoi", "never_delivered", "overrides", "out_of_coverage", "clipped",
                 "cpu_count"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
+    # Gaps to the reference library's best-known plan and bound, where the instance is in it
+    # (only the matching entries are loaded and re-simulated).
+    from aoibench.library.tables import add_gaps
+
+    df = add_gaps(df)
     atomic_write_with(out / "results.parquet", lambda tmp: df.to_parquet(tmp, index=False))
     atomic_write_text(out / "results.csv", df.to_csv(index=False))
     df.attrs["stale"] = stale

@@ -1,0 +1,187 @@
+"""Growing a library set: new sets from instance files, and improvement from results folders.
+
+`merge_results` is the one way a set changes. It reads a results folder of `aoibench run`
+(every cell re-validated and its plan re-simulated by `harness.store.read_checked_cell`) and,
+per instance of the set:
+
+- replaces the best-known plan only by a strictly better re-simulated one (the same for the
+  best of each budget, `by_budget`);
+- marks it `proven_optimal` only from a cell of an exact solver (`EXACT`) whose status is
+  `optimal`: its plan's weighted AoI is then also a bound (the solver proved no plan is lower);
+- replaces the bound only by a higher one that is valid: the run's stored bound (relaxation R
+  and the fleet bound, `harness.lowerbound`; its cheap checks rerun by `bound_problem`), an
+  exact solver's proven dual bound (`meta.bound` of milp / cpsat, HiGHS's and CP-SAT's own
+  proof) or a proven optimum; a candidate above the best-known plan is refused, as a bug.
+
+So a merge never worsens a plan or a bound, and a merge that finds nothing better returns the
+set unchanged (`save_set` then writes no byte). `improve` runs the set through the harness
+(`run_campaign`: resumable, `--executor ray` as `run`) and merges its folder.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from aoibench import __version__
+from aoibench.fileio import atomic_write_text
+from aoibench.library.store import (
+    BOUND_RTOL,
+    BestPlan,
+    Bound,
+    Entry,
+    LibraryError,
+    LibrarySet,
+    budget_tag,
+)
+from aoibench.problem import Instance
+from aoibench.safepath import safe_join
+
+#: Solvers whose `optimal` status is a proof of optimality (docs/solvers.md: DP, MILP and
+#: CP-SAT agree on every tiny instance) and whose `meta.bound` is a proven dual bound.
+EXACT = ("dp", "milp", "cpsat")
+
+
+@dataclass(frozen=True)
+class Change:
+    """One improvement a merge made (for the command's summary)."""
+
+    instance: str
+    what: str  # "best", "best@10s", "bound", "proven"
+    old: float | None
+    new: float
+    by: str
+
+
+def new_set(name: str, description: str, instances: list[Instance]) -> LibrarySet:
+    """A set of instances with nothing known yet (names and hashes must be unique)."""
+    seen: set[str] = set()
+    for inst in instances:
+        if inst.name in seen or inst.hash in seen:
+            raise LibraryError(f"instance {inst.name!r} is given twice", field="FILES")
+        seen.update((inst.name, inst.hash))
+    return LibrarySet(name, description, tuple(Entry(inst) for inst in instances))
+
+
+def write_sources(s: LibrarySet, folder: Path) -> list[Path]:
+    """Each instance of `s` as `<folder>/<name>.yaml` (names checked); the files a run reads."""
+    import yaml
+
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for e in s.entries:
+        path = safe_join(folder, f"{e.name}.yaml")
+        text = (f"# {s.name} (aoibench library set), instance hash {e.hash}\n"
+                + yaml.safe_dump(e.instance.to_dict(), sort_keys=False, default_flow_style=None))
+        if not path.is_file() or path.read_text(encoding="utf-8") != text:
+            atomic_write_text(path, text)
+        paths.append(path)
+    return paths
+
+
+def _plan_of(cell: dict[str, Any], inst: Instance, score: float) -> BestPlan:
+    plan = cell["plan"]
+    return BestPlan(score, np.asarray(plan["moves"], dtype=np.int64),
+                    np.asarray(plan["schedule"], dtype=np.int64), str(cell.get("solver", "")),
+                    dict(cell.get("config") or {}), cell.get("time_limit_s"),
+                    int(cell.get("seed", 0)), str(cell["status"]),
+                    str(cell.get("version") or __version__), str(cell.get("key", "")))
+
+
+def _better(new: float, old: BestPlan | None) -> bool:
+    return old is None or new < old.weighted_aoi * (1 - 1e-12) - 1e-12
+
+
+def merge_cells(s: LibrarySet, cells: list[tuple[dict[str, Any], float]],
+                bounds: dict[str, Bound]) -> tuple[LibrarySet, list[Change]]:
+    """`s` improved by checked cells (each with its re-simulated weighted AoI) and candidate
+    bounds by instance hash; see the module docstring."""
+    by_hash: dict[str, list[tuple[dict[str, Any], float]]] = {}
+    for cell, score in cells:
+        by_hash.setdefault(str(cell.get("instance_hash")), []).append((cell, score))
+    changes: list[Change] = []
+    entries = []
+    for e in s.entries:
+        best, proven, bound, by_budget = e.best, e.proven_optimal, e.bound, dict(e.by_budget)
+        cands: list[Bound] = [bounds[e.hash]] if e.hash in bounds else []
+        for cell, score in sorted(by_hash.get(e.hash, []), key=lambda cs: cs[1]):
+            solver = str(cell.get("solver", ""))
+            tag = budget_tag(cell.get("time_limit_s"))
+            if _better(score, by_budget.get(tag)):
+                changes.append(Change(e.name, f"best@{tag}", by_budget[tag].weighted_aoi
+                                      if tag in by_budget else None, score, solver))
+                by_budget[tag] = _plan_of(cell, e.instance, score)
+            if _better(score, best):
+                changes.append(Change(e.name, "best", best.weighted_aoi if best else None,
+                                      score, solver))
+                best = by_budget[tag] if by_budget[tag].weighted_aoi == score else _plan_of(
+                    cell, e.instance, score)
+            if solver in EXACT:
+                if cell["status"] == "optimal":
+                    cands.append(Bound(score, f"{solver} optimal", cell.get("time_limit_s"),
+                                       {"key": cell.get("key", "")}, __version__))
+                dual = (cell.get("meta") or {}).get("bound")
+                if isinstance(dual, (int, float)) and math.isfinite(dual):
+                    cands.append(Bound(float(dual), f"{solver} dual bound",
+                                       cell.get("time_limit_s"), {"key": cell.get("key", "")},
+                                       __version__))
+        for c in cands:
+            if best is not None and c.weighted_aoi > best.weighted_aoi * (1 + BOUND_RTOL) + 1e-9:
+                raise LibraryError(
+                    f"a {c.method} of {c.weighted_aoi:.6f} is above the plan of weighted AoI "
+                    f"{best.weighted_aoi:.6f}: a bug in that bound; nothing was written",
+                    source=f"library set {s.name!r}, instance {e.name!r}")
+            if bound is None or c.weighted_aoi > bound.weighted_aoi * (1 + 1e-12) + 1e-12:
+                changes.append(Change(e.name, "bound", bound.weighted_aoi if bound else None,
+                                      c.weighted_aoi, c.method))
+                bound = c
+        # Proven: an exact solver's optimum equals the best-known plan (a better plan than a
+        # proven optimum would be a bug, caught above as a bound above a plan). The bound is
+        # then the optimum itself, named after the solver that proved it.
+        proof = next((c for c in cands if c.method.endswith(" optimal") and best is not None
+                      and c.weighted_aoi >= best.weighted_aoi * (1 - BOUND_RTOL) - 1e-9), None)
+        if not proven and proof is not None:
+            proven = True
+            bound = replace(proof, weighted_aoi=best.weighted_aoi)
+            changes.append(Change(e.name, "proven", None, best.weighted_aoi, proof.method))
+        entries.append(replace(e, best=best, proven_optimal=proven, bound=bound,
+                               by_budget=by_budget))
+    return s.with_entries(entries), changes
+
+
+def read_folder(out: Path, s: LibrarySet) -> tuple[list[tuple[dict[str, Any], float]],
+                                                   dict[str, Bound]]:
+    """The checked cells with a plan of a results folder that belong to `s`, and the best
+    valid stored bound per instance hash."""
+    from aoibench.harness.lowerbound import bound_problem, stored_bounds
+    from aoibench.harness.store import read_checked_cell
+
+    out = Path(out)
+    if not (out / "cells").is_dir():
+        raise LibraryError("not a results folder of `aoibench run` (no cells/)", source=str(out))
+    insts = {e.hash: e.instance for e in s.entries}
+    cells = []
+    for p in sorted((out / "cells").glob("*.json")):
+        cell, _why = read_checked_cell(out, p.stem, insts)
+        if cell is None or cell.get("plan") is None or cell.get("instance_hash") not in insts:
+            continue
+        score = cell.get("weighted_aoi")
+        if isinstance(score, (int, float)):
+            cells.append((cell, float(score)))
+    bounds: dict[str, Bound] = {}
+    for _path, b in stored_bounds(out):
+        if b is None or b.instance_hash not in insts:
+            continue
+        if bound_problem(insts[b.instance_hash], b, b.budget) is not None:
+            continue
+        cand = Bound(b.weighted_aoi, b.method, b.budget.seconds,
+                     {"fleet_steps": b.fleet_steps, "fleet_cut": b.fleet_cut,
+                      "relaxation_r": b.relaxation_r, "iters": b.budget.iters}, b.version)
+        old = bounds.get(b.instance_hash)
+        if old is None or cand.weighted_aoi > old.weighted_aoi:
+            bounds[b.instance_hash] = cand
+    return cells, bounds

@@ -1,0 +1,198 @@
+"""The reference library (`aoibench.library`): sets with best-known plans and certified bounds,
+checked on every load, improved only by better re-simulated plans and higher valid bounds,
+exported, run, and measured against by the leaderboard."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from aoibench.library import LibraryError, load_set, save_set, set_names
+from aoibench.library.improve import EXACT, merge_cells, new_set
+from aoibench.library.store import Bound, dumps_set
+from aoibench.library.tables import leaderboard
+from aoibench.problem import evaluate, load_instance, make_plan
+from aoibench.solvers.registry import make_solver
+from tests.conftest import ROOT, slow_except
+
+TINY = sorted((ROOT / "instances" / "tiny").glob("*.yaml"))[:3]
+CMD = [sys.executable, "-m", "aoibench"]
+
+
+def cli(*args, env=None, cwd=None) -> subprocess.CompletedProcess:
+    import os
+
+    return subprocess.run([*CMD, *map(str, args)], capture_output=True, text=True, cwd=cwd,
+                          env={**os.environ, **(env or {})}, timeout=300)
+
+
+def cell_of(inst, solver: str, budget: float = 5.0, seed: int = 0) -> tuple[dict, float]:
+    """A cell as `aoibench run` stores it (the fields a merge reads), solved in-process."""
+    res = make_solver(solver).solve(inst, seed=seed, time_limit_s=budget)
+    plan = res.plan
+    score = evaluate(inst, plan).weighted_aoi
+    return ({"instance_hash": inst.hash, "solver": solver, "time_limit_s": budget,
+             "seed": seed, "status": res.status, "config": {}, "key": f"k-{solver}",
+             "version": "test", "meta": dict(res.meta),
+             "plan": {"moves": plan.moves.tolist(), "schedule": plan.schedule.tolist()}},
+            score)
+
+
+@pytest.fixture
+def libdir(tmp_path: Path) -> Path:
+    d = tmp_path / "lib"
+    d.mkdir()
+    save_set(new_set("mini", "three tiny instances", [load_instance(f) for f in TINY]), d)
+    return d
+
+
+def test_round_trip_keeps_plans_and_rechecks_them(libdir):
+    s = load_set("mini", libdir)
+    cells = [cell_of(e.instance, name) for e in s.entries for name in ("random-walk", "dp")]
+    improved, changes = merge_cells(s, cells, {})
+    assert changes and save_set(improved, libdir)
+    back = load_set("mini", libdir)
+    for e, cellsc in zip(back.entries, [cells[i:i + 2] for i in range(0, len(cells), 2)],
+                         strict=True):
+        best = min(sc for _, sc in cellsc)
+        assert e.best.weighted_aoi == pytest.approx(best, rel=1e-12)
+        plan = make_plan(e.instance, e.best.solver, e.best.moves, e.best.schedule)
+        assert evaluate(e.instance, plan).weighted_aoi == e.best.weighted_aoi
+        assert e.proven_optimal and e.bound.method == "dp optimal"  # dp proves tiny instances
+        assert e.best.solver == "dp" and e.best.budget_s == 5.0 and e.best.key == "k-dp"
+    assert dumps_set(back) == (libdir / "mini.json").read_text()
+
+
+def _tamper(libdir: Path, edit) -> None:
+    p = libdir / "mini.json"
+    data = json.loads(p.read_text())
+    edit(data["entries"][1])
+    p.write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize("what", slow_except(["score", "plan", "bound", "hash"], "bound"))
+def test_a_tampered_set_is_refused_naming_set_instance_and_numbers(libdir, what):
+    s = load_set("mini", libdir)
+    save_set(merge_cells(s, [cell_of(e.instance, "dp") for e in s.entries], {})[0], libdir)
+    name = s.entries[1].name
+
+    def edit(entry):
+        if what == "score":
+            entry["best"]["weighted_aoi"] *= 0.9
+        elif what == "plan":  # another valid plan under the same score
+            other = cell_of(s.entries[1].instance, "random-walk")[0]["plan"]
+            from aoibench.library.store import encode_plan
+
+            entry["best"]["plan"] = encode_plan(np.array(other["moves"]),
+                                                np.array(other["schedule"]))
+        elif what == "bound":
+            entry["bound"]["weighted_aoi"] = entry["best"]["weighted_aoi"] * 1.2
+        else:
+            entry["document"]["horizon"] += 1
+    _tamper(libdir, edit)
+    with pytest.raises(LibraryError) as err:
+        load_set("mini", libdir)
+    text = str(err.value)
+    assert name in text or what == "hash"
+    if what in ("score", "bound"):
+        assert "'mini'" in text and text.count(".") >= 2  # both numbers are named
+    r = cli("library", "--library-dir", libdir)
+    assert r.returncode == 2, r.stderr
+    assert "mini" in r.stderr
+
+
+def test_improve_never_worsens_a_plan_or_a_bound(libdir):
+    s = load_set("mini", libdir)
+    good = merge_cells(s, [cell_of(e.instance, "greedy-max-age") for e in s.entries],
+                       {e.hash: Bound(0.5 * 1.0, "fleet-lagrangian", 20.0) for e in s.entries})
+    save_set(good[0], libdir)
+    before = (libdir / "mini.json").read_bytes()
+    s = load_set("mini", libdir)
+    worse = [cell_of(e.instance, "random-walk", seed=k) for e in s.entries for k in range(2)]
+    lower = {e.hash: Bound(0.1, "relaxation-R", 20.0) for e in s.entries}
+    after, changes = merge_cells(s, [c for c in worse
+                                     if c[1] >= s.by_hash()[c[0]["instance_hash"]]
+                                     .best.weighted_aoi], lower)
+    assert changes == []
+    assert not save_set(after, libdir)  # nothing better: no byte written
+    assert (libdir / "mini.json").read_bytes() == before
+    for e, f in zip(after.entries, s.entries, strict=True):
+        assert e.best.weighted_aoi == f.best.weighted_aoi and e.bound == f.bound
+
+
+def test_a_bound_above_a_known_plan_is_refused(libdir):
+    s = load_set("mini", libdir)
+    s, _ = merge_cells(s, [cell_of(e.instance, "greedy-max-age") for e in s.entries], {})
+    e = s.entries[0]
+    with pytest.raises(LibraryError, match="above the plan"):
+        merge_cells(s, [], {e.hash: Bound(e.best.weighted_aoi * 1.5, "fleet-lagrangian", 1.0)})
+
+
+def test_only_an_exact_solver_proves_optimality(libdir):
+    s = load_set("mini", libdir)
+    cell, score = cell_of(s.entries[0].instance, "greedy-max-age")
+    cell["status"] = "optimal"  # a heuristic saying so proves nothing
+    out, _ = merge_cells(s, [(cell, score)], {})
+    assert not out.entries[0].proven_optimal and out.entries[0].bound is None
+    assert "greedy-max-age" not in EXACT
+
+
+def test_shipped_sets_load_and_check():
+    names = set_names()
+    assert {"tiny", "paper", "hard", "uav-mixed-test", "uav-ood", "scaling"} <= set(names)
+    tiny = load_set("tiny")
+    assert len(tiny.entries) == len(list((ROOT / "instances" / "tiny").glob("*.yaml")))
+    for e in tiny.entries:  # every shipped bound is at most its plan (checked on load)
+        if e.best is not None and e.bound is not None:
+            assert e.bound.weighted_aoi <= e.best.weighted_aoi * (1 + 1e-6)
+
+
+def test_cli_unknown_set_lists_the_sets(libdir):
+    r = cli("library", "export", "nope", "--out", libdir / "x", "--library-dir", libdir)
+    assert r.returncode == 2 and "mini" in r.stderr and "nope" in r.stderr
+
+
+def test_export_run_and_leaderboard_through_the_cli(libdir, tmp_path):
+    env = {"AOIBENCH_LIBRARY": str(libdir)}
+    s = load_set("mini", libdir)
+    save_set(merge_cells(s, [cell_of(e.instance, "dp") for e in s.entries], {})[0], libdir)
+    out = tmp_path / "exp"
+    assert cli("library", "export", "mini", "--out", out, env=env).returncode == 0
+    csv = pd.read_csv(out / "library.csv")
+    assert list(csv.columns) == ["instance", "file", "plan", "best_known", "bound",
+                                 "bound_method", "proven_optimal", "solver", "budget_s"]
+    row = csv.iloc[0]
+    r = cli("evaluate", out / row["file"], out / row["plan"], "--json")
+    assert json.loads(r.stdout)["weighted_aoi"] == pytest.approx(row["best_known"], rel=1e-12)
+    res = tmp_path / "res"
+    r = cli("run", "--library", "mini", "--solvers", "greedy-max-age,random-walk",
+            "--time-limit", "2", "--bound", "off", "--out", res, "--no-report", env=env)
+    assert r.returncode == 0, r.stderr
+    table = pd.read_parquet(res / "results.parquet")
+    assert set(table["library_set"]) == {"mini"}
+    w, b = table["weighted_aoi"], table["best_known"]
+    assert np.allclose(table["gap_best_pct"], 100 * (w / b - 1))
+    assert (table["gap_best_pct"] >= -1e-9).all()  # nothing beats a proven optimum
+    r = cli("leaderboard", res, "--library", "mini", "--json", env=env)
+    assert r.returncode == 0, r.stderr
+    lb = pd.DataFrame(json.loads(r.stdout))
+    assert lb.iloc[0]["solver"] == "greedy-max-age" and lb.iloc[0]["wins"] == len(TINY)
+    # the leaderboard's ranking is the report's: the same mean ranks as `budget_ranking`
+    from aoibench.report.anytime import budget_ranking
+    from aoibench.report.data import load_results
+
+    rep = budget_ranking(load_results(res)).set_index("solver")["mean_rank"]
+    for _, x in lb.iterrows():
+        assert x["mean_rank"] == pytest.approx(rep[x["solver"]])
+
+
+def test_leaderboard_refuses_results_off_the_set(libdir, tmp_path):
+    table = pd.DataFrame({"instance_hash": ["nothere"], "weighted_aoi": [1.0]})
+    with pytest.raises(LibraryError):
+        leaderboard(table, load_set("mini", libdir))
