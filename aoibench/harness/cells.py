@@ -20,7 +20,7 @@ from aoibench.problem import InputError, Instance, load_instance, parse_instance
 from aoibench.problem.instance import read_yaml_text
 
 __all__ = ["CellSpec", "InstanceSource", "cell_key", "code_fingerprint", "family_of",
-           "load_sources", "plan_cells"]
+           "load_sources", "plan_cells", "set_of"]
 
 
 #: Instances parsed by `InstanceSource.load`, by their text (a run loads each one per cell:
@@ -66,7 +66,8 @@ class CellSpec:
 
     instance: InstanceSource
     instance_name: str
-    family: str
+    #: the instance's set (its folder: `set_of`); not the solver's family
+    set: str
     solver: str
     config: dict[str, Any]
     seed: int
@@ -75,12 +76,16 @@ class CellSpec:
     #: {"path", "source"} of a solver loaded with `--solver-file`: the text travels with the
     #: cell, so the cell process (or a Ray worker on another node) registers the same class.
     solver_file: dict[str, str] | None = None
+    #: the solver's `family` (drl, classical, ...), stored in the row so that a report needs
+    #: no registry (nor `--solver-file`) to group it
+    family: str = ""
 
     def to_json(self) -> dict[str, Any]:
         d = {
             "instance": self.instance.to_json(), "instance_name": self.instance_name,
-            "family": self.family, "solver": self.solver, "config": self.config,
+            "set": self.set, "solver": self.solver, "config": self.config,
             "seed": self.seed, "time_limit_s": self.time_limit_s, "key": self.key,
+            "family": self.family,
         }
         if self.solver_file is not None:
             d["solver_file"] = dict(self.solver_file)
@@ -90,8 +95,9 @@ class CellSpec:
     def from_json(d: dict[str, Any]) -> CellSpec:
         return CellSpec(
             instance=InstanceSource(**d["instance"]), instance_name=d["instance_name"],
-            family=d["family"], solver=d["solver"], config=d["config"], seed=d["seed"],
+            set=d["set"], solver=d["solver"], config=d["config"], seed=d["seed"],
             time_limit_s=d["time_limit_s"], key=d["key"], solver_file=d.get("solver_file"),
+            family=d.get("family", ""),
         )
 
     @property
@@ -111,8 +117,8 @@ def cell_key(instance_hash: str, solver: str, config: dict[str, Any], seed: int,
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
-def family_of(inst: Instance) -> str:
-    """The instance family for reports: the paper's figure for `figN-...` names, else the
+def set_of(inst: Instance) -> str:
+    """The instance set for reports: the paper's figure for `figN-...` names, else the
     folder the file lies in (instances/tiny -> tiny), else the name's first word (also for the
     curated set directly in `instances/`: plan-..., multi-...)."""
     head = inst.name.split("-")[0]
@@ -123,6 +129,9 @@ def family_of(inst: Instance) -> str:
         if parent and parent not in (".", "", "instances"):
             return parent
     return head
+
+
+family_of = set_of  # the old name (the instance set was called its family)
 
 
 def load_sources(files: list[Path]) -> list[tuple[Instance, InstanceSource]]:
@@ -166,6 +175,7 @@ def plan_cells(
     InputError for an unknown solver or one that cannot be built with its options (an unknown or
     ill-typed option names `--option SOLVER.KEY`).
     """
+    from aoibench.solvers.base import family_of_solver
     from aoibench.solvers.registry import get_solver, solver_file_of
 
     budgets = _budgets(time_limit_s)
@@ -189,6 +199,7 @@ def plan_cells(
             for budget in budgets:
                 for seed in range(seeds if cls.uses_seed else 1):
                     key = cell_key(inst.hash, name, config, seed, budget, code)
-                    cells.append(CellSpec(src, inst.name, family_of(inst), name, config, seed,
-                                          budget, key, solver_file_of(name)))
+                    cells.append(CellSpec(src, inst.name, set_of(inst), name, config, seed,
+                                          budget, key, solver_file_of(name),
+                                          family_of_solver(cls)))
     return cells

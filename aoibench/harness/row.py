@@ -32,6 +32,14 @@ SCORE_KEYS = ("weighted_aoi", "mean_aoi", "final_energy", "mean_final_energy", "
               "never_delivered", "stale_share", "stale_threshold", "landed_at_slot")
 
 
+def renamed_set(d: dict[str, Any]) -> dict[str, Any]:
+    """A cell file of before the rename: its `family` held the instance set, so it becomes
+    `set` and the solver's family is unknown (""). A file with `set` is read as it is."""
+    if "set" in d or "family" not in d:
+        return d
+    return {**{k: v for k, v in d.items() if k != "family"}, "set": d["family"], "family": ""}
+
+
 @dataclass(frozen=True)
 class CellRow:
     """One finished cell (module docstring). Fields that do not apply are None / empty and are
@@ -49,7 +57,8 @@ class CellRow:
     # the cell's identity, set by the parent (`with_identity`)
     key: str = ""
     instance: str = ""
-    family: str = ""
+    set: str = ""  # the instance's set (folder); before it was stored as `family`
+    family: str = ""  # the solver's family (`Solver.family`), so a report needs no registry
     instance_hash: str = ""
     instance_file: str = ""
     # a cell with a plan
@@ -61,6 +70,11 @@ class CellRow:
     best_bound: float | None = None
     certified_gap: float | None = None
     bound_budget: dict[str, Any] | None = None  # BoundBudget.to_json() of best_bound
+    # how the bound was reached: its method (relaxation-R, fleet-lagrangian), whether the
+    # clock cut the fleet bound before its budget's steps, and a sentence saying so
+    bound_method: str | None = None
+    bound_cut: bool | None = None
+    bound_note: str | None = None
     # the cell process's peak resident memory (MiB; the isolated child's own, set by it)
     peak_rss_mib: float | None = None
     #: seconds the worker spent warming this solver up (`Solver.warm_up`, once per worker,
@@ -102,7 +116,8 @@ class CellRow:
         out: dict[str, Any] = {}
         for k, v in d.items():
             if v is None and k in ("plan", "traceback", "stderr", "best_bound",
-                                   "certified_gap", "bound_budget", "peak_rss_mib",
+                                   "certified_gap", "bound_budget", "bound_method",
+                                   "bound_cut", "bound_note", "peak_rss_mib",
                                    "warmup_s", "load_start", "load_end", "cpu_count"):
                 continue
             if k in ("anytime", "anytime_plans", "anytime_plan") and self.plan is None:
@@ -119,6 +134,7 @@ class CellRow:
     def from_json(d: dict[str, Any]) -> CellRow:
         """A row from a cell file or a child's JSON (unknown keys are ignored)."""
         names = {f.name for f in fields(CellRow)} - {"scores", "warnings"}
+        d = renamed_set(d)
         kw: dict[str, Any] = {k: d[k] for k in names if k in d}
         kw["scores"] = {k: d[k] for k in SCORE_KEYS if k in d}
         kw["warnings"] = tuple(str(w) for w in d.get("warnings") or ())
@@ -153,4 +169,5 @@ class CellRow:
         check out): the scores and plans go, the message says why."""
         return replace(self, status=status, message=message, plan=None, scores={},
                        anytime=[], anytime_plans=[], anytime_plan=[], best_bound=None,
-                       certified_gap=None, bound_budget=None)
+                       certified_gap=None, bound_budget=None, bound_method=None,
+                       bound_cut=None, bound_note=None)

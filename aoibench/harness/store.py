@@ -47,7 +47,8 @@ def plan_path(out: Path, spec: CellSpec) -> Path:
 def write_cell(out: Path, spec: CellSpec, row: CellRow) -> dict[str, Any]:
     """Complete a row with the cell's identity and store it atomically (plan file first, cell
     file last: the cell file is what marks the cell done). Returns the cell file's JSON."""
-    row = row.with_identity(key=spec.key, instance=spec.instance_name, family=spec.family,
+    row = row.with_identity(key=spec.key, instance=spec.instance_name, set=spec.set,
+                            family=spec.family,
                             instance_hash=spec.instance.hash,
                             instance_file=spec.instance.source, solver=spec.solver,
                             seed=spec.seed, time_limit_s=spec.time_limit_s,

@@ -16,9 +16,9 @@ TABLE_COLUMNS = [
     "instance", "solver", "seed", "status", "weighted_aoi", "mean_aoi", "mean_final_energy",
     "wall_s", "time_limit_s", "instance_hash", "peak_aoi", "never_delivered", "stale_share",
     "stale_threshold", "overrides", "out_of_coverage", "clipped", "objective", "bound", "gap",
-    "message", "n_uav", "n_devices", "directions", "grid", "horizon", "family", "key", "version",
-    "best_bound", "certified_gap", "bound_budget", "peak_rss_mib", "warmup_s", "load_start",
-    "load_end", "cpu_count",
+    "message", "n_uav", "n_devices", "directions", "grid", "horizon", "set", "family", "key",
+    "version", "best_bound", "certified_gap", "bound_budget", "bound_method", "bound_cut",
+    "bound_note", "peak_rss_mib", "warmup_s", "load_start", "load_end", "cpu_count",
 ]
 #: Columns measured rather than computed: they differ between two runs of the same cells (so
 #: tests comparing tables, e.g. of two executors, leave them out).
@@ -26,7 +26,10 @@ MEASURED_COLUMNS = ("wall_s", "peak_rss_mib", "warmup_s", "load_start", "load_en
 
 
 def table_row(row: dict[str, Any], inst: Instance | None) -> dict[str, Any]:
-    """One tidy-table row from a cell file."""
+    """One tidy-table row from a cell file (one of before the `set` rename read as renamed)."""
+    from aoibench.harness.row import renamed_set
+
+    row = renamed_set(row)
     meta = row.get("meta") or {}
     out = {c: row.get(c) for c in TABLE_COLUMNS}
     for k in ("objective", "bound", "gap"):
@@ -38,10 +41,33 @@ def table_row(row: dict[str, Any], inst: Instance | None) -> dict[str, Any]:
     budget = row.get("bound_budget")
     out["bound_budget"] = (f"{float(budget['seconds']):g}s-{int(budget['iters'])}it"
                            if isinstance(budget, dict) else "")
+    if not out.get("family"):  # a cell of before the family was stored: the registry's
+        out["family"] = registry_family(str(row.get("solver", "")))
     if inst is not None:
         out.update(n_uav=inst.n_uav, n_devices=inst.n_devices, directions=inst.directions,
                    grid=inst.n, horizon=inst.horizon)
     return out
+
+
+def registry_family(solver: str) -> str:
+    """The family the registry declares for `solver`, "" when it cannot load it."""
+    from aoibench.solvers.base import family_of_solver
+    from aoibench.solvers.registry import get_solver
+
+    try:
+        return family_of_solver(get_solver(solver))
+    except Exception:  # noqa: BLE001 - a broken plugin leaves the family unknown, never fatal
+        return ""
+
+
+def normalise_columns(df):
+    """A table of before the rename: its `family` column held the instance set, so it becomes
+    `set`, and `family` (the solver's) is taken from the registry ("" where unknown)."""
+    if "set" in df.columns or "family" not in df.columns:
+        return df
+    df = df.rename(columns={"family": "set"})
+    df["family"] = [registry_family(str(s)) for s in df["solver"]]
+    return df
 
 
 def build_table(out: Path, keys: list[str], instances: dict[str, Instance],
@@ -69,9 +95,10 @@ def build_table(out: Path, keys: list[str], instances: dict[str, Instance],
                 "stale_share", "stale_threshold", "wall_s", "time_limit_s", "best_bound",
                 "certified_gap", "peak_rss_mib", "warmup_s", "load_start", "load_end"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("float64")
-    for col in ("message", "status", "instance", "solver", "family", "key", "version",
-                "bound_budget"):
+    for col in ("message", "status", "instance", "solver", "set", "family", "key", "version",
+                "bound_budget", "bound_method", "bound_note"):
         df[col] = df[col].fillna("").astype(str)
+    df["bound_cut"] = df["bound_cut"].astype("boolean")
     for col in ("peak_aoi", "never_delivered", "overrides", "out_of_coverage", "clipped",
                 "cpu_count"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
