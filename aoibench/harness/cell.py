@@ -42,6 +42,20 @@ def check_bound(bound: StoredBound, name: str, weighted_aoi: float, what: str = 
     return bound.weighted_aoi
 
 
+def bound_note(bound: StoredBound) -> str:
+    """A sentence naming how a bound was reached when it fell short of its budget ("" when
+    not): the fleet bound cut by the clock before its steps (a loaded machine gives it few),
+    or refused for the instance's size, so that relaxation R may be what is left."""
+    b = bound.budget
+    if bound.fleet_cut:
+        return (f"cut: the fleet bound stopped at its {b.seconds:g} s clock after "
+                f"{bound.fleet_steps} of {b.iters} subgradient steps; the bound is "
+                f"{bound.method}")
+    if bound.fleet is None and bound.relaxation_r > 0:
+        return "the fleet bound was refused (instance too large); the bound is relaxation-R"
+    return ""
+
+
 def check_row(inst: Instance, row: CellRow, book: BoundBook | None = None) -> CellRow:
     """The row with `best_bound`, its budget and `certified_gap` when it has a plan; a bound
     above the plan's score or any trace point's makes it an `error` with the message (never a
@@ -58,7 +72,8 @@ def check_row(inst: Instance, row: CellRow, book: BoundBook | None = None) -> Ce
         return row.as_failure("error", str(exc))
     value = bound.weighted_aoi
     return replace(row, best_bound=value, bound_budget=bound.budget.to_json(),
-                   certified_gap=w / value if value > 0 else None)
+                   certified_gap=w / value if value > 0 else None, bound_method=bound.method,
+                   bound_cut=bool(bound.fleet_cut), bound_note=bound_note(bound))
 
 
 def run_cell(
