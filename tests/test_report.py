@@ -290,11 +290,15 @@ def test_every_ranking_follows_one_rule_with_a_solver_that_fails_on_some_instanc
     assert max(lines[label].get_ydata()) == pytest.approx(1 - len(failing) / len(PAPER))
     assert max(lines["random-walk"].get_ydata()) == pytest.approx(1.0)
 
-    # The report states the rule above both ranking tables; both show the failures.
+    # The report states the rule once, and the per-limit ranking refers to it; both ranking
+    # tables show the failures.
     blocks = build_blocks(res)
     rule = [i for i, b in enumerate(blocks) if isinstance(b, Para) and RANKING_RULE in b.text]
-    assert len(rule) == 2
-    for i in rule:
+    assert len(rule) == 1
+    refer = [i for i, b in enumerate(blocks) if isinstance(b, Para)
+             and b.text.startswith("Ranking per time limit")]
+    assert len(refer) == 1 and RANKING_RULE not in blocks[refer[0]].text
+    for i in rule + refer:
         table = next(b.df for b in blocks[i:] if isinstance(b, TableBlock)).set_index("solver")
         assert table.loc["flaky", "no plan"] == str(len(failing))
         assert table.loc["flaky", "mean rank"] == f"{expected:.2f}"

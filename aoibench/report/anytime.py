@@ -13,11 +13,8 @@ import pandas as pd
 
 from aoibench.report.data import (
     NOT_APPLICABLE,
-    RANKING_RULE,
     Results,
-    is_drl,
     rank_instances,
-    solver_family,
 )
 
 
@@ -35,12 +32,12 @@ def _per_budget(res: Results) -> pd.DataFrame:
 
 
 def _budget_cells(res: Results) -> pd.DataFrame:
-    """One row per (budget, instance, solver) of every cell: mean_aoi over its seeds with a
+    """One row per (budget, instance, solver) of every cell: weighted_aoi over its seeds with a
     plan (NaN: none), seeds, na_cells and applies (not every cell `n/a`)."""
     t = res.table.assign(budget=res.table["time_limit_s"].fillna(math.inf),
                          na=res.table["status"] == NOT_APPLICABLE)
     cells = t.groupby(["budget", "instance", "solver"], as_index=False, sort=False).agg(
-        mean_aoi=("mean_aoi", "mean"), seeds=("status", "size"), na_cells=("na", "sum"))
+        weighted_aoi=("weighted_aoi", "mean"), seeds=("status", "size"), na_cells=("na", "sum"))
     return cells.assign(applies=cells["na_cells"] < cells["seeds"])
 
 
@@ -99,9 +96,9 @@ def _drl_budget(res: Results, solver: str, budget: float) -> str:
 def _families(res: Results) -> tuple[list[str], list[str], list[str]]:
     """DRL, classical and hybrid solvers with a plan somewhere (random walks are none)."""
     have = set(res.ok()["solver"])
-    return (sorted(s for s in have if is_drl(s)),
-            sorted(s for s in have if solver_family(s) == "classical"),
-            sorted(s for s in have if solver_family(s) == "hybrid"))
+    return (sorted(s for s in have if res.family(s) == "drl"),
+            sorted(s for s in have if res.family(s) == "classical"),
+            sorted(s for s in have if res.family(s) == "hybrid"))
 
 
 def drl_vs_classical_table(res: Results) -> pd.DataFrame:
@@ -153,7 +150,7 @@ def drl_vs_classical(res: Results, table: pd.DataFrame | None = None) -> list[st
 
 
 def _traces(res: Results) -> list[dict[str, Any]]:
-    """One entry per cell with a plan: family, instance, solver, its trace normalised by the
+    """One entry per cell with a plan: set, instance, solver, its trace normalised by the
     instance's best known weighted AoI."""
     best = best_known(res)
     out = []
@@ -165,13 +162,13 @@ def _traces(res: Results) -> list[dict[str, Any]]:
         if not b or b <= 0 or pts.size == 0:
             continue
         pts[:, 0] = np.maximum(pts[:, 0], 1e-2)  # log axis: a one-shot plan at ~0 s
-        out.append({"family": row["family"], "instance": row["instance"],
+        out.append({"set": row["set"], "instance": row["instance"],
                     "solver": row["solver"], "xy": np.column_stack([pts[:, 0], pts[:, 1] / b])})
     return out
 
 
 def anytime_figure(res: Results):
-    """Per instance family, each solver's weighted AoI ÷ best known against wall seconds (log
+    """Per instance set, each solver's weighted AoI ÷ best known against wall seconds (log
     axis): a step curve per cell for multi-point traces (DRL learning curves, incumbents), a
     point for one-shot planners. None when no cell has a plan."""
     import matplotlib.pyplot as plt
@@ -182,15 +179,15 @@ def anytime_figure(res: Results):
     tr = _traces(res)
     if not tr:
         return None
-    families = list(dict.fromkeys(t["family"] for t in tr))
-    fig, axes = plt.subplots(1, len(families), figsize=(5.2 * len(families), 4.0), squeeze=False,
+    sets = list(dict.fromkeys(t["set"] for t in tr))
+    fig, axes = plt.subplots(1, len(sets), figsize=(5.2 * len(sets), 4.0), squeeze=False,
                              sharex=True)
     others = _others(res)
     solvers = list(dict.fromkeys(t["solver"] for t in tr))
     markers = "osD^vPX<>*"  # one per solver, so that solvers drawn in one colour differ
     labelled: set[str] = set()
-    for ax, fam in zip(axes[0], families, strict=True):
-        for t in (t for t in tr if t["family"] == fam):
+    for ax, name in zip(axes[0], sets, strict=True):
+        for t in (t for t in tr if t["set"] == name):
             st = style(t["solver"], others)
             mk = markers[solvers.index(t["solver"]) % len(markers)]
             label = t["solver"] if t["solver"] not in labelled else None
@@ -206,7 +203,7 @@ def anytime_figure(res: Results):
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.axhline(1.0, color="grey", lw=0.8, ls=":")
-        ax.set_title(f"family {fam}")
+        ax.set_title(f"set {name}")
         ax.set_xlabel("wall seconds since the solve started (log)")
         ax.set_ylabel("weighted AoI ÷ best known")
         ax.grid(alpha=0.3, which="both")
@@ -250,14 +247,14 @@ def report_blocks(res: Results) -> list:
         blocks.append(FigureBlock(
             "anytime",
             "Weighted AoI ÷ best known plan of the instance against wall seconds (log axis), one "
-            "panel per instance family: a step curve per cell for solvers that improve over time "
+            "panel per instance set: a step curve per cell for solvers that improve over time "
             "(DRL learning curves, MILP / CP-SAT / LNS incumbents), a point for one-shot "
             "planners; every point is a re-simulated plan's score.", fig))
     rank = budget_ranking(res)
     if len(rank):
-        blocks.append(Para("Ranking per time limit: the rule of the overall ranking (section "
-                           "*Ranking*), applied to the cells of each time limit. "
-                           + RANKING_RULE))
+        # the rule itself is printed once, in the section *Ranking*
+        blocks.append(Para("Ranking per time limit: the ranking rule (stated in the section "
+                           "*Ranking*), applied to the cells of each time limit."))
         blocks.append(TableBlock(pd.DataFrame({
             "time limit": [_budget_text(b) for b in rank["budget"]],
             "solver": rank["solver"], "mean rank": [f"{x:.2f}" for x in rank["mean_rank"]],

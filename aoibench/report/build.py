@@ -71,10 +71,11 @@ def _fmt(x: object, digits: int = 3) -> str:
 def _comparison_table(comp: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for _, r in comp.iterrows():
-        aoi = "—" if math.isnan(r["mean_aoi"]) else f"{r['mean_aoi']:.3f} ± {r['mean_aoi_std']:.3f}"
+        aoi = ("—" if math.isnan(r["weighted_aoi"]) else
+               f"{r['weighted_aoi']:.2f} ± {r['weighted_aoi_std']:.2f}")
         rows.append({
             "instance": r["instance"], "solver": r["solver"], "seeds": str(r["seeds"]),
-            "mean_aoi (± std)": aoi, "final energy": _fmt(r["mean_final_energy"], 1),
+            "weighted AoI (± std)": aoi, "final energy": _fmt(r["mean_final_energy"], 1),
             "wall s": _fmt(r["wall_s"], 2), "limit s": _fmt(r["time_limit_s"], 0),
             "status": r["status"], "÷ bound": _fmt(r["ratio_lb"], 3),
             "÷ best": _fmt(r["ratio_best"], 3), "gap": _fmt(r["gap"], 3),
@@ -168,26 +169,44 @@ def certified_gap_section(ctx: ReportContext) -> list[Block]:
                 Para(f"No certified gap was computed: {why}. The comparison's ÷ bound column "
                      "is empty for that reason, not because a bound failed.")]
     ok = ctx.res.ok()
-    best = ok.loc[ok.groupby("instance")["mean_aoi"].idxmin()].set_index("instance")
+    best = ok.loc[ok.groupby("instance")["weighted_aoi"].idxmin()].set_index("instance")
     names = [n for n in ctx.res.table["instance"].drop_duplicates() if n in gaps]
+    cut = ctx.res.bound_cut or {}
     table = pd.DataFrame({
         "instance": names,
-        "best plan (solver)": [f"{best.loc[n, 'mean_aoi']:.3f} ({best.loc[n, 'solver']})"
+        "best plan (solver)": [f"{best.loc[n, 'weighted_aoi']:.2f} ({best.loc[n, 'solver']})"
                                for n in names],
-        "best bound": [f"{ctx.res.lower_bound[n]:.3f}" for n in names],
-        "certified gap": [f"{gaps[n]:.3f}" for n in names],
+        "best bound": [f"{ctx.res.weighted_bound(n):.2f}" for n in names],
+        "certified gap": [f"{gaps[n]:.3f}" + (" (cut)" if n in cut else "") for n in names],
     })
     worst = max(gaps.values())
     note = ctx.res.lower_bound_note
-    return [Heading("Certified gaps"),
-            Para("Best plan found (mean AoI) ÷ the best proven lower bound of the instance: the "
-                 "optimum lies between the two, so a gap of g means no solver can beat the best "
-                 f"plan by more than a factor g. Worst here: {worst:.3f}."
-                 + (f" Lower bound: {note}." if note else "")),
-            TableBlock(table)]
+    blocks: list[Block] = [
+        Heading("Certified gaps"),
+        Para("Best plan found (weighted AoI) ÷ the best proven lower bound of the instance: "
+             "the optimum lies between the two, so a gap of g means no solver can beat the best "
+             f"plan by more than a factor g. Worst here: {worst:.3f}."
+             + (f" Lower bound: {note}." if note else "")),
+        TableBlock(table)]
+    if cut:
+        blocks.append(cut_bounds_para(cut))
+    return blocks
+
+
+def cut_bounds_para(cut: dict[str, str]) -> Para:
+    """The instances whose bound fell short of its budget, each with how (a gap over such a
+    bound overstates the distance to the optimum)."""
+    return Para(f"**Bounds cut before their budget** ({len(cut)}): "
+                + "; ".join(f"{n}: {why}" for n, why in cut.items())
+                + ". A gap over such a bound is looser than the budget gives (rerun with fewer "
+                "--jobs or a quieter machine, or `aoibench bound` on the instance).")
 
 
 def verdict_section(ctx: ReportContext) -> list[Block]:
+    """The verdict on the paper's claims; nothing when the results hold no paper-setting
+    instance (a report says what its run holds, not what it lacks)."""
+    if not F.select(ctx.res, lambda i: True):
+        return []
     lines = verdict_lines(check_claims(ctx.res), ctx.res)
     return [Heading("Verdict on the paper's headline claims"),
             *[Para("\n".join(part)) for part in _split_bullets(lines)]]
@@ -230,8 +249,8 @@ def ranking_section(ctx: ReportContext) -> list[Block]:
     if prof is not None:
         blocks.append(FigureBlock(
             "performance_profile",
-            "Dolan–Moré performance profile of mean_aoi, by the ranking rule above: the share "
-            "of the instances where a solver applies on which its mean_aoi is within a factor "
+            "Dolan–Moré performance profile of weighted AoI, by the ranking rule above: the share "
+            "of the instances where a solver applies on which its weighted AoI is within a factor "
             "τ of the best solver's there (higher and further left is better); an instance "
             "where it applies but has no plan stays in the share's denominator and is within "
             "no factor τ, as it ranks last in the table. The legend gives each solver's "
@@ -241,6 +260,11 @@ def ranking_section(ctx: ReportContext) -> list[Block]:
 
 
 def paper_figures_section(ctx: ReportContext) -> list[Block]:
+    """The paper's figures these results hold instances for; nothing when they hold none."""
+    drawn = [(name, caption, fig) for name, caption, fig in F.paper_figures(ctx.res)
+             if fig is not None]
+    if not drawn:
+        return []
     blocks: list[Block] = [
         Heading("The paper's figures, reproduced"),
         Para("Instances are matched to figures by content (11×11 grid of 100 m, T = 60, and "
@@ -248,12 +272,8 @@ def paper_figures_section(ctx: ReportContext) -> list[Block]:
              "random walks are the black reference lines, the DQN is red, the lower bound grey "
              "dotted."),
     ]
-    for name, caption, fig in F.paper_figures(ctx.res):
-        if fig is None:
-            blocks.append(Para(f"*{caption.split(':')[0]}: not drawn — the results hold no "
-                               "instance of this setting.*"))
-        else:
-            blocks.append(FigureBlock(name, caption, fig))
+    for name, caption, fig in drawn:
+        blocks.append(FigureBlock(name, caption, fig))
     return blocks
 
 
@@ -262,9 +282,9 @@ def energy_section(ctx: ReportContext) -> list[Block]:
     if scat is None:
         return []
     return [Heading("AoI vs energy"),
-            FigureBlock("aoi_vs_energy", "mean_aoi (lower is better) against the mean final "
-                        "battery (higher is better), one point per instance and solver, one "
-                        "panel per instance family.", scat)]
+            FigureBlock("aoi_vs_energy", "Weighted AoI (lower is better) against the mean "
+                        "final battery (higher is better), one point per instance and solver, "
+                        "one panel per instance set.", scat)]
 
 
 def maps_section(ctx: ReportContext) -> list[Block]:
@@ -285,7 +305,7 @@ def comparison_section(ctx: ReportContext) -> list[Block]:
     note = ctx.res.lower_bound_note
     return [
         Heading("Comparison per instance and solver"),
-        Para("mean_aoi over seeds (± population std), mean final battery (quanta), mean "
+        Para("Weighted AoI over seeds (± population std), mean final battery (quanta), mean "
              "solver wall time, the time limit it ran under, statuses, the ratio to the "
              "instance's lower bound and to the best plan found, and the solver's own "
              "MILP/CP-SAT gap where it reports one." + (f" Lower bound: {note}." if note else "")),
@@ -315,10 +335,63 @@ def failures_section(ctx: ReportContext) -> list[Block]:
 
 
 def drl_vs_classical_section(ctx: ReportContext) -> list[Block]:
-    """First the question the suite exists for: DRL against classical, at equal budgets."""
+    """First the question the suite exists for: DRL against classical, at equal budgets; under
+    its headline table, each solver's distance to the bound."""
     from aoibench.report.anytime import report_blocks
 
-    return report_blocks(ctx.res)
+    blocks = report_blocks(ctx.res)
+    at = next((i + 1 for i, b in enumerate(blocks) if isinstance(b, TableBlock)),
+              min(len(blocks), 3))
+    return blocks[:at] + bound_summary_blocks(ctx.res) + blocks[at:]
+
+
+def bound_summary(res: Results) -> pd.DataFrame:
+    """Per solver (and time limit, when there are several), over its cells with a plan and a
+    bound: weighted AoI ÷ the instance's bound, its mean, median and max, the cells and
+    instances, and how many of those cells' bounds were cut before their budget."""
+    cols = ["solver", "budget", "cells", "instances", "mean", "median", "max", "cut"]
+    ok = res.ok()
+    if ok.empty:
+        return pd.DataFrame(columns=cols)
+    stored = ok["instance"].map(res.weighted_bound).astype(float)
+    bound = (pd.to_numeric(ok["best_bound"], errors="coerce").fillna(stored)
+             if "best_bound" in ok else stored)
+    ratio = ok["weighted_aoi"] / bound.where(bound > 0)
+    cut = ok["instance"].isin(list((res.bound_cut or {}).keys()))
+    t = ok.assign(ratio=ratio, cut=cut, budget=ok["time_limit_s"].fillna(math.inf))
+    t = t[t["ratio"].notna()]
+    rows = []
+    for (solver, budget), g in t.groupby(["solver", "budget"], sort=False):
+        rows.append({"solver": solver, "budget": budget, "cells": len(g),
+                     "instances": g["instance"].nunique(), "mean": g["ratio"].mean(),
+                     "median": g["ratio"].median(), "max": g["ratio"].max(),
+                     "cut": int(g["cut"].sum())})
+    return pd.DataFrame(rows, columns=cols).sort_values(["budget", "mean"], kind="stable")
+
+
+def bound_summary_blocks(res: Results) -> list[Block]:
+    """The distance to the bound per solver, a table (nothing when no row has a bound)."""
+    summ = bound_summary(res)
+    if summ.empty:
+        return []
+    several = summ["budget"].nunique() > 1
+    budget = {"time limit": ["no limit" if math.isinf(b) else f"{b:g} s"
+                             for b in summ["budget"]]} if several else {}
+    table = pd.DataFrame({
+        **budget, "solver": summ["solver"], "family": [res.family(s) for s in summ["solver"]],
+        "mean ÷ bound": [f"{x:.3f}" for x in summ["mean"]],
+        "median": [f"{x:.3f}" for x in summ["median"]],
+        "max": [f"{x:.3f}" for x in summ["max"]],
+        "cells (instances)": [f"{c} ({i})" for c, i in zip(summ["cells"], summ["instances"],
+                                                            strict=True)],
+    })
+    n_cut = int(summ["cut"].sum())
+    cut = (f" {n_cut} of these cells are on an instance whose bound was cut before its budget "
+           "(see *Certified gaps*): their ratios overstate the distance to the optimum."
+           if n_cut else "")
+    return [Para("**Distance to the lower bound** per solver: weighted AoI ÷ the instance's "
+                 "proven lower bound over its cells with a plan (1 = optimal; the optimum "
+                 "lies between 1 and the ratio)." + cut), TableBlock(table)]
 
 
 #: The report, in order. A new section: one function of the context returning blocks, one line.

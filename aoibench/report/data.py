@@ -24,23 +24,37 @@ NOT_APPLICABLE = NO_PLAN_STATUSES[-1]
 RANDOM_WALKS = ("random-walk", "random-walk-uniform")
 
 
-def solver_family(solver: str) -> str:
+def solver_family(solver: str, families: dict[str, str] | None = None) -> str:
     """The report group of a solver id (`Solver.family`: drl, hybrid, baseline, classical, or
-    "unset" for a solver that leaves it unset); a budget suffix (`dqn @ 5 s`) is ignored, and an
-    id the registry cannot load counts as "unknown", never as classical (a broken plugin never
-    breaks a report, nor becomes the best classical planner)."""
+    "unset" for a solver that leaves it unset): the family its rows store (`families`, from
+    the results' `family` column: no registry needed), else the registry's; a budget suffix
+    (`dqn @ 5 s`) is ignored, and an id known to neither counts as "unknown", never as
+    classical (a broken plugin never breaks a report, nor becomes the best classical
+    planner)."""
     from aoibench.solvers.base import family_of_solver
     from aoibench.solvers.registry import get_solver
 
+    name = solver.split(" @ ")[0]
+    if families and families.get(name):
+        return families[name]
     try:
-        return family_of_solver(get_solver(solver.split(" @ ")[0]))
+        return family_of_solver(get_solver(name))
     except Exception:  # noqa: BLE001
-        return "baseline" if solver in RANDOM_WALKS else "unknown"
+        return "baseline" if name in RANDOM_WALKS else "unknown"
 
 
-def is_drl(solver: str) -> bool:
+def is_drl(solver: str, families: dict[str, str] | None = None) -> bool:
     """Pure DRL (`family == "drl"`); hybrids with a planner in the loop are not."""
-    return solver_family(solver) == "drl"
+    return solver_family(solver, families) == "drl"
+
+
+def stored_families(table: pd.DataFrame) -> dict[str, str]:
+    """Per solver, the family its rows store (the first non-empty one); none for old tables."""
+    if "family" not in table.columns:
+        return {}
+    fam = table[["solver", "family"]].astype(str)
+    fam = fam[fam["family"].str.len() > 0]
+    return dict(zip(fam["solver"], fam["family"], strict=True))
 DQN = "dqn"
 
 
@@ -58,6 +72,22 @@ class Results:
     bound_off: bool = False
     #: cores of the machine that ran the latest run (run.json), for rows that lack their own
     cpu_count: int | None = None
+    #: solver -> family (`solver_family`: stored in the rows, else the registry's)
+    families: dict[str, str] | None = None
+    #: instance -> how its bound fell short of its budget (`harness.cell.bound_note`), for
+    #: the instances whose bound was cut
+    bound_cut: dict[str, str] | None = None
+
+    def family(self, solver: str) -> str:
+        return solver_family(solver, self.families)
+
+    def weighted_bound(self, instance: str) -> float:
+        """The instance's lower bound on weighted AoI (NaN: none)."""
+        lb = self.lower_bound.get(instance)
+        inst = self.instances.get(instance)
+        if lb is None or inst is None:
+            return math.nan
+        return lb * (float(sum(inst.weights)) or 1.0)
 
     @property
     def solvers(self) -> list[str]:
@@ -161,7 +191,9 @@ def load_results(root: Path) -> Results:
     table_path = root / "results.parquet"
     if not table_path.is_file():
         raise InputError("no results.parquet here; run `aoibench run` first", source=str(root))
-    table = pd.read_parquet(table_path)
+    from aoibench.harness.table import normalise_columns
+
+    table = normalise_columns(pd.read_parquet(table_path))  # `family` of old tables -> `set`
     by_hash = load_stored_instances(root)
     # Trust nothing stored: rows whose cell does not re-simulate to its scores are left out.
     table, cells = checked_table(root, table, by_hash)
@@ -179,7 +211,46 @@ def load_results(root: Path) -> Results:
                 "no certified gap either")
     cores = run.get("cpu_count")
     return Results(root, table, cells, instances, best, note, bound_off=bound_off,
-                   cpu_count=int(cores) if isinstance(cores, int) else None)
+                   cpu_count=int(cores) if isinstance(cores, int) else None,
+                   families=_families_warned(table), bound_cut=_cut_bounds(root, table,
+                                                                           instances))
+
+
+def _families_warned(table: pd.DataFrame) -> dict[str, str]:
+    """Each solver's family: stored in its rows, else the registry's. A solver known to
+    neither is warned about on stderr (grouped as "unknown", so not in DRL against classical),
+    never dropped silently."""
+    import sys
+
+    stored = stored_families(table)
+    out = {}
+    for solver in dict.fromkeys(table["solver"].astype(str)):
+        out[solver] = solver_family(solver, stored)
+        if out[solver] == "unknown":
+            print(f"warning: solver {solver!r}: its rows store no family and it cannot be "
+                  "loaded (give its --solver-file, or install it): reported as \"unknown\", "
+                  "so it takes no part in DRL against classical", file=sys.stderr)
+    return out
+
+
+def _cut_bounds(root: Path, table: pd.DataFrame, instances: dict[str, Instance]
+                ) -> dict[str, str]:
+    """Per instance, the note of a bound that fell short of its budget: from the rows'
+    `bound_note`, else from the stored bound files (results of before the rows held it)."""
+    from aoibench.harness.cell import bound_note
+    from aoibench.harness.lowerbound import stored_bounds
+
+    out: dict[str, str] = {}
+    if "bound_note" in table.columns:
+        for name, note in zip(table["instance"], table["bound_note"].fillna(""), strict=True):
+            if note and name not in out:
+                out[str(name)] = str(note)
+    by_hash = {inst.hash: name for name, inst in instances.items()}
+    for _, b in stored_bounds(root):
+        name = by_hash.get(b.instance_hash) if b is not None else None
+        if name is not None and name not in out and bound_note(b):
+            out[name] = bound_note(b)
+    return out
 
 
 def status_summary(statuses: pd.Series) -> str:
@@ -188,20 +259,23 @@ def status_summary(statuses: pd.Series) -> str:
 
 
 def comparison(res: Results) -> pd.DataFrame:
-    """One row per (instance, solver): mean_aoi mean and std over seeds, mean_final_energy,
+    """One row per (instance, solver): weighted_aoi mean and std over seeds (the report's one
+    metric; mean_aoi too, for the paper's figures), mean_final_energy,
     wall time, statuses, ratio to the lower bound and to the best plan found, gap."""
     rows = []
-    best = res.ok().groupby("instance")["mean_aoi"].min().to_dict()
+    best = res.ok().groupby("instance")["weighted_aoi"].min().to_dict()
     gaps = certified_gaps(res)
     for (inst, solver), g in res.table.groupby(["instance", "solver"], sort=False):
         ok = g[g["has_plan"]]
-        m = ok["mean_aoi"].mean() if len(ok) else math.nan
-        lb = res.lower_bound.get(inst, math.nan)
+        m = ok["weighted_aoi"].mean() if len(ok) else math.nan
+        lb = res.weighted_bound(inst)
         rows.append({
-            "instance": inst, "solver": solver, "family": g["family"].iloc[0],
-            "seeds": len(g), "mean_aoi": m,
-            "mean_aoi_std": ok["mean_aoi"].std(ddof=0) if len(ok) > 1 else 0.0 if len(ok) else
-            math.nan,
+            "instance": inst, "solver": solver, "set": g["set"].iloc[0],
+            "family": res.family(solver), "seeds": len(g),
+            "weighted_aoi": m,
+            "weighted_aoi_std": ok["weighted_aoi"].std(ddof=0) if len(ok) > 1 else 0.0
+            if len(ok) else math.nan,
+            "mean_aoi": ok["mean_aoi"].mean() if len(ok) else math.nan,
             "mean_final_energy": ok["mean_final_energy"].mean() if len(ok) else math.nan,
             "wall_s": g["wall_s"].mean(),
             "time_limit_s": g["time_limit_s"].iloc[0],
@@ -228,7 +302,7 @@ def applies(comp: pd.DataFrame) -> pd.Series:
 #: performance profile all follow it (`rank_instances`), and the report prints it.
 RANKING_RULE = (
     "A solver is ranked on each instance where it applies (not every one of its cells there "
-    "is `n/a`). Rank 1 = the lowest mean AoI (mean over its seeds with a plan). A solver that "
+    "is `n/a`). Rank 1 = the lowest weighted AoI (mean over its seeds with a plan). A solver that "
     "applies but has no plan on the instance (error, overtime, killed) ranks last there, "
     "tied "
     "with any other such solver (its rank is 1 + the number of solvers with a plan); a "
@@ -244,12 +318,14 @@ def rank_instances(scores: pd.DataFrame) -> pd.DataFrame:
     its rank there, win (rank 1 with a plan) and failed (no plan)."""
     cols = ["instance", "solver", "rank", "win", "failed"]
     ranks = []
+    # weighted AoI, the report's metric (on one instance the same order as mean_aoi)
+    col = "weighted_aoi" if "weighted_aoi" in scores.columns else "mean_aoi"
     for inst, g in scores[scores["applies"].astype(bool)].groupby("instance", sort=False):
         # A failure is scored +inf, so it ranks after every plan and ties with the others.
-        r = g["mean_aoi"].astype(float).fillna(np.inf).rank(method="min")
+        r = g[col].astype(float).fillna(np.inf).rank(method="min")
         ranks.append(pd.DataFrame({"instance": inst, "solver": g["solver"], "rank": r,
-                                   "win": (r == 1) & g["mean_aoi"].notna(),
-                                   "failed": g["mean_aoi"].isna()}))
+                                   "win": (r == 1) & g[col].notna(),
+                                   "failed": g[col].isna()}))
     return pd.concat(ranks, ignore_index=True) if ranks else pd.DataFrame(columns=cols)
 
 

@@ -237,11 +237,11 @@ def paper_figures(res: Results) -> list[tuple[str, str, Figure | None]]:
 
 def performance_profile(comp, res: Results) -> Figure | None:
     """Dolan–Moré profile under `RANKING_RULE`: over the instances where each solver applies,
-    the share on which its mean_aoi is within a factor tau of the best solver's there; an
+    the share on which its weighted AoI is within a factor tau of the best solver's there; an
     instance where it applies but has no plan stays in the share and is within no factor (the
     rule ranks it last). The legend gives the instance count of a solver that does not apply
     everywhere and its failures; one that applies nowhere is listed there but not drawn."""
-    pivot = comp.pivot_table(index="instance", columns="solver", values="mean_aoi",
+    pivot = comp.pivot_table(index="instance", columns="solver", values="weighted_aoi",
                              aggfunc="mean", dropna=False)
     if pivot.empty:
         return None
@@ -271,19 +271,19 @@ def performance_profile(comp, res: Results) -> Figure | None:
         label = solver + (f" ({'; '.join(notes)})" if notes else "")
         ax.step(taus, rho, where="post", label=label, **style(solver, others))
     ax.set_xscale("log", base=2)
-    ax.set_xlabel("τ (mean_aoi within a factor τ of the best)")
+    ax.set_xlabel("τ (weighted AoI within a factor τ of the best)")
     ax.set_ylabel("share of the instances where it applies")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"Performance profile of mean_aoi over {n} instances")
+    ax.set_title(f"Performance profile of weighted AoI over {n} instances")
     ax.grid(alpha=0.3)
     figure_legend(fig, ax)
     return fig
 
 
 def energy_scatter(comp, res: Results) -> Figure | None:
-    """mean_aoi against mean_final_energy, one point per (instance, solver), per family."""
-    ok = comp[comp["mean_aoi"].notna()]
-    fams = list(dict.fromkeys(ok["family"]))
+    """weighted AoI against mean_final_energy, one point per (instance, solver), per set."""
+    ok = comp[comp["weighted_aoi"].notna()]
+    fams = list(dict.fromkeys(ok["set"]))
     if not fams:
         return None
     ncol = min(4, len(fams))
@@ -293,22 +293,22 @@ def energy_scatter(comp, res: Results) -> Figure | None:
     others = _others(res)
     for k, fam in enumerate(fams):
         ax = axes[k // ncol][k % ncol]
-        g = ok[ok["family"] == fam]
+        g = ok[ok["set"] == fam]
         for solver in res.solvers:
             s = g[g["solver"] == solver]
             if len(s):
                 st = style(solver, others)
-                ax.scatter(s["mean_final_energy"], s["mean_aoi"], s=18, color=st["color"],
+                ax.scatter(s["mean_final_energy"], s["weighted_aoi"], s=18, color=st["color"],
                            marker="s" if solver in RANDOM_WALKS else "o", label=solver,
                            alpha=0.8)
         ax.set_title(f"{fam} ({g['instance'].nunique()} instances)", fontsize=9)
         ax.set_xlabel("mean final energy (quanta) →better")
-        ax.set_ylabel("mean AoI ←better")
+        ax.set_ylabel("weighted AoI ←better")
         ax.grid(alpha=0.3)
     for k in range(len(fams), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
     figure_legend(fig, axes)
-    fig.suptitle("AoI vs remaining energy per instance family")
+    fig.suptitle("Weighted AoI vs remaining energy per instance set")
     return fig
 
 
@@ -317,14 +317,14 @@ def energy_scatter(comp, res: Results) -> Figure | None:
 
 
 def choose_map_instances(res: Results, limit: int = 4) -> list[str]:
-    """One instance per family (the one with most UAVs, then devices), up to `limit`."""
+    """One instance per set (the one with most UAVs, then devices), up to `limit`."""
     picked: dict[str, str] = {}
     ok = res.ok()
     for name in ok["instance"].unique():
         inst = res.instances.get(name)
         if inst is None:
             continue
-        fam = ok.loc[ok["instance"] == name, "family"].iloc[0]
+        fam = ok.loc[ok["instance"] == name, "set"].iloc[0]
         cur = picked.get(fam)
         if cur is None or (inst.n_uav, inst.n_devices) > (res.instances[cur].n_uav,
                                                           res.instances[cur].n_devices):
@@ -392,8 +392,8 @@ def trajectory_map(res: Results, name: str) -> Figure | None:
                 ax.scatter(*p[land[0]], marker="v", s=70, color="tab:red", edgecolor="k",
                            zorder=7, label="lands" if u == 0 else None)
         row = res.ok()
-        sc = row[(row["instance"] == name) & (row["solver"] == solver)]["mean_aoi"].mean()
-        ax.set_title(f"{solver}\nmean_aoi {sc:.2f}", fontsize=8)
+        sc = row[(row["instance"] == name) & (row["solver"] == solver)]["weighted_aoi"].mean()
+        ax.set_title(f"{solver}\nweighted AoI {sc:.2f}", fontsize=8)
     for k in range(len(plans), nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
     figure_legend(fig, axes, where="below", ncol=6)

@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import trim_mean
 
-from aoibench.report.data import is_drl, solver_family
+from aoibench.report.data import is_drl, solver_family, stored_families
 
 MIN_SEEDS = 3
 CONFIDENCE = 0.95
@@ -152,14 +152,14 @@ def improvement_interval(x: list[np.ndarray], y: list[np.ndarray], *, reps: int 
 
 
 def iqm_table(sets: dict[str, dict[str, np.ndarray]], n_instances: int,
-              reps: int = 10_000) -> pd.DataFrame:
+              reps: int = 10_000, families: dict[str, str] | None = None) -> pd.DataFrame:
     """One row per solver label: IQM, 95% CI, runs, instances (numbers, not strings)."""
     rows = []
     for label, by_inst in sets.items():
         est = iqm_interval(list(by_inst.values()), reps=reps)
         # The solver's family (classical, baseline, hybrid, or unset / unknown for a plugin
         # that does not say), never "classical" by default.
-        fam = solver_family(label.split(" @ ")[0])
+        fam = solver_family(label.split(" @ ")[0], families)
         rows.append({"solver": label, "kind": "DRL" if fam == "drl" else fam,
                      "iqm": est.point, "lo": est.lo, "hi": est.hi,
                      "runs": sum(len(v) for v in by_inst.values()),
@@ -168,9 +168,10 @@ def iqm_table(sets: dict[str, dict[str, np.ndarray]], n_instances: int,
                                        "instances", "of"]).sort_values("iqm", kind="stable")
 
 
-def improvement_table(sets: dict[str, dict[str, np.ndarray]], reps: int = 2000) -> pd.DataFrame:
+def improvement_table(sets: dict[str, dict[str, np.ndarray]], reps: int = 2000,
+                      families: dict[str, str] | None = None) -> pd.DataFrame:
     """One row per (DRL solver, classical planner) with instances in common."""
-    drl = [s for s in sets if is_drl(s.split(" @ ")[0])]
+    drl = [s for s in sets if is_drl(s.split(" @ ")[0], families)]
     classical = [s for s in sets if s not in drl]
     rows = []
     for x in drl:
@@ -201,7 +202,8 @@ def stats_section(table: pd.DataFrame, *, min_seeds: int = MIN_SEEDS) -> Section
             "comparison table gives mean ± std."])
     sets = score_sets(table)
     n_inst = int(table["instance"].nunique())
-    iq = iqm_table(sets, n_inst)
+    families = stored_families(table)  # the rows' own, so no registry is needed
+    iq = iqm_table(sets, n_inst, families=families)
     limits = ", ".join(f"{x:g}" for x in sorted(table["time_limit_s"].dropna().unique()))
     parts: list[str | pd.DataFrame | StatsFigure] = [
         f"Up to {seeds} seeds per solver on {n_inst} instances, each cell (DRL training "
@@ -224,7 +226,7 @@ def stats_section(table: pd.DataFrame, *, min_seeds: int = MIN_SEEDS) -> Section
     parts.append(StatsFigure(
         "iqm", "IQM of the normalised score (weighted AoI ÷ best known; lower is better) with "
         "its 95% stratified bootstrap interval, per solver.", iqm_figure(iq)))
-    imp = improvement_table(sets)
+    imp = improvement_table(sets, families=families)
     if imp.empty:
         parts.append("Probability of improvement: not computed — the results need a DRL "
                      "solver (dqn, ppo, or one under `aoibench.drl`) and a classical planner "
