@@ -147,6 +147,7 @@ def solve(
 
     try:
         solver = _one_solver(solver, _load_solver_files(solver_file), "--solver")
+        _known_solvers([solver], "--solver")
         if time_limit is not None and not time_limit > 0:
             raise InputError(f"must be > 0, not {time_limit}", field="--time-limit")
         sources = load_sources([instance])
@@ -165,8 +166,8 @@ def solve(
             write_plan(plan_path, validate_plan(inst, row["plan"]))
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
-    row.pop("traceback", None)
-    # the plans of the anytime points stay in the cell (`aoibench run` keeps them for verify)
+    # the plans of the anytime points stay in the cell (`aoibench run` keeps them for verify);
+    # the traceback of a crash stays in the JSON (the cell's own, from its process)
     result = {k: v for k, v in row.items() if k not in ("plan", "anytime_plans",
                                                         "anytime_plan")}
     result.update(result.pop("meta", {}))
@@ -181,9 +182,20 @@ def solve(
             f"mean_final_energy={row['mean_final_energy']:.2f} wall={row['wall_s']:.2f}s",
             highlight=False,
         )
+        if row.get("best_bound") is not None:  # what the solve spent its bound's seconds on
+            budget = row.get("bound_budget") or {}
+            gap = row.get("certified_gap")
+            out.print(f"  lower bound: weighted_aoi >= {row['best_bound']:.4f} "
+                      f"({row.get('bound_method', '?')}, budget {budget.get('seconds', '?')} s "
+                      f"/ {budget.get('iters', '?')} steps); certified gap "
+                      + ("—" if gap is None else f"{gap:.4f}")
+                      + (f"; {row['bound_note']}" if row.get("bound_note") else ""),
+                      highlight=False, soft_wrap=True)
     else:
         out.print(f"{inst.name} / {solver}: status={row['status']} {row.get('message', '')}",
                   highlight=False, soft_wrap=True)
+    if not as_json and row.get("traceback"):
+        err.print(row["traceback"].rstrip(), highlight=False, soft_wrap=True, markup=False)
     # error, overtime (stopped at the deadline), killed; `n/a` is an answer, not a failure.
     if row["status"] != "n/a" and (row["status"] not in PLAN_STATUSES or "plan" not in row):
         raise typer.Exit(1)
@@ -198,6 +210,17 @@ def _refuse_oversize(name: str, config: dict[str, Any], inst: Any, memory_mb: in
     why = memory_refusal(make_solver(name, **config), inst, memory_mb)
     if why is not None:
         raise InputError(why, field="--memory-limit")
+
+
+def _known_solvers(names: list[str], flag: str) -> None:
+    """InputError naming `flag`, the one the user typed, for an unknown or refused id."""
+    from aoibench.solvers.registry import get_solver
+
+    for name in names:
+        try:
+            get_solver(name)
+        except InputError as exc:
+            raise InputError(exc.detail, source=exc.source, field=flag) from None
 
 
 def _one_solver(name: str | None, from_files: list[str], field: str) -> str:
@@ -249,6 +272,7 @@ def check_cmd(
             raise InputError("name the solver to check, or give --solver-file", field="SOLVER")
         if not time_limit > 0:
             raise InputError(f"must be > 0, not {time_limit}", field="--time-limit")
+        _known_solvers([name], "SOLVER")
         insts = load_sources([Path(a) for a in args]) if args else default_instances()
         rep = conformance(name, insts, seed=seed, time_limit_s=time_limit,
                           options=parse_options(option or [], [name]).get(name, {}),
@@ -370,6 +394,7 @@ def run(
             s.strip() for s in solvers.split(",") if s.strip()
         ]
         names += [n for n in from_files if n not in names]
+        _known_solvers(names, "--solvers")
         opts = RunOptions(seeds=seeds, time_limits_s=D.parse_time_limits(time_limit),
                           executor=executor, jobs=jobs, address=address, force=force,
                           memory_mb=memory_limit, grace_s=grace,
@@ -405,6 +430,7 @@ def run(
     )
     if report:
         _write_report(out_dir, out_dir / "report")
+    _print_failed_cells(df, out_dir)
     failed = df[df["status"].isin(fail_statuses)]
     if len(failed):
         for _, r in failed.iterrows():
@@ -414,6 +440,27 @@ def run(
         err.print(f"[bold red]--fail-on {','.join(fail_statuses)}:[/] {len(failed)} of "
                   f"{len(df)} cells ended so", highlight=False)
         raise typer.Exit(1)
+
+
+def _print_failed_cells(df: Any, out_dir: Path) -> None:
+    """The run's last lines: each cell that failed (error, overtime, killed) with its message
+    and the cell file that holds its traceback, so a failure is found without searching."""
+    from aoibench.harness.store import cell_path, read_cell
+    from aoibench.solvers.base import FAILED_STATUSES
+
+    failed = df[df["status"].isin(FAILED_STATUSES)]
+    if not len(failed):
+        return
+    err.print(f"[bold red]{len(failed)} failed cell(s):[/]", highlight=False)
+    for _, r in failed.iterrows():
+        key = str(r["key"])
+        cell = read_cell(out_dir, key) or {}
+        where = (f"traceback in {cell_path(out_dir, key)} (field traceback)"
+                 if cell.get("traceback") else f"cell {cell_path(out_dir, key)}")
+        err.print(f"  {escape(str(r['status']))} {escape(str(r['instance']))} / "
+                  f"{escape(str(r['solver']))} / seed {r['seed']}: "
+                  f"{escape(str(r.get('message', ''))[:200])}; {escape(where)}",
+                  highlight=False, soft_wrap=True)
 
 
 def _print_dry_run(plan: Any) -> None:
@@ -559,12 +606,15 @@ def bound_cmd(
         lb = lower_bound(inst, time_limit_s=time_limit)
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
+    cut = [b.method for b in lb.bounds if b.budget_hit]
     if as_json:
-        _print_json({"instance": inst.name, "instance_hash": inst.hash, **lb.to_json()})
+        _print_json({"instance": inst.name, "instance_hash": inst.hash, **lb.to_json(),
+                     "bound_cut": bool(cut)})
         return
     for b in lb.bounds:
         value = "refused" if b.weighted_aoi is None else f">= {b.weighted_aoi:.4f}"
-        out.print(f"  {b.method}: {value} ({b.detail}; {b.seconds:.1f} s)", highlight=False,
+        out.print(f"  {b.method}: {value} ({b.detail}; {b.seconds:.1f} s)"
+                  + (" [CUT at its time budget]" if b.budget_hit else ""), highlight=False,
                   soft_wrap=True)
     out.print(
         f"{inst.name}: weighted_aoi >= {lb.weighted_aoi:.4f} (best: {lb.method}); "
@@ -572,6 +622,10 @@ def bound_cmd(
         highlight=False,
         soft_wrap=True,
     )
+    if cut:
+        out.print(f"bound cut: {', '.join(cut)} stopped at its {time_limit:g} s budget before "
+                  "its steps; a larger --time-limit gives a tighter bound", highlight=False,
+                  soft_wrap=True)
 
 
 @app.command()
