@@ -41,11 +41,15 @@ DEFAULT_INSTANCES: dict[str, dict[str, Any]] = {
 }
 
 
+#: How the built-in instances' sources begin (so a message can say it checked those).
+BUILTIN_SOURCE = "<aoibench check: "
+
+
 def default_instances() -> list[tuple[Instance, InstanceSource]]:
     out = []
     for name, data in DEFAULT_INSTANCES.items():
         text = yaml.safe_dump({"name": name, **data}, sort_keys=False)
-        src = f"<aoibench check: {name}>"
+        src = f"{BUILTIN_SOURCE}{name}>"
         inst = parse_instance(yaml.safe_load(text), source=src, default_name=name)
         out.append((inst, InstanceSource(text, src, name, inst.hash)))
     return out
@@ -100,6 +104,7 @@ def conformance(
         say(True, f"class: id, summary, family {cls.family!r}, deterministic "
                   f"{cls.deterministic}, uses_seed {cls.uses_seed}")
     opts = {solver: dict(options or {})}
+    na: list[str] = []  # why it did not apply, per instance
     for inst, src in instances:
         (cell,) = plan_cells([(inst, src)], [solver], seeds=1, time_limit_s=time_limit_s,
                              options=opts)
@@ -110,6 +115,7 @@ def conformance(
         row = CellRow.from_worker(raw, time_limit_s).to_json()
         status = row.get("status")
         if status == "n/a":
+            na.append(f"{inst.name}: {row.get('message') or 'no reason given'}")
             ok = bool(str(row.get("message", "")).strip())
             say(ok, f"{where}: not applicable ({row.get('message') or 'no reason given'})")
             late = late_problem(row.get("wall_s"), time_limit_s)
@@ -138,5 +144,12 @@ def conformance(
                 f"{where}: deterministic is True, but a second solve with the same seed "
                 f"gave {'another plan' if 'plan' in again else again.get('status')}")
     if instances and rep.checked == 0 and len(rep.failures) == len(problems):
-        say(False, "the solver applied to none of the instances: nothing was checked")
+        builtin = all(src.source.startswith(BUILTIN_SOURCE) for _, src in instances)
+        say(False, "the solver applied to none of the "
+                   + ("built-in instances it was given (aoibench check's own, used when no "
+                      "INSTANCE is named)" if builtin else "instances")
+                   + f": nothing was checked ({'; '.join(na)})"
+                   + (". A solver for a fixed shape (a policy trained on one grid, U, D) is "
+                      "checked on instances it applies to: aoibench check SOLVER FILE.yaml..."
+                      if builtin else ""))
     return rep
