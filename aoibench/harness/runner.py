@@ -225,10 +225,15 @@ class _Display:
         self.running: dict[str, CellSpec] = {}
         self.lock = threading.RLock()
         self.bound_task: Any = None
+        self.total = total
+        # Not a terminal (a log, a pipe, CI): plain lines, one per finished cell, never a bar
+        # cut at the console's assumed width.
+        self.plain = not console.is_terminal
         self.progress = Progress(
             SpinnerColumn(), TextColumn("{task.description}"), BarColumn(),
             MofNCompleteColumn(), TextColumn("elapsed"), TimeElapsedColumn(),
             TextColumn("ETA"), TimeRemainingColumn(), console=console, transient=False,
+            disable=self.plain,
         )
         # Cached cells count as done, but the ETA only learns from cells that run.
         self.task = self.progress.add_task("", total=total - cached)
@@ -247,6 +252,11 @@ class _Display:
         """The bound phase begins: its own bar, in the place of the cells' (which wait for
         it and come back with `bounds_done`)."""
         with self.lock:
+            if self.plain:
+                self.progress.console.print(
+                    f"lower bounds before the cells: {instances} instance(s) in {jobs} job(s), "
+                    f"{min(jobs, slots)} at once ({budget.describe()} each)",
+                    highlight=False, soft_wrap=True, markup=False)
             self.progress.update(self.task, visible=False)
             self.bound_task = self.progress.add_task(
                 f"lower bounds before the cells: {instances} instance(s) in {jobs} job(s), "
@@ -286,6 +296,11 @@ class _Display:
                                         highlight=False, soft_wrap=True, markup=True)
         self.progress.advance(self.task)
         self._refresh()
+        if self.plain:
+            self.progress.console.print(
+                f"[{self.done}/{self.total}] {row.status} {spec.label} ({row.wall_s:.1f} s) · "
+                f"running {len(self.running)} · failed {self.failed}",
+                highlight=False, soft_wrap=True, markup=False)
 
 
 def run_campaign(
