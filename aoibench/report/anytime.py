@@ -63,16 +63,66 @@ def _budget_text(budget: float) -> str:
     return "no limit" if math.isinf(budget) else f"{budget:g} s"
 
 
+#: The meta keys by which a solver declares training done before any cell, once, over a
+#: distribution (docs/plugins.md, "Offline training"): wall seconds, environment transitions,
+#: the distribution's name and the hardware it trained on. The report states them apart from
+#: the cell's budget ("trained offline X s over DIST; Y s per instance at inference").
+OFFLINE_KEYS = ("offline_train_wall_s", "offline_env_steps", "offline_distribution",
+                "offline_hardware")
+
+
+def offline_training(meta: dict[str, Any]) -> dict[str, Any] | None:
+    """The offline training a cell's meta declares (OFFLINE_KEYS), None when it declares
+    none. `ppo-general`'s own keys (`pretrained`, `checkpoint_train_s`,
+    `checkpoint_env_steps`, `distribution`) are read as the same, and so are `train_wall_s`
+    / `train_env_steps` beside `pretrained`: a pretrained policy trained on no instance."""
+    if any(meta.get(k) is not None for k in OFFLINE_KEYS):
+        return {k: meta.get(k) for k in OFFLINE_KEYS}
+    if not meta.get("pretrained"):
+        return None
+    wall = meta.get("checkpoint_train_s", meta.get("train_wall_s"))
+    steps = meta.get("checkpoint_env_steps", meta.get("train_env_steps"))
+    dist = meta.get("distribution")
+    return {"offline_train_wall_s": wall, "offline_env_steps": steps,
+            "offline_distribution": dist if isinstance(dist, str) else None,
+            "offline_hardware": meta.get("hardware")}
+
+
+def _seconds(x: float) -> str:
+    return f"{x / 60:.0f} min" if x >= 600 else f"{x:.1f} s"
+
+
+def offline_text(off: dict[str, Any], inference_s: list[float]) -> str:
+    """"trained offline X over DIST (N transitions, on HW); Y s per instance at inference"."""
+    wall = off.get("offline_train_wall_s")
+    steps = off.get("offline_env_steps")
+    dist = off.get("offline_distribution")
+    hw = off.get("offline_hardware")
+    text = "no training on the instance: trained offline"
+    text += f" {_seconds(float(wall))}" if wall is not None else ""
+    text += f" over {dist}" if dist else " over a distribution"
+    extra = ([f"{int(steps):,} transitions"] if steps is not None else []) + (
+        [f"on {hw}"] if hw else [])
+    text += f" ({', '.join(extra)})" if extra else ""
+    if inference_s:
+        text += f"; {float(np.median(inference_s)):.2f} s per instance at inference (median)"
+    return text
+
+
 def _drl_budget(res: Results, solver: str, budget: float) -> str:
-    """What a DRL solver trained for at a time limit: seconds and transitions from its cells."""
+    """What a DRL solver trained for at a time limit: per cell, seconds and transitions from
+    its cells' meta; trained offline (OFFLINE_KEYS), that training and the inference time,
+    apart from the cell's budget."""
     t = res.ok()
-    keys = t[(t["solver"] == solver) & (t["time_limit_s"].fillna(math.inf) == budget)]["key"]
+    rows = t[(t["solver"] == solver) & (t["time_limit_s"].fillna(math.inf) == budget)]
     walls, steps, cached = [], [], 0
-    pretrained: set[tuple[Any, Any]] = set()
-    for k in keys:
+    offline: dict[str, tuple[dict[str, Any], list[float]]] = {}
+    for k, wall in zip(rows["key"], rows["wall_s"], strict=True):
         meta = (res.cells.get(k) or {}).get("meta") or {}
-        if meta.get("pretrained"):  # trained once over a distribution, not on this instance
-            pretrained.add((meta.get("checkpoint_env_steps"), meta.get("checkpoint_train_s")))
+        off = offline_training(meta)
+        if off is not None:  # trained once before any cell, not on this instance
+            entry = offline.setdefault(repr(sorted(off.items(), key=str)), (off, []))
+            entry[1].append(float(wall))
             continue
         if meta.get("train_wall_s") is not None:
             walls.append(float(meta["train_wall_s"]))
@@ -81,15 +131,13 @@ def _drl_budget(res: Results, solver: str, budget: float) -> str:
         cached += bool(meta.get("cached"))
     parts = [f"time limit {_budget_text(budget)}"]
     if walls:
-        parts.append(f"trained {np.median(walls):.1f} s")
+        parts.append(f"trained on each instance {np.median(walls):.1f} s")
     if steps:
         parts.append(f"{int(np.median(steps)):,} transitions (median per cell)")
     if cached:
         parts.append(f"{cached} cell(s) from the DQN cache")
-    for env_steps, train_s in sorted(pretrained, key=str):
-        parts.append(f"no training on the instance (one checkpoint trained over a distribution"
-                     f" for {float(train_s or 0) / 60:.0f} min, {int(env_steps or 0):,} "
-                     f"transitions)")
+    for off, inference in offline.values():
+        parts.append(offline_text(off, inference))
     return ", ".join(parts)
 
 
