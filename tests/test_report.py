@@ -234,7 +234,8 @@ def test_certified_gaps_are_the_best_plan_over_the_best_bound(run_dir):
         assert g == pytest.approx(best[name] / res.lower_bound[name])
     md = _section((run_dir / "report" / "report.md").read_text(), "Certified gaps")
     for name, g in gaps.items():
-        assert re.search(rf"{re.escape(name)}\s*\|.*\|\s*{g:.3f}\s*\|", md), name
+        # " (cut)" when the bound's clock stopped it before its steps (a loaded machine)
+        assert re.search(rf"{re.escape(name)}\s*\|.*\|\s*{g:.3f}( \(cut\))?\s*\|", md), name
 
 
 def _with_flaky(res, failing: list[str]):
