@@ -158,7 +158,7 @@ def test_cli_unknown_set_lists_the_sets(libdir):
     assert r.returncode == 2 and "mini" in r.stderr and "nope" in r.stderr
 
 
-def test_export_run_and_leaderboard_through_the_cli(libdir, tmp_path):
+def test_export_run_and_leaderboard_through_the_cli(libdir, tmp_path, monkeypatch):
     env = {"AOIBENCH_LIBRARY": str(libdir)}
     s = load_set("mini", libdir)
     save_set(merge_cells(s, [cell_of(e.instance, "dp") for e in s.entries], {})[0], libdir)
@@ -190,6 +190,18 @@ def test_export_run_and_leaderboard_through_the_cli(libdir, tmp_path):
     rep = budget_ranking(load_results(res)).set_index("solver")["mean_rank"]
     for _, x in lb.iterrows():
         assert x["mean_rank"] == pytest.approx(rep[x["solver"]])
+    # the report's gap table: the same gaps, re-derived from the library, not the table
+    from aoibench.report.build import library_gap_blocks
+    from aoibench.report.render import TableBlock
+
+    monkeypatch.setenv("AOIBENCH_LIBRARY", str(libdir))
+    blocks = library_gap_blocks(load_results(res))
+    assert "`mini`" in blocks[0].text
+    shown = blocks[1].df.set_index("solver")["mean gap to best-known"]
+    want = table.groupby("solver")["gap_best_pct"].mean()
+    assert isinstance(blocks[1], TableBlock)
+    for solver, text in shown.items():
+        assert text == f"{want[solver]:.2f}%"
 
 
 def test_leaderboard_refuses_results_off_the_set(libdir, tmp_path):

@@ -342,7 +342,42 @@ def drl_vs_classical_section(ctx: ReportContext) -> list[Block]:
     blocks = report_blocks(ctx.res)
     at = next((i + 1 for i, b in enumerate(blocks) if isinstance(b, TableBlock)),
               min(len(blocks), 3))
-    return blocks[:at] + bound_summary_blocks(ctx.res) + blocks[at:]
+    return (blocks[:at] + bound_summary_blocks(ctx.res) + library_gap_blocks(ctx.res)
+            + blocks[at:])
+
+
+def library_gap_blocks(res: Results) -> list[Block]:
+    """The gap to the reference library's best-known plans and bounds per solver, where the
+    run's instances are in the library (nothing otherwise). The entries are loaded, and their
+    plans re-simulated, here: a report never trusts a gap stored in the table."""
+    from aoibench.library.tables import add_gaps, gap_summary
+
+    ok = res.ok()
+    if ok.empty:
+        return []
+    summ = gap_summary(add_gaps(ok.drop(columns=[c for c in ("library_set", "best_known",
+                                                              "gap_best_pct", "gap_bound_pct")
+                                                 if c in ok])))
+    if summ.empty:
+        return []
+    sets = sorted(set(add_gaps(ok[["instance_hash", "weighted_aoi"]])["library_set"]) - {""})
+    several = summ["time_limit_s"].nunique(dropna=False) > 1
+    budget = {"time limit": ["no limit" if b is None or pd.isna(b) else f"{b:g} s"
+                             for b in summ["time_limit_s"]]} if several else {}
+    table = pd.DataFrame({
+        **budget, "solver": summ["solver"], "family": [res.family(x) for x in summ["solver"]],
+        "mean gap to best-known": [f"{x:.2f}%" for x in summ["mean_gap_best_pct"]],
+        "max": [f"{x:.2f}%" for x in summ["max_gap_best_pct"]],
+        "within 1%": [f"{100 * x:.0f}%" for x in summ["within_1pct"]],
+        "mean gap to bound": [f"{x:.2f}%" for x in summ["mean_gap_bound_pct"]],
+        "instances": summ["instances"],
+    })
+    return [Para("**Gap to the reference library** (set "
+                 + ", ".join(f"`{x}`" for x in sets) + "; docs/library.md): 100 (weighted AoI "
+                 "÷ best-known − 1) per instance, averaged over the solver's instances in the "
+                 "library, and the same to the library's certified bound. A negative gap is a "
+                 "plan better than the best-known one: `aoibench library improve SET --from "
+                 "RESULTS` records it."), TableBlock(table)]
 
 
 def bound_summary(res: Results) -> pd.DataFrame:
