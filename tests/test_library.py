@@ -208,3 +208,25 @@ def test_leaderboard_refuses_results_off_the_set(libdir, tmp_path):
     table = pd.DataFrame({"instance_hash": ["nothere"], "weighted_aoi": [1.0]})
     with pytest.raises(LibraryError):
         leaderboard(table, load_set("mini", libdir))
+
+
+def test_library_bound_keeps_the_higher_valid_bound(libdir):
+    from aoibench.harness.lowerbound import BoundBudget, compute_bound
+    from aoibench.library.improve import compute_set_bounds
+
+    s = load_set("mini", libdir)
+    s, _ = merge_cells(s, [cell_of(e.instance, "greedy-max-age") for e in s.entries], {})
+    got = compute_set_bounds(s, 1.0, 50, jobs=1, subset=2)
+    assert len(got) == 2
+    for e in s.entries[:2]:
+        b = got[e.hash]
+        # the same value as the harness's own bound with that many steps, below the plan
+        assert b.weighted_aoi == pytest.approx(
+            compute_bound(e.instance, BoundBudget(60.0, b.detail["fleet_steps"] or 1))
+            .weighted_aoi, rel=1e-9) or b.detail["fleet_cut"]
+        assert b.weighted_aoi <= e.best.weighted_aoi
+    s2, changes = merge_cells(s, [], got)
+    assert {c.instance for c in changes if c.what == "bound"} == {e.name for e in s.entries[:2]}
+    lower = {h: Bound(0.5 * b.weighted_aoi, "relaxation-R", 99.0) for h, b in got.items()}
+    s3, changes = merge_cells(s2, [], lower)  # a lower bound never replaces a higher one
+    assert changes == [] and [e.bound for e in s3.entries] == [e.bound for e in s2.entries]

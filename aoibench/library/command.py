@@ -147,7 +147,7 @@ def library_improve(
     from aoibench.harness.options import parse_options
     from aoibench.harness.runner import RunOptions, run_campaign
     from aoibench.library.improve import merge_cells, read_folder, write_sources
-    from aoibench.library.store import load_set, save_set
+    from aoibench.library.store import load_set, update_set
 
     cli = _cli()
     try:
@@ -168,12 +168,16 @@ def library_improve(
             folders.append(out)
         if not folders:
             raise cli.InputError("nothing to do: give --solvers or --from", field="--solvers")
-        changes = []
-        for folder in folders:
-            cells, bounds = read_folder(folder, s)
-            s, found = merge_cells(s, cells, bounds)
-            changes += found
-        wrote = save_set(s, library_dir)
+        read = [read_folder(folder, s) for folder in folders]
+
+        def merge_all(x):
+            found = []
+            for cells, bounds in read:
+                x, more = merge_cells(x, cells, bounds)
+                found += more
+            return x, found
+
+        changes, wrote = update_set(set_name, merge_all, library_dir)
     except Exception as exc:  # noqa: BLE001
         cli._fail(exc)
     for c in changes:
@@ -181,6 +185,42 @@ def library_improve(
         cli.out.print(f"  {c.instance}: {c.what} {old} -> {c.new:.4f} ({c.by})", highlight=False,
                       soft_wrap=True)
     cli.out.print(f"{set_name}: {len(changes)} improvements; "
+                  f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
+
+
+@library_app.command("bound")
+def library_bound(
+    set_name: Annotated[str, typer.Argument(metavar="SET", help="library set name")],
+    time_limit: Annotated[float, typer.Option(
+        "--time-limit", help="wall seconds of each instance's bound (its own clock)")] = 60.0,
+    steps: Annotated[int, typer.Option(help="cap of the fleet bound's subgradient steps")
+                     ] = 20000,
+    jobs: Annotated[int, typer.Option(help="instances at once")] = 2,
+    subset: Annotated[int | None, typer.Option(help="only the first N instances")] = None,
+    library_dir: LibraryDir = None,
+) -> None:
+    """Compute each instance's lower bound (relaxation R and the fleet bound, each instance
+    on its own clock) and keep it where it is higher than the set's; a bound above a known
+    plan is refused. Nothing better: no byte written."""
+    from aoibench.library.improve import compute_set_bounds, merge_cells
+    from aoibench.library.store import load_set, update_set
+
+    cli = _cli()
+    try:
+        if not time_limit > 0 or steps < 1 or jobs < 1:
+            raise cli.InputError("--time-limit, --steps and --jobs must be positive",
+                                 field="--time-limit")
+        s = load_set(set_name, library_dir)
+        bounds = compute_set_bounds(s, time_limit, steps, jobs, subset)
+        changes, wrote = update_set(set_name, lambda x: merge_cells(x, [], bounds),
+                                    library_dir)
+    except Exception as exc:  # noqa: BLE001
+        cli._fail(exc)
+    for c in changes:
+        old = "none" if c.old is None else f"{c.old:.4f}"
+        cli.out.print(f"  {c.instance}: {c.what} {old} -> {c.new:.4f} ({c.by})", highlight=False,
+                      soft_wrap=True)
+    cli.out.print(f"{set_name}: {len(changes)} bounds raised; "
                   f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
 
 

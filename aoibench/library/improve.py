@@ -172,11 +172,19 @@ def read_folder(out: Path, s: LibrarySet) -> tuple[list[tuple[dict[str, Any], fl
         score = cell.get("weighted_aoi")
         if isinstance(score, (int, float)):
             cells.append((cell, float(score)))
+    from aoibench.problem.bounds import relaxation_r_values
+
     bounds: dict[str, Bound] = {}
-    for _path, b in stored_bounds(out):
-        if b is None or b.instance_hash not in insts:
-            continue
-        if bound_problem(insts[b.instance_hash], b, b.budget) is not None:
+    current = {e.hash: e.bound.weighted_aoi if e.bound else -math.inf for e in s.entries}
+    # only a bound that would raise the set's is checked (relaxation R costs ~1 s an instance)
+    found = [b for _path, b in stored_bounds(out) if b is not None and b.instance_hash in insts
+             and b.weighted_aoi > current[b.instance_hash]]
+    # relaxation R of every instance at once (what `bound_problem` recomputes one by one)
+    hashes = sorted({b.instance_hash for b in found})
+    r_of = dict(zip(hashes, relaxation_r_values([insts[h] for h in hashes]), strict=True))
+    for b in found:
+        if bound_problem(insts[b.instance_hash], b, b.budget,
+                         r_value=r_of[b.instance_hash]) is not None:
             continue
         cand = Bound(b.weighted_aoi, b.method, b.budget.seconds,
                      {"fleet_steps": b.fleet_steps, "fleet_cut": b.fleet_cut,
@@ -185,3 +193,38 @@ def read_folder(out: Path, s: LibrarySet) -> tuple[list[tuple[dict[str, Any], fl
         if old is None or cand.weighted_aoi > old.weighted_aoi:
             bounds[b.instance_hash] = cand
     return cells, bounds
+
+
+def _bound_job(args: tuple[dict[str, Any], float, int]) -> tuple[str, dict[str, Any]]:
+    """One instance's bound in a worker process: relaxation R, then the fleet bound with the
+    rest of its own clock (never shared with other instances)."""
+    from aoibench.harness.lowerbound import BoundBudget, compute_bound
+    from aoibench.problem import parse_instance
+
+    doc, seconds, iters = args
+    inst = parse_instance(doc, source="<library>", default_name=str(doc.get("name")))
+    return inst.hash, compute_bound(inst, BoundBudget(seconds, iters)).to_json()
+
+
+def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
+                       subset: int | None = None) -> dict[str, Bound]:
+    """The bound of every instance of `s` (the first `subset`), each with its own clock of
+    `seconds` and cap of `iters` subgradient steps, `jobs` at a time: candidates for
+    `merge_cells`. A run's bound phase steps small instances together under one clock, which a
+    loaded machine can starve (relaxation R of the batch eats the budget); this does not."""
+    import multiprocessing
+
+    from aoibench.harness.lowerbound import StoredBound
+
+    entries = list(s.entries if subset is None else s.entries[:subset])
+    work = [(e.instance.to_dict(), seconds, iters) for e in entries]
+    with multiprocessing.get_context("spawn").Pool(max(1, jobs)) as pool:
+        done = pool.map(_bound_job, work, chunksize=1)
+    out = {}
+    for h, d in done:
+        b = StoredBound.from_json(d)
+        out[h] = Bound(b.weighted_aoi, b.method, b.budget.seconds,
+                       {"fleet_steps": b.fleet_steps, "fleet_cut": b.fleet_cut,
+                        "relaxation_r": b.relaxation_r, "iters": b.budget.iters,
+                        "seconds": b.seconds}, b.version)
+    return out

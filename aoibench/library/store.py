@@ -348,3 +348,15 @@ def save_set(s: LibrarySet, directory: str | Path | None = None) -> bool:
         return False
     atomic_write_text(path, text)
     return True
+
+
+def update_set(name: str, change, directory: str | Path | None = None):
+    """Load set `name`, apply `change(set) -> (set, changes)` and save, under a lock on the
+    set's file: two improves of one set (a long run and a bound) never lose each other's
+    results. Returns (changes, whether a byte was written)."""
+    from filelock import FileLock
+
+    path = set_path(name, directory)
+    with FileLock(str(path.parent / f".{path.name}.lock")):
+        s, changes = change(load_set(name, directory))
+        return changes, save_set(s, directory)
