@@ -14,7 +14,6 @@ import torch
 from typer.testing import CliRunner
 
 from aoibench.cli import app
-from aoibench.drl.checkpoint import load_checkpoint, save_checkpoint
 from aoibench.drl.dqn import (
     PRESETS,
     DqnConfig,
@@ -23,9 +22,11 @@ from aoibench.drl.dqn import (
     build_qnet,
     greedy_plan,
     joint_mask,
+    load_checkpoint,
     load_net,
     obs_dim,
     rule_schedule,
+    save_checkpoint,
     train,
 )
 from aoibench.problem import (

@@ -23,7 +23,7 @@ from pathlib import Path
 import aoibench
 assert Path(aoibench.__file__).resolve().is_relative_to(Path(sys.argv[1]).resolve())
 from aoibench.harness.cells import load_sources, plan_cells
-from aoibench.drl.checkpoint import cache_path, config_hash
+from aoibench.drl.checkpoint import cache_path, identity_hash
 from aoibench.solvers.drl_base import solver_code
 from aoibench.drl.dqn import DqnConfig
 from aoibench.solvers.registry import make_solver
@@ -34,7 +34,8 @@ solver = make_solver("dqn")
 cfg = DqnConfig.from_options({}).resolve(inst)
 code = solver_code(solver)
 print(json.dumps({"key": cell.key, "code": code, "greedy": greedy.key,
-                  "path": str(cache_path("", inst, config_hash(cfg), 0, code, budget_s=5.0))}))
+                  "path": str(cache_path("", inst, identity_hash(cfg.identity()), 0, code,
+                                         budget_s=5.0))}))
 """
 
 
@@ -142,3 +143,60 @@ def test_solvers_run_by_name_count_as_code() -> None:
     assert "aoibench.solvers.greedy" in fingerprint_parts(cpsat)["modules"]
     assert "aoibench.solvers.greedy" not in fingerprint_parts(cpsat, {"warm_start": None}
                                                               )["modules"]
+
+
+# In a temporary copy of the package: the code keys of the DRL solvers.
+KEYS = r"""
+import json, sys
+from pathlib import Path
+import aoibench
+assert Path(aoibench.__file__).resolve().is_relative_to(Path(sys.argv[1]).resolve())
+from aoibench.fingerprint import code_fingerprint
+from aoibench.solvers.registry import get_solver
+print(json.dumps({n: code_fingerprint(get_solver(n)) for n in ("dqn", "ppo", "ppo-general")}))
+"""
+
+
+def test_editing_the_dqn_leaves_the_ppo_keys_alone(tmp_path: Path) -> None:
+    pkg = tmp_path / "copy"
+    shutil.copytree(ROOT / "aoibench", pkg / "aoibench",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pt"))
+    shutil.copy(ROOT / "aoibench" / "models" / "ppo-general.pt",
+                pkg / "aoibench" / "models" / "ppo-general.pt")
+
+    def keys() -> dict[str, str]:
+        proc = subprocess.run([sys.executable, "-c", KEYS, str(pkg)], capture_output=True,
+                              text=True, timeout=120, cwd=pkg,
+                              env={"PYTHONPATH": str(pkg), "PATH": "/usr/bin:/bin"})
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)
+
+    before = keys()
+    with open(pkg / "aoibench" / "drl" / "dqn.py", "a", encoding="utf-8") as f:
+        f.write("\n# an edit\n")
+    after = keys()
+    assert after["dqn"] != before["dqn"]  # the probe sees the edit ...
+    assert after["ppo"] == before["ppo"]  # ... which no PPO runs
+    assert after["ppo-general"] == before["ppo-general"]
+
+
+UPPER = ("aoibench.solvers", "aoibench.harness", "aoibench.fingerprint")
+
+
+def test_no_drl_module_imports_above_drl() -> None:
+    """Every module of aoibench/drl/, its function-level imports included, and everything they
+    import in turn: none of solvers/, harness/ or the fingerprint (the arrow points down)."""
+    from aoibench.fingerprint import _imports
+
+    drl = ROOT / "aoibench" / "drl"
+    names = [f"aoibench.drl.{p.stem}" if p.stem != "__init__" else "aoibench.drl"
+             for p in sorted(drl.glob("*.py"))]
+    assert "aoibench.drl.ppo_general" in names and "aoibench.drl.checkpoint" in names
+    for name in names:  # direct imports, named per file
+        path = drl / (name.rpartition(".")[2] + ".py" if name != "aoibench.drl"
+                      else "__init__.py")
+        bad = sorted(m for m in _imports(path, name) if m.startswith(UPPER))
+        assert not bad, f"{name} imports {bad}"
+    reached = import_closure(names).modules  # and transitively, through problem/ and the rest
+    assert not sorted(m for m in reached if m.startswith(UPPER))
+    assert "aoibench.drl.dqn" not in import_closure(["aoibench.drl.checkpoint"]).modules

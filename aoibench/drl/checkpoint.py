@@ -1,13 +1,15 @@
-"""DRL checkpoints: weights, the resolved config, the instance hash and library versions
-(the DQN's `save_checkpoint` / `load_checkpoint`, any algorithm's `*_model_checkpoint`).
+"""DRL checkpoints, generic: any algorithm's `save_model_checkpoint` / `load_model_checkpoint`
+(weights, the resolved config's identity, the instance hash, library versions) and the solvers'
+cache paths. An algorithm's own loading (its config type) lives in its module
+(`aoibench.drl.dqn.load_checkpoint`), so this module imports no learner.
 
 A checkpoint is one `torch.save` file of plain data (a dict of tensors, str, numbers, lists),
 read back with `weights_only=True`. It is bound to one instance (by `Instance.hash`) and one
-config (`DqnConfig.identity()`): loading it for another instance or config raises `InputError`
-saying what differs, never a silent mismatch. A cached checkpoint is also bound to the code that
-trained it (`aoibench.fingerprint.code_fingerprint` of the solver: its import closure, the
-library versions, its input files): the fingerprint is part of its file name and of the file, and
-one trained by other code is refused.
+config identity: loading it for another instance or config raises `InputError` saying what
+differs, never a silent mismatch. A cached checkpoint is also bound to the code that trained it
+(the solver's code fingerprint, computed in `aoibench.solvers.drl_base.solver_code` and handed
+down): the fingerprint is part of its file name and of the file, and one trained by other code
+is refused.
 """
 
 from __future__ import annotations
@@ -18,30 +20,13 @@ import json
 import math
 import os
 import platform
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aoibench.drl.dqn import DqnConfig
-from aoibench.drl.training import TrainResult
 from aoibench.fileio import atomic_write_with
 from aoibench.problem import InputError, Instance
 
-FORMAT = "aoibench-dqn/1"
 CACHE_ENV = "AOIBENCH_CACHE"
-
-
-@dataclass(frozen=True)
-class Checkpoint:
-    """A loaded checkpoint."""
-
-    state_dict: dict[str, Any]
-    config: DqnConfig
-    instance_hash: str
-    instance_name: str
-    seed: int
-    stats: dict[str, Any]
-    versions: dict[str, str]
 
 
 def library_versions() -> dict[str, str]:
@@ -60,11 +45,6 @@ def library_versions() -> dict[str, str]:
     except ImportError:  # pragma: no cover - gymnasium is a dependency
         pass
     return out
-
-
-def config_hash(cfg: DqnConfig) -> str:
-    """Short stable hash of a resolved config's identity (for cache file names)."""
-    return identity_hash(cfg.identity())
 
 
 def cache_dir() -> Path:
@@ -115,45 +95,6 @@ def cached_budgets(tag: str, inst: Instance, config_id: str, seed: int, code: st
         if math.isfinite(budget):
             out.append((budget, path))
     return sorted(out)
-
-
-def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnConfig],
-                    code: str = "") -> Path:
-    """Write a DQN checkpoint atomically and return its path (`code`: the training solver's
-    code fingerprint; "" for `aoibench train`, whose file is an input of the cells using it)."""
-    return save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=result.state_dict,
-                                 identity=result.config.identity(),
-                                 seed=int(result.stats.get("seed", 0)), stats=result.stats,
-                                 code=code)
-
-
-def _config_from_identity(d: dict[str, Any]) -> DqnConfig:
-    d = dict(d)
-    if d.get("hidden") is not None:
-        d["hidden"] = tuple(d["hidden"])
-    return DqnConfig.from_options(d)
-
-
-def load_checkpoint(path: str | Path, inst: Instance | None = None,
-                    config: DqnConfig | None = None, code: str | None = None) -> Checkpoint:
-    """Read a checkpoint; with `inst` / `config` / `code` given, refuse one made for another
-    instance, another (resolved) config or by other code with an `InputError` naming the
-    difference."""
-    want = None
-    if config is not None:
-        want = config.resolve(inst).identity() if inst is not None else config.identity()
-    blob = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=want, kind="DQN ",
-                                 code=code)
-    cfg = _config_from_identity(blob["config"])
-    return Checkpoint(
-        state_dict=blob["state_dict"],
-        config=cfg,
-        instance_hash=blob["instance_hash"],
-        instance_name=blob["instance_name"],
-        seed=int(blob.get("seed", 0)),
-        stats=dict(blob.get("stats", {})),
-        versions=dict(blob.get("versions", {})),
-    )
 
 
 # ---------------------------------------------------------------------------------------------

@@ -45,8 +45,7 @@ def train_command(
 ) -> dict[str, Any]:
     """Train, save `<out>` (checkpoint) and `<out>.curve.csv`; return the training stats."""
     check_train_args(steps, time_limit_s, device)  # before torch loads: bad input is quick
-    from aoibench.drl.checkpoint import save_checkpoint
-    from aoibench.drl.dqn import CURVE_FIELDS, DqnConfig, train
+    from aoibench.drl.dqn import CURVE_FIELDS, DqnConfig, save_checkpoint, train
     from aoibench.drl.training import check_device, write_curve
 
     con = console or Console(stderr=True)

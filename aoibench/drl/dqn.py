@@ -55,6 +55,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -95,6 +96,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": PAPER,
     "fast": {**PAPER, "head": "factored"},
 }
+FORMAT = "aoibench-dqn/1"  # the checkpoint format tag
 JOINT_MAX_ACTIONS = 4096  # "auto" uses a joint head up to this many joint actions
 MB = 1 << 20
 
@@ -718,6 +720,65 @@ class _Trainer:
             **self.plans.stats(),
         }
         return TrainResult(weights, self.cfg, stats, self.curve)
+
+
+# ---------------------------------------------------------------------------------------------
+# Checkpoints (the generic file format is `aoibench.drl.checkpoint`)
+
+
+@dataclass(frozen=True)
+class DqnCheckpoint:
+    """A loaded DQN checkpoint."""
+
+    state_dict: dict[str, Any]
+    """The weights."""
+    config: DqnConfig
+    """The resolved config they were trained with."""
+    instance_hash: str
+    """`Instance.hash` of the instance trained on."""
+    instance_name: str
+    """Its name."""
+    seed: int
+    """The training seed."""
+    stats: dict[str, Any]
+    """What the training run did (`TrainResult.stats`)."""
+    versions: dict[str, str]
+    """Library versions that produced it."""
+
+
+def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnConfig],
+                    code: str = "") -> Path:
+    """Write a DQN checkpoint atomically and return its path (`code`: the training solver's
+    code fingerprint; "" for `aoibench train`, whose file is an input of the cells using it)."""
+    from aoibench.drl.checkpoint import save_model_checkpoint
+
+    return save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=result.state_dict,
+                                 identity=result.config.identity(),
+                                 seed=int(result.stats.get("seed", 0)), stats=result.stats,
+                                 code=code)
+
+
+def load_checkpoint(path: str | Path, inst: Instance | None = None,
+                    config: DqnConfig | None = None, code: str | None = None) -> DqnCheckpoint:
+    """Read a DQN checkpoint; with `inst` / `config` / `code` given, refuse one made for another
+    instance, another (resolved) config or by other code with an `InputError` naming the
+    difference."""
+    from aoibench.drl.checkpoint import load_model_checkpoint
+
+    want = None
+    if config is not None:
+        want = config.resolve(inst).identity() if inst is not None else config.identity()
+    blob = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=want, kind="DQN ",
+                                 code=code)
+    ident = dict(blob["config"])
+    if ident.get("hidden") is not None:
+        ident["hidden"] = tuple(ident["hidden"])
+    return DqnCheckpoint(
+        state_dict=blob["state_dict"], config=DqnConfig.from_options(ident),
+        instance_hash=blob["instance_hash"], instance_name=blob["instance_name"],
+        seed=int(blob.get("seed", 0)), stats=dict(blob.get("stats", {})),
+        versions=dict(blob.get("versions", {})),
+    )
 
 
 def load_net(inst: Instance, cfg: DqnConfig, state_dict: dict[str, Any],
