@@ -12,13 +12,13 @@ import torch
 from aoibench.drl.buffers import Rollout
 from aoibench.drl.checkpoint import load_model_checkpoint
 from aoibench.drl.env import VecUAVEnv, move_masks
+from aoibench.drl.losses import gae
 from aoibench.drl.ppo import (
     OPTION_TYPES,
     PpoConfig,
     build_agent,
     collect,
     component_sizes,
-    gae,
     make_observer,
     masked_log_probs,
     obs_dim,
@@ -122,7 +122,7 @@ def test_gae_matches_monte_carlo_returns_with_lambda_one() -> None:
                  np.zeros((s, b), np.float32), np.zeros(b, np.float32))
     ro.done[2] = 1.0
     ro.done[-1] = 1.0
-    _, ret = gae(ro, 0.9, 1.0)
+    _, ret = gae(ro.rew, ro.val, ro.last_val, 0.9, 1.0, ro.done)
     want = np.zeros((s, b))
     for t in reversed(range(s)):
         nxt = 0.0 if ro.done[t, 0] else want[t + 1]

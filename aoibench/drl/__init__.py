@@ -5,10 +5,11 @@ over the core simulator, and the learners (the paper's DQN, a PPO).
   `VecUAVEnv`, `JointDiscreteAction` (for libraries that need a Discrete action space).
 - `aoibench.drl.pettingzoo_env`: `UAVAoIParallelEnv`, one agent per UAV.
 - `aoibench.drl.dqn`, `aoibench.drl.ppo`: one algorithm each, top to bottom (config, trainer,
-  greedy rollout); `aoibench.drl.nets` (their networks), `aoibench.drl.buffers` (replay,
-  n-step, rollout), `aoibench.drl.training` (what both trainers share), `aoibench.drl.features`
-  (observations).
-- `aoibench.drl.checkpoint`: saving / loading / refusing checkpoints, the solvers' cache.
+  greedy rollout; the DQN's checkpoint loading); `aoibench.drl.nets` (their networks),
+  `aoibench.drl.buffers` (replay, n-step, rollout), `aoibench.drl.training` (what every trainer
+  shares: result, curves, thread scoping), `aoibench.drl.losses` (GAE and the clipped PPO loss
+  of both PPOs), `aoibench.drl.features` (observations).
+- `aoibench.drl.checkpoint`: generic checkpoint I/O and refusals, the solvers' cache paths.
 - `aoibench.drl.ppo_general` (with `aoibench.drl.tokens`, `aoibench.drl.attention`): the PPO
   trained once over an instance distribution.
 

@@ -65,6 +65,7 @@ import numpy as np
 from aoibench.drl.buffers import Rollout
 from aoibench.drl.env import VecUAVEnv, encode, join_actions
 from aoibench.drl.features import learned_mask
+from aoibench.drl.losses import clipped_loss, clipped_step, gae
 from aoibench.drl.training import (
     CurvePlans,
     TrainResult,
@@ -531,20 +532,6 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
     return ro
 
 
-def gae(ro: Rollout, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
-    """(advantages, returns) [S, B] by GAE(lambda), cut at episode ends."""
-    s = ro.rew.shape[0]
-    adv = np.zeros_like(ro.rew)
-    last = np.zeros_like(ro.last_val)
-    for t in reversed(range(s)):
-        nxt_val = ro.last_val if t == s - 1 else ro.val[t + 1]
-        live = 1.0 - ro.done[t]
-        delta = ro.rew[t] + gamma * nxt_val * live - ro.val[t]
-        last = delta + gamma * lam * live * last
-        adv[t] = last
-    return adv, adv + ro.val
-
-
 def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, sizes: list[int],
            ro: Rollout, rng: np.random.Generator, deadline: float | None = None,
            first_mb_s: float = 0.0) -> dict[str, float]:
@@ -553,7 +540,7 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
     past it (its length: the last one's, `first_mb_s` for the first)."""
     import torch
 
-    adv, ret = gae(ro, cfg.gamma, cfg.gae_lambda)
+    adv, ret = gae(ro.rew, ro.val, ro.last_val, cfg.gamma, cfg.gae_lambda, ro.done)
     n = adv.size
     flat = {k: torch.as_tensor(v.reshape(n, -1) if v.ndim > 2 else v.reshape(n))
             for k, v in (("obs", ro.obs), ("mask", ro.mask), ("act", ro.act), ("logp", ro.logp),
@@ -572,21 +559,13 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
             obs = flat["obs"][i]  # gathered once: a minibatch of large observations is big
             logp = masked_log_probs(agent.logits(obs), flat["mask"][i], sizes)
             new_lp, ent = logp_entropy(logp, flat["mask"][i], sizes, flat["act"][i])
-            log_ratio = new_lp - flat["logp"][i]
-            ratio = log_ratio.exp()
-            a = flat["adv"][i]
-            a = (a - a.mean()) / (a.std() + 1e-8)
-            pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef))
-            v_loss = 0.5 * ((agent.value(obs) - flat["ret"][i]) ** 2).mean()
-            loss = pg.mean() - cfg.ent_coef * ent.mean() + cfg.vf_coef * v_loss
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
-            opt.step()
+            loss, kl, _ = clipped_loss(new_lp, flat["logp"][i], flat["adv"][i],
+                                       agent.value(obs), flat["ret"][i], ent,
+                                       clip_coef=cfg.clip_coef, ent_coef=cfg.ent_coef,
+                                       vf_coef=cfg.vf_coef)
+            clipped_step(opt, loss, agent, cfg.max_grad_norm)
             steps += 1
-            with torch.no_grad():
-                kl = float(((ratio - 1) - log_ratio).mean())
-                ent_mean = float(ent.mean())
+            ent_mean = float(ent.detach().mean())
             mb_s = time.perf_counter() - begin
         if out_of_time or (cfg.target_kl is not None and kl > cfg.target_kl):
             break

@@ -32,13 +32,12 @@ and a seed, a run is reproducible on one machine: every draw comes from
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import resource
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -47,9 +46,16 @@ import torch
 
 from aoibench.drl.attention import DeviceAttention, NetConfig, build
 from aoibench.drl.buffers import TokenRollout
+from aoibench.drl.losses import clipped_loss, clipped_step, gae
 from aoibench.drl.tokens import MOVES, observe, stack
-from aoibench.drl.training import gumbel_argmax, start_states
-from aoibench.fileio import atomic_write_text, atomic_write_with
+from aoibench.drl.training import (
+    TrainResult,
+    gumbel_argmax,
+    start_states,
+    torch_threads,
+    write_curve,
+)
+from aoibench.fileio import atomic_write_with
 from aoibench.problem import FLYING, InputError, Instance, SimState, initial_state, step
 from aoibench.problem.distribution import Distribution, content_hash
 from aoibench.problem.schedule import schedule_by_index, weighted_age
@@ -251,18 +257,14 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
     return plans
 
 
-def gae(buf: TokenRollout, n_uav: int, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
-    """(advantages, returns) [T * B * U] of one instance's copies; the episode ends at T."""
+def rollout_gae(buf: TokenRollout, n_uav: int, gamma: float, lam: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(advantages, returns) [T * B * U] of one instance's copies (`losses.gae`; the team
+    reward per UAV, the episode ends at T)."""
     val = np.stack(buf.value)  # [T, B*U]
-    rew = np.repeat(np.stack(buf.reward), n_uav, axis=1)  # the team reward, per UAV
-    adv = np.zeros_like(val)
-    last = np.zeros(val.shape[1], dtype=np.float64)
-    for t in reversed(range(val.shape[0])):
-        nxt = val[t + 1] if t + 1 < val.shape[0] else 0.0
-        delta = rew[t] + gamma * nxt - val[t]
-        last = delta + gamma * lam * last
-        adv[t] = last
-    return adv.reshape(-1), (adv + val).reshape(-1)
+    rew = np.repeat(np.stack(buf.reward), n_uav, axis=1)
+    adv, ret = gae(rew, val, np.zeros(val.shape[1]), gamma, lam)
+    return adv.reshape(-1), ret.reshape(-1)
 
 
 def update(net: DeviceAttention, opt: torch.optim.Optimizer, cfg: GeneralConfig,
@@ -270,7 +272,7 @@ def update(net: DeviceAttention, opt: torch.optim.Optimizer, cfg: GeneralConfig,
            ) -> dict[str, float]:
     """`epochs` passes of the clipped PPO loss over shuffled minibatches of every row."""
     tok = stack([t for b in buffers for t in b.tokens])
-    pairs = [gae(b, i.n_uav, cfg.gamma, cfg.gae_lambda)
+    pairs = [rollout_gae(b, i.n_uav, cfg.gamma, cfg.gae_lambda)
              for i, b in zip(insts, buffers, strict=True)]
     adv, ret = [p[0] for p in pairs], [p[1] for p in pairs]
     data = {
@@ -297,21 +299,12 @@ def update(net: DeviceAttention, opt: torch.optim.Optimizer, cfg: GeneralConfig,
             # 0 * -inf poisons the gradient with NaN.
             safe = torch.where(t["move_mask"][i], logp_all, torch.zeros_like(logp_all))
             ent = -(safe.exp() * safe * t["move_mask"][i]).sum(1)
-            log_ratio = new - t["logp"][i]
-            ratio = log_ratio.exp()
-            a = t["adv"][i]
-            a = (a - a.mean()) / (a.std() + 1e-8)
-            pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef))
-            v_loss = 0.5 * ((value - t["ret"][i]) ** 2).mean()
-            loss = pg.mean() - cfg.ent_coef * ent.mean() + cfg.vf_coef * v_loss
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
-            opt.step()
+            loss, kl, v_mean = clipped_loss(new, t["logp"][i], t["adv"][i], value, t["ret"][i],
+                                            ent, clip_coef=cfg.clip_coef,
+                                            ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef)
+            clipped_step(opt, loss, net, cfg.max_grad_norm)
             updates += 1
-            with torch.no_grad():
-                kl = float(((ratio - 1) - log_ratio).mean())
-                ent_mean, v_mean = float(ent.mean()), float(v_loss)
+            ent_mean = float(ent.detach().mean())
     return {"updates": updates, "approx_kl": kl, "entropy": ent_mean, "value_loss": v_mean}
 
 
@@ -362,17 +355,10 @@ CURVE_FIELDS = ("iteration", "env_steps", "updates", "train_s", "val_weighted_ao
                 "val_ratio_to_greedy", "entropy", "approx_kl", "value_loss")
 
 
-@dataclass
-class TrainResult:
-    path: Path
-    stats: dict[str, Any]
-    curve: list[dict[str, Any]]
-
-
 def train(dist: Distribution, out: Path, cfg: GeneralConfig | None = None, *, seed: int = 0,
           time_limit_s: float | None = None,
           on_progress: Callable[[dict[str, Any]], None] | None = None,
-          reference: Callable[[Instance], float] | None = None) -> TrainResult:
+          reference: Callable[[Instance], float] | None = None) -> TrainResult[GeneralConfig]:
     """Train over `dist`'s train split until the budget; resume from `out` when it holds a
     checkpoint of the same config, distribution and seed. Writes `out` and `out`.curve.csv.
     `reference(inst)` (a planner's weighted AoI; the CLI passes greedy-max-age's) is the
@@ -381,17 +367,13 @@ def train(dist: Distribution, out: Path, cfg: GeneralConfig | None = None, *, se
     cfg.check()
     if time_limit_s is None and cfg.total_steps is None:
         raise InputError("training needs a time limit or total_steps", field="--time-limit")
-    before = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
-    try:
+    with torch_threads(cfg.threads):
         return _train(dist, Path(out), cfg, seed, time_limit_s, on_progress, reference)
-    finally:
-        torch.set_num_threads(before)
 
 
 def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
            time_limit_s: float | None, on_progress: Callable[[dict[str, Any]], None] | None,
-           reference: Callable[[Instance], float] | None) -> TrainResult:
+           reference: Callable[[Instance], float] | None) -> TrainResult[GeneralConfig]:
     run_id = {"config": cfg.identity(), "distribution": dist.spec.model_dump(), "seed": seed}
     val = [dist.instance("validation", i) for i in range(cfg.val_count)]
     net = build(cfg.net, seed)
@@ -423,7 +405,7 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
                    "optimizer": opt.state_dict(), "rng": rng.bit_generator.state,
                    "stats": st, "curve": curve, "drawn": drawn, "reference": ref,
                    "distribution": dist.name})
-        write_curve(out.with_suffix(".curve.csv"), curve)
+        write_curve(out.with_suffix(".curve.csv"), curve, CURVE_FIELDS)
 
     def evaluate_now(info: dict[str, float]) -> None:
         net.eval()
@@ -489,30 +471,8 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
     st["env_steps_per_s"] = round(st["env_steps"] / max(st["train_s"], 1e-9), 1)
     st["updates_per_s"] = round(st["updates"] / max(st["train_s"], 1e-9), 2)
     checkpoint()
-    return TrainResult(out, dict(st), list(curve))
-
-
-def write_curve(path: Path, curve: list[dict[str, Any]]) -> None:
-    """The validation curve as CSV, one row per evaluation."""
-    import io
-
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(CURVE_FIELDS), extrasaction="ignore")
-    w.writeheader()
-    w.writerows(curve)
-    atomic_write_text(path, buf.getvalue())
-
-
-def from_options(options: dict[str, Any]) -> GeneralConfig:
-    """A config from keyword options (`hidden`/`heads` go to the network)."""
-    opts = dict(options)
-    net = NetConfig(**{k: opts.pop(k) for k in ("hidden",) if k in opts})
-    known = {f.name for f in fields(GeneralConfig)} - {"net"}
-    bad = sorted(set(opts) - known)
-    if bad:
-        raise InputError(f"unknown option(s) {', '.join(bad)}; known: "
-                         f"{', '.join(sorted(known | {'hidden'}))}")
-    return replace(GeneralConfig(net=net), **opts)
+    weights = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    return TrainResult(weights, cfg, dict(st), list(curve), path=out)
 
 
 __all__ = ["FORMAT", "MOVES", "GeneralConfig", "load", "net_from", "play", "train"]

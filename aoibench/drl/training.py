@@ -49,6 +49,9 @@ class TrainResult(Generic[C]):
     """Counts, rates, why it stopped, `complete`, scores and the `anytime` trace."""
     curve: list[dict[str, Any]] = field(default_factory=list)
     """The learning curve: one row per greedy evaluation."""
+    path: Path | None = None
+    """Where the trainer wrote its checkpoint (the distribution PPO's resumable file), if it
+    did."""
 
 
 def check_device(device: str) -> None:
@@ -217,13 +220,19 @@ class CurvePlans:
 
 
 def write_curve(path: str | Path, curve: list[dict[str, Any]], fields: Sequence[str]) -> None:
-    """A learning curve as CSV, one row per evaluation, the columns `fields`."""
+    """A learning curve as CSV, one row per evaluation, the columns `fields`, written
+    atomically (a resumed run's curve is never half a file)."""
+    import io
+
+    from aoibench.fileio import atomic_write_text
+
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    with p.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(fields), extrasaction="ignore")
-        w.writeheader()
-        w.writerows(curve)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(fields), extrasaction="ignore")
+    w.writeheader()
+    w.writerows(curve)
+    atomic_write_text(p, buf.getvalue())
 
 
 # ---------------------------------------------------------------------------------------------
