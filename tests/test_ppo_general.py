@@ -263,3 +263,52 @@ def test_short_training_improves_on_its_untrained_score(tmp_path: Path) -> None:
     first, last = res.curve[0]["val_weighted_aoi"], res.curve[-1]["val_weighted_aoi"]
     assert last < 0.9 * first, (first, last)
     assert np.isfinite(res.stats["env_steps_per_s"])
+
+
+def test_an_instance_over_the_memory_estimate_is_not_applicable(monkeypatch) -> None:
+    city = parse_instance({"name": "city", "grid": {"size": 201}, "horizon": 600,
+                           "uav": {"count": 32}, "devices": {"count": 2000, "seed": 0}})
+    small = unseen(7, 1, 4, 9)
+    monkeypatch.setenv("AOIBENCH_CELL_MEMORY_MB", "4096")  # a cell's --memory-limit 4096
+    why = PpoGeneral().applicable(city)
+    assert why is not None and "needs ~" in why and "over the 4 GB cell memory limit" in why
+    assert PpoGeneral().applicable(small) is None
+    assert PpoGeneral(search="greedy").memory_mb(city) < PpoGeneral().memory_mb(city)
+    assert PpoGeneral().memory_mb(small) < 4096 < PpoGeneral().memory_mb(city)
+
+
+def test_the_network_shape_is_read_from_the_checkpoint(tmp_path: Path) -> None:
+    from aoibench.drl.attention import NetConfig, build
+    from aoibench.solvers.ppo_general import _load
+
+    blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
+    narrow = NetConfig(hidden=16)
+    path = tmp_path / "h16.pt"
+    torch.save(dict(blob, net=narrow.identity(), state_dict=build(narrow, 1).state_dict()), path)
+    inst = unseen(7, 2, 5, 9)
+    res = PpoGeneral(checkpoint=str(path), search="greedy").solve(inst, time_limit_s=5)
+    assert evaluate(inst, res.plan).weighted_aoi > 0
+    net, _ = _load(str(path.resolve()), path.stat().st_mtime_ns)
+    assert net.cfg.hidden == 16 and net.dev_in[0].out_features == 16
+    torch.save(dict(blob, net=dict(narrow.identity(), hidden=0)), path)
+    with pytest.raises(InputError, match="retrain"):
+        PpoGeneral(checkpoint=str(path)).solve(inst, time_limit_s=5)
+
+
+def test_training_skips_validation_and_test_instances() -> None:
+    from aoibench.drl.ppo_general import draw_train, held_out_hashes
+
+    dist = parse_distribution(TINY, source="tiny")
+    held = held_out_hashes(dist, 1)
+    leak = {0: ("test", 1), 2: ("validation", 1)}  # beyond val_count 1: the whole split
+
+    class Leaky:  # a train stream that draws a test and a validation instance
+        def instance(self, split: str, i: int):
+            return dist.instance(*leak[i]) if split == "train" and i in leak else \
+                dist.instance(split, i)
+
+    st, drawn = {"next_index": 0}, []
+    insts = draw_train(Leaky(), st, held, drawn, 3)  # type: ignore[arg-type]
+    assert st["next_index"] == 5 and len(insts) == len(drawn) == 3
+    assert {content_hash(dist.instance(*s)) for s in leak.values()} <= held
+    assert not set(drawn) & held

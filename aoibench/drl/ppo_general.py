@@ -325,24 +325,42 @@ def save(path: Path, blob: dict[str, Any]) -> None:
     atomic_write_with(path, lambda tmp: torch.save(blob, tmp))
 
 
+RETRAIN = ("retrain it with `make train-general` (or `aoibench train --distribution uav-mixed "
+           "--out PATH`)")
+
+
 def load(path: str | Path, net_cfg: NetConfig | None = None) -> dict[str, Any]:
-    """A checkpoint of this format; with `net_cfg`, refuse one of another network or layout
-    with a message that says how to retrain."""
+    """A checkpoint of this format whose token layout this code reads (`LAYOUT_VERSION`, the
+    feature and move counts), any network width; with `net_cfg` (a resumed run) also refuse
+    one of another network. Refusals say how to retrain."""
     from aoibench.drl.checkpoint import read_checkpoint_file
 
     src = str(path)
     blob = read_checkpoint_file(path, fmt=FORMAT)
-    if net_cfg is not None and blob.get("net") != net_cfg.identity():
-        raise InputError(
-            f"checkpoint has network/layout {blob.get('net')}, this code reads "
-            f"{net_cfg.identity()}; retrain it with `make train-general` (or `aoibench train "
-            f"--distribution uav-mixed --out PATH`)", source=src)
+    net = blob.get("net")
+    want = {k: v for k, v in NetConfig().identity().items() if k != "hidden"}
+    have = {k: net.get(k) for k in want} if isinstance(net, dict) else None
+    if have != want:
+        raise InputError(f"checkpoint has token layout {have}, this code reads {want} "
+                         f"(`aoibench.drl.tokens.LAYOUT_VERSION`); {RETRAIN}", source=src)
+    hidden = net.get("hidden")
+    if not isinstance(hidden, int) or isinstance(hidden, bool) or hidden < 1:
+        raise InputError(f"checkpoint has no valid network width (hidden {hidden!r}); {RETRAIN}",
+                         source=src)
+    if net_cfg is not None and net != net_cfg.identity():
+        raise InputError(f"checkpoint has network {net}, this run trains {net_cfg.identity()};"
+                         " give another --out or remove it", source=src)
     return blob
 
 
+def net_config(blob: dict[str, Any]) -> NetConfig:
+    """The network config a checkpoint (`load`ed) records."""
+    return NetConfig(hidden=int(blob["net"]["hidden"]), layout=int(blob["net"]["layout"]))
+
+
 def net_from(blob: dict[str, Any]) -> DeviceAttention:
-    cfg = NetConfig(**{k: blob["net"][k] for k in ("hidden", "layout")})
-    net = build(cfg, 0)
+    """The network of a `load`ed checkpoint, its shape read from the file, in eval mode."""
+    net = build(net_config(blob), 0)
     net.load_state_dict(blob["state_dict"])
     return net.eval()
 
@@ -353,6 +371,33 @@ def net_from(blob: dict[str, Any]) -> DeviceAttention:
 
 CURVE_FIELDS = ("iteration", "env_steps", "updates", "train_s", "val_weighted_aoi",
                 "val_ratio_to_greedy", "entropy", "approx_kl", "value_loss")
+
+
+def held_out_hashes(dist: Distribution, val_count: int) -> frozenset[str]:
+    """Content hashes of every validation and test instance of `dist` (each split's count; the
+    first `val_count` validation ones at least): what training must never see."""
+    out = set()
+    for split, least in (("validation", val_count), ("test", 0)):
+        count = max(dist.split_count(split) or 0, least)
+        out.update(content_hash(dist.instance(split, i)) for i in range(count))
+    return frozenset(out)
+
+
+def draw_train(dist: Distribution, st: dict[str, Any], held_out: frozenset[str],
+               drawn: list[str], count: int) -> list[Instance]:
+    """The next `count` instances of the train stream from `st["next_index"]` (advanced),
+    skipping any whose content hash is held out (validation or test); their hashes are
+    appended to `drawn`."""
+    insts: list[Instance] = []
+    while len(insts) < count:
+        inst = dist.instance("train", st["next_index"])
+        st["next_index"] += 1
+        h = content_hash(inst)
+        if h in held_out:  # never train on what validates or tests the policy
+            continue
+        drawn.append(h)
+        insts.append(inst)
+    return insts
 
 
 def train(dist: Distribution, out: Path, cfg: GeneralConfig | None = None, *, seed: int = 0,
@@ -397,7 +442,7 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
         ref = [float(reference(i)) for i in val]
     else:
         ref = greedy_scores(val, net)
-    val_hashes = {content_hash(i) for i in val}
+    held_out = held_out_hashes(dist, cfg.val_count)
 
     def checkpoint() -> None:
         save(out, {"format": FORMAT, "net": cfg.net.identity(), "run": run_id,
@@ -430,15 +475,7 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
             stopped_by = "time_limit"
             break
         t0 = time.perf_counter()
-        insts = []
-        while len(insts) < cfg.instances:
-            inst = dist.instance("train", st["next_index"])
-            st["next_index"] += 1
-            h = content_hash(inst)
-            if h in val_hashes:  # never train on what validates (or tests) the policy
-                continue
-            drawn.append(h)
-            insts.append(inst)
+        insts = draw_train(dist, st, held_out, drawn, cfg.instances)
         per_iter = cfg.copies * sum(i.horizon for i in insts)
         if cfg.total_steps is not None and st["env_steps"] + per_iter > cfg.total_steps:
             if st["iteration"] == 0:  # nothing written yet: refuse rather than train nothing

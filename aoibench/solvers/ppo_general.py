@@ -19,14 +19,44 @@ TOKEN_BUDGET = 120_000  # rows x devices per forward pass while sampling: bounds
 CANDIDATES = 30  # devices a UAV reads when the checkpoint names no training maximum
 
 
+#: Bytes per token (one UAV x one device it reads) of a forward pass: the float64 features and
+#: move deltas `tokens.observe` builds, their float32 copies, and per unit of network width the
+#: attention's [N, K, H] activations (embeddings, keys, values, their products).
+TOKEN_BYTES, TOKEN_BYTES_PER_HIDDEN = 600, 24
+#: Bytes per cell x device of one view of the instance (cover flags, tables, cover geometry
+#: dist + nearest int32) and, once, of building the geometry (its float64 work arrays).
+VIEW_BYTES, BUILD_BYTES = 10, 24
+HIDDEN = 64  # the network width the estimate assumes when no checkpoint was read yet
+_WIDTH: dict[str, int] = {}  # checkpoint path -> its network width, once `_load` read it
+
+
 @lru_cache(maxsize=4)
 def _load(path: str, mtime_ns: int) -> tuple[Any, dict[str, Any]]:
-    """The network and the checkpoint's record, read once per process and file version."""
-    from aoibench.drl.attention import NetConfig
+    """The network and the checkpoint's record, read once per process and file version; the
+    network's shape (`hidden` included) is the checkpoint's, its token layout must be this
+    code's (`aoibench.drl.ppo_general.load`)."""
     from aoibench.drl.ppo_general import load, net_from
 
-    blob = load(path, NetConfig())
+    blob = load(path)
+    _WIDTH[path] = int(blob["net"]["hidden"])
     return net_from(blob), blob
+
+
+def memory_bytes(inst: Instance, *, views: int, sampled: bool, candidates: int | None,
+                 hidden: int) -> int:
+    """Peak bytes of a search's own arrays from the sizes alone (no table is built): `views`
+    mapped copies of the instance plus the original (their tables and cover geometry, one
+    geometry build), and the largest forward: the greedy round's UAVs, the symmetry round's
+    of every view at once, a sampled round's copies (at most 64 a view, `TOKEN_BUDGET`
+    tokens once there are more than one)."""
+    c, d, u = inst.n_cells, inst.n_devices, inst.n_uav
+    k = min(candidates or d, d)
+    tables = (views + 1) * c * (VIEW_BYTES * d + 8 * 4 * inst.directions) + BUILD_BYTES * c * d
+    copies = 64 if sampled else 1
+    tokens = max(min(TOKEN_BUDGET, copies * views * u * k), views * u * k)
+    forward = tokens * (TOKEN_BYTES + TOKEN_BYTES_PER_HIDDEN * hidden)
+    plans = 2 * 8 * inst.horizon * u * copies * views
+    return int(tables + forward + plans)
 
 
 def out_of_distribution(inst: Instance, spec: dict[str, Any]) -> list[str]:
@@ -81,6 +111,11 @@ class PpoGeneral(Solver):
     `candidates` (0: all devices), `sequential` (default true). An instance outside the
     training ranges still gets a plan, and the meta field `message` says what is out of
     distribution.
+
+    Memory: `memory_mb` estimates the peak from the sizes (the views, the largest forward) and
+    `applicable` refuses an instance over the cell's limit (`n/a` with the estimate, as the
+    other DRL solvers), never an OOM kill halfway. The network's shape is the checkpoint's;
+    one of another token layout is refused, saying how to retrain.
     """
 
     name: ClassVar[str] = "ppo-general"
@@ -125,11 +160,30 @@ class PpoGeneral(Solver):
         while an edit elsewhere in the package does not force a retrain."""
         return [Path(options.get("checkpoint") or SHIPPED)]
 
+    def memory_mb(self, inst: Instance) -> float | None:
+        """`aoibench.solvers.drl_base.BASE_MB` (the interpreter with torch) plus
+        `memory_bytes` of this search, in MB. Candidates: the option, else the most devices
+        the shipped policy trained on (`CANDIDATES`); the width: the checkpoint's once read."""
+        from aoibench.solvers.drl_base import BASE_MB, MB
+
+        search = self.options.get("search", "sample")
+        views = int(self.options.get("symmetries", 8)) if search != "greedy" else 1
+        k = int(self.options.get("candidates", CANDIDATES)) or None
+        path = str(self.checkpoint_path().resolve())
+        need = memory_bytes(inst, views=views, sampled=search == "sample", candidates=k,
+                            hidden=_WIDTH.get(path, HIDDEN))
+        return BASE_MB + need / MB
+
     def applicable(self, inst: Instance) -> str | None:
+        """No checkpoint file, or an estimated peak memory over the cell's limit (`n/a` with
+        the estimate, as the other DRL solvers: `aoibench.solvers.drl_base.cell_memory_mb`)."""
+        from aoibench.solvers.base import memory_refusal
+        from aoibench.solvers.drl_base import cell_memory_mb
+
         path = self.checkpoint_path()
         if not path.is_file():
             return f"no checkpoint at {path} (train one: make train-general)"
-        return None
+        return memory_refusal(self, inst, cell_memory_mb())
 
     def warm_up(self) -> None:
         """Torch at one thread (before any op: a pool started before the harness forks a cell
