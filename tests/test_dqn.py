@@ -17,11 +17,9 @@ from aoibench.cli import app
 from aoibench.drl.dqn import (
     PRESETS,
     DqnConfig,
-    QFunction,
     action_nvec,
     build_qnet,
     greedy_plan,
-    joint_mask,
     load_checkpoint,
     load_net,
     obs_dim,
@@ -29,6 +27,7 @@ from aoibench.drl.dqn import (
     save_checkpoint,
     train,
 )
+from aoibench.drl.nets import QFunction, joint_mask
 from aoibench.problem import (
     InputError,
     evaluate,
@@ -136,7 +135,7 @@ def test_greedy_action_attains_the_masked_max(head: str, schedule: str) -> None:
     inst = inst_of(2)
     cfg = replace(TINY, head=head, schedule=schedule, obs="geo", dueling=True).resolve(inst)
     nvec = np.array(action_nvec(inst, cfg))
-    qf = QFunction(cfg, inst)
+    qf = QFunction(cfg.head == "joint", action_nvec(inst, cfg))
     torch.manual_seed(0)
     q = build_qnet(cfg, inst)(torch.randn(7, obs_dim(inst, cfg)))
     mask = torch.as_tensor(np.random.default_rng(1).random((7, int(nvec.sum()))) < 0.7)

@@ -135,8 +135,9 @@ def test_nearest_straight_equals_the_brute_force_rule(seed: int) -> None:
 
 @pytest.mark.parametrize("seed", range(12))
 def test_drl_geometry_features_keep_their_values(seed: int) -> None:
-    """features' and ppo's tables equal the all-pairs formulas they were defined by."""
-    from aoibench.drl import features, ppo
+    """features' tables (the DQN's and the PPO's) equal the all-pairs formulas they were
+    defined by."""
+    from aoibench.drl import features
 
     inst, _ = _random_instance(seed)
     n, cover = inst.n, inst.tables.cover
@@ -146,12 +147,12 @@ def test_drl_geometry_features_keep_their_values(seed: int) -> None:
     moves = move_metric(inst.directions, dx, dy)
     # ppo: a minimum with n as the "no cell" value (so Manhattan distances cap at n)
     want = np.where(cover[None, :, :], moves[:, :, None], n).min(axis=1).astype(np.float64)
-    assert np.array_equal(ppo.cover_distance(inst), want)
+    assert np.array_equal(features.capped_cover_distance(inst), want)
     key = moves + 1e-3 * (np.abs(dx) + np.abs(dy))
     best = np.stack([np.where(cover[None, :, d], key, np.inf).argmin(axis=1)
                      for d in range(inst.n_devices)], axis=1)
     off = np.stack([dx[cells[:, None], best], dy[cells[:, None], best]], axis=2) / max(n - 1, 1)
-    assert np.array_equal(ppo.nearest_cover_offsets(inst), off)
+    assert np.array_equal(features.nearest_cover_offsets(inst), off)
     # features: the lowest-index argmin over all cells
     best = np.stack([np.where(cover[None, :, d], moves, 10**9).argmin(axis=1)
                      for d in range(inst.n_devices)], axis=1)

@@ -12,7 +12,7 @@ import torch
 from aoibench.drl.buffers import Rollout
 from aoibench.drl.checkpoint import load_model_checkpoint
 from aoibench.drl.env import VecUAVEnv, move_masks
-from aoibench.drl.losses import gae
+from aoibench.drl.losses import gae, masked_log_probs, sample
 from aoibench.drl.ppo import (
     OPTION_TYPES,
     PpoConfig,
@@ -20,10 +20,8 @@ from aoibench.drl.ppo import (
     collect,
     component_sizes,
     make_observer,
-    masked_log_probs,
     obs_dim,
     policy_mask,
-    sample,
     train,
 )
 from aoibench.problem import (
@@ -222,7 +220,7 @@ def test_solver_conforms() -> None:
 
 @pytest.mark.parametrize("directions", [5, 9])
 def test_offsets_lead_to_a_nearest_covering_cell(directions: int) -> None:
-    from aoibench.drl.ppo import nearest_cover_offsets
+    from aoibench.drl.features import nearest_cover_offsets
 
     inst = inst_of(directions=directions)
     n, cover = inst.n, inst.tables.cover

@@ -71,6 +71,7 @@ from aoibench.drl.training import (
     plan_of,
     plan_score,
     plan_until,
+    random_actions,
     seeded_torch,
     torch_threads,
 )
@@ -352,75 +353,8 @@ def build_qnet(cfg: DqnConfig, inst: Instance) -> torch.nn.Module:
                 dueling=cfg.dueling)
 
 
-def joint_mask(flat_mask: np.ndarray | torch.Tensor, nvec: list[int]):
-    """Component masks [B, sum(nvec)] -> joint mask [B, prod(nvec)] (C order over components,
-    as `numpy.ravel_multi_index`)."""
-    offsets = np.concatenate([[0], np.cumsum(nvec)])
-    m = flat_mask[:, offsets[0]:offsets[1]]
-    for k in range(1, len(nvec)):
-        c = flat_mask[:, offsets[k]:offsets[k + 1]]
-        m = (m[:, :, None] & c[:, None, :]).reshape(m.shape[0], -1)
-    return m
-
-
-class QFunction:
-    """Greedy actions, Q of taken actions and masked maxima for every head (torch tensors)."""
-
-    def __init__(self, cfg: DqnConfig, inst: Instance) -> None:
-        self.joint = cfg.head == "joint"
-        self.nvec = action_nvec(inst, cfg)
-
-    def _masked(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-        if mask is None:
-            return q
-        if self.joint:
-            mask = joint_mask(mask, self.nvec)
-        return q.masked_fill(~mask, -1e9)
-
-    def greedy(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-        """[B, K] component actions maximising Q over the (masked) actions."""
-        import torch
-
-        q = self._masked(q, mask)
-        if self.joint:
-            idx = q.argmax(dim=1).cpu().numpy()
-            return torch.as_tensor(np.stack(np.unravel_index(idx, self.nvec), axis=1))
-        return torch.stack([p.argmax(dim=1) for p in torch.split(q, self.nvec, dim=1)], dim=1)
-
-    def value_at(self, q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """Q(s, a) [B] of component actions [B, K]."""
-        import torch
-
-        if self.joint:
-            idx = torch.zeros(actions.shape[0], dtype=torch.int64, device=q.device)
-            for k, n in enumerate(self.nvec):
-                idx = idx * n + actions[:, k]
-            return q.gather(1, idx[:, None])[:, 0]
-        parts = torch.split(q, self.nvec, dim=1)
-        return sum(p.gather(1, actions[:, k:k + 1])[:, 0] for k, p in enumerate(parts))
-
-    def best(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-        """max_a Q(s, a) [B] over the (masked) actions."""
-        q = self._masked(q, mask)
-        if self.joint:
-            return q.max(dim=1).values
-        import torch
-
-        return sum(p.max(dim=1).values for p in torch.split(q, self.nvec, dim=1))
-
-
 # ---------------------------------------------------------------------------------------------
 # Acting, evaluating
-
-
-def random_actions(rng: np.random.Generator, mask: np.ndarray, nvec: list[int]) -> np.ndarray:
-    """Uniform random valid action per component, [B, K] (uniform over joint valid actions)."""
-    offsets = np.concatenate([[0], np.cumsum(nvec)])
-    out = np.empty((mask.shape[0], len(nvec)), dtype=np.int64)
-    for k in range(len(nvec)):
-        m = mask[:, offsets[k]:offsets[k + 1]]
-        out[:, k] = np.where(m, rng.random(m.shape), -1.0).argmax(axis=1)
-    return out
 
 
 def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
@@ -428,7 +362,9 @@ def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
     """The closed-loop greedy policy of a Q network, for `aoibench.problem.rollout`."""
     import torch
 
-    qf = QFunction(cfg, inst)
+    from aoibench.drl.nets import QFunction
+
+    qf = QFunction(cfg.head == "joint", action_nvec(inst, cfg))
     dev = next(net.parameters()).device
 
     def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
@@ -502,6 +438,7 @@ class _Trainer:
         import torch
 
         from aoibench.drl.env import VecUAVEnv
+        from aoibench.drl.nets import QFunction
 
         self.inst, self.cfg, self.seed, self.t0 = inst, cfg, seed, t0
         self.dev = torch.device(cfg.device)
@@ -513,7 +450,7 @@ class _Trainer:
         self.target.load_state_dict(self.online.state_dict())
         # foreach: one fused update over all tensors (the per-tensor loop dominates tiny nets).
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, foreach=True)
-        self.qf = QFunction(cfg, inst)
+        self.qf = QFunction(cfg.head == "joint", self.nvec)
         self.env = VecUAVEnv(inst, cfg.num_envs)
         self.env.reset(seed=seed)
         self.replay = Replay(cfg.buffer_size or 1, obs_dim(inst, cfg), len(self.nvec),

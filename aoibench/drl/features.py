@@ -22,14 +22,16 @@ batch of copies costs a few array gathers (a loop over the handful of UAVs, neve
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 
-from aoibench.drl.env import age_features, move_masks
+from aoibench.drl.env import age_features, encode, move_masks
 from aoibench.problem import LANDED, RETURNING, Instance, SimState
-from aoibench.problem.geometry import cover_geometry, move_metric
+from aoibench.problem import geometry as problem_geometry
+from aoibench.problem.geometry import cover_geometry, move_metric, nearest_cover_straight
 
 PER_DEVICE = 6
 PER_UAV = 7
@@ -139,3 +141,68 @@ def learned_mask(inst: Instance, state: SimState, *, rule_schedule: bool,
     if mask_uncovered:
         sm[:, :, 1:] = inst.tables.cover[state.pos]
     return np.concatenate([mm, sm], axis=2).reshape(state.batch, -1)
+
+
+# ---------------------------------------------------------------------------------------------
+# The PPO's geometry observation (one flat vector per copy)
+
+
+def nearest_cover_offsets(inst: Instance) -> np.ndarray:
+    """[C, D, 2] (dx, dy) / (n-1) from each cell to the nearest cell covering each device (by
+    the number of moves: Chebyshev distance with 9 directions, Manhattan with 5; ties to the
+    straighter path, then the lowest cell; 0 where no cell covers it). From
+    `geometry.nearest_cover_straight`: no [C, C] table."""
+    n = inst.n
+    near = nearest_cover_straight(inst).astype(np.int64)  # [C, D], -1: none covers
+    cells = np.arange(n * n)[:, None]
+    out = np.stack([near % n - cells % n, near // n - cells // n], axis=2).astype(np.float64)
+    out[near < 0] = 0.0
+    return out / max(n - 1, 1)
+
+
+def capped_cover_distance(inst: Instance) -> np.ndarray:
+    """[C, D] moves from each cell to the nearest cell covering each device (Chebyshev with 9
+    directions, Manhattan with 5), capped at n (also where no cell covers it), as float64.
+    The cap is the feature as trained so far: it was the "no cell" value of a minimum over
+    all cells, so a Manhattan distance above n reads n (kept, for equal observations)."""
+    return np.minimum(problem_geometry.cover_distance(inst), inst.n).astype(np.float64)
+
+
+def move_cover_distance(inst: Instance) -> np.ndarray:
+    """[C, directions, D] `capped_cover_distance` after each move, in moves."""
+    return capped_cover_distance(inst)[inst.tables.move_next[:, : inst.directions]]
+
+
+@lru_cache(maxsize=4)
+def observer_tables(inst: Instance, field: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """(offsets [C, D, 2], field [C, M, D] or None) of `geometry_observer`, float32 and cached per
+    instance: every evaluation builds an observer, and on 101x101 / 500 devices the tables take
+    seconds and 0.2 GB (float32 holds the same values: observations are float32 in the end)."""
+    offsets = nearest_cover_offsets(inst).astype(np.float32)
+    table = (move_cover_distance(inst) / max(inst.n - 1, 1)).astype(np.float32) if field else None
+    for a in (offsets, table):
+        if a is not None:
+            a.setflags(write=False)
+    return offsets, table
+
+
+def geometry_observer(inst: Instance, field: bool) -> Callable[[SimState], np.ndarray]:
+    """state -> [B, obs_dim] float32: the PPO's "geometry" observation. `encode`'s state, then
+    per UAV its cover flags [D], the offsets to each device's nearest covering cell [D, 2],
+    a fuel ratio and, with `field`, the distance after each move [M, D] in moves / (n-1)."""
+    tb = inst.tables
+    offsets, field_table = observer_tables(inst, field)
+    cheapest = float(max(tb.cost[:, :, 0].min(), 1))  # quanta of the cheapest slot anywhere
+
+    def observe(state: SimState) -> np.ndarray:
+        b = state.batch
+        left = max(inst.horizon - state.t + 1, 1)
+        # Battery over what the rest of the horizon needs at the cheapest rate (hovering can
+        # cost more than flying): below 1 the UAV will be sent home before the horizon ends.
+        fuel = np.clip((state.energy - tb.reserve[state.pos]) / (cheapest * left), 0.0, 2.0) / 2
+        geo = [tb.cover[state.pos].reshape(b, -1), offsets[state.pos].reshape(b, -1), fuel]
+        if field_table is not None:  # distances in moves / (n-1), per UAV x move x device
+            geo.append(field_table[state.pos].reshape(b, -1))
+        return np.concatenate([encode(inst, state), *geo], axis=1).astype(np.float32)
+
+    return observe

@@ -1,5 +1,6 @@
 """What both PPOs (`aoibench.drl.ppo`, `aoibench.drl.ppo_general`) compute the same way: GAE(lambda)
-advantages, the clipped surrogate + value + entropy loss, and one clipped Adam step.
+advantages, the clipped surrogate + value + entropy loss, and one clipped Adam step; and the
+per-instance PPO's masked factored categorical (log-probabilities, entropy, sampling).
 
 numpy only at import; torch is imported inside the functions.
 """
@@ -9,6 +10,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from aoibench.drl.training import gumbel_argmax
 
 if TYPE_CHECKING:
     import torch
@@ -61,3 +64,37 @@ def clipped_step(opt: torch.optim.Optimizer, loss: torch.Tensor, net: torch.nn.M
     loss.backward()
     torch.nn.utils.clip_grad_norm_(net.parameters(), max_grad_norm)
     opt.step()
+
+
+# ---------------------------------------------------------------------------------------------
+# The masked factored categorical (one categorical per action component)
+
+
+def masked_log_probs(logits: torch.Tensor, mask: torch.Tensor, sizes: list[int]
+                     ) -> list[torch.Tensor]:
+    """Per component, log-softmax of the logits with invalid actions at -inf."""
+    import torch
+
+    masked = logits.masked_fill(~mask, -torch.inf)
+    return [torch.log_softmax(p, dim=1) for p in torch.split(masked, sizes, dim=1)]
+
+
+def logp_entropy(logp: list[torch.Tensor], mask: torch.Tensor, sizes: list[int],
+                 actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Joint log pi(a|s) [B] of component actions [B, K] and the summed entropy [B] (over the
+    valid actions only: 0 * -inf is taken as 0)."""
+    import torch
+
+    lp = sum(p.gather(1, actions[:, k:k + 1])[:, 0] for k, p in enumerate(logp))
+    ent = 0.0
+    for p, m in zip(logp, torch.split(mask, sizes, dim=1), strict=True):
+        safe = torch.where(m, p, torch.zeros_like(p))  # no -inf reaches the product's gradient
+        ent = ent - torch.where(m, safe.exp() * safe, torch.zeros_like(p)).sum(dim=1)
+    return lp, ent
+
+
+def sample(logp: list[torch.Tensor], rng: np.random.Generator | None) -> np.ndarray:
+    """[B, K] actions: Gumbel-max with numpy noise (argmax when `rng` is None). A masked action
+    has log-probability -inf and is never chosen."""
+    out = [gumbel_argmax(p.detach().cpu().numpy(), rng) for p in logp]
+    return np.stack(out, axis=1).astype(np.int64)

@@ -73,6 +73,59 @@ class QNet(nn.Module):
         return out
 
 
+def joint_mask(flat_mask: np.ndarray | torch.Tensor, nvec: Sequence[int]
+               ) -> np.ndarray | torch.Tensor:
+    """Component masks [B, sum(nvec)] -> joint mask [B, prod(nvec)] (C order over components,
+    as `numpy.ravel_multi_index`)."""
+    offsets = np.concatenate([[0], np.cumsum(nvec)])
+    m = flat_mask[:, offsets[0]:offsets[1]]
+    for k in range(1, len(nvec)):
+        c = flat_mask[:, offsets[k]:offsets[k + 1]]
+        m = (m[:, :, None] & c[:, None, :]).reshape(m.shape[0], -1)
+    return m
+
+
+class QFunction:
+    """Greedy actions, Q of taken actions and masked maxima of a `QNet`'s output (torch
+    tensors): one joint Q per joint action (`joint`), or branch utilities of sizes `nvec`."""
+
+    def __init__(self, joint: bool, nvec: Sequence[int]) -> None:
+        self.joint = joint
+        self.nvec = list(nvec)
+
+    def _masked(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        if mask is None:
+            return q
+        if self.joint:
+            mask = joint_mask(mask, self.nvec)
+        return q.masked_fill(~mask, -1e9)
+
+    def greedy(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        """[B, K] component actions maximising Q over the (masked) actions."""
+        q = self._masked(q, mask)
+        if self.joint:
+            idx = q.argmax(dim=1).cpu().numpy()
+            return torch.as_tensor(np.stack(np.unravel_index(idx, self.nvec), axis=1))
+        return torch.stack([p.argmax(dim=1) for p in torch.split(q, self.nvec, dim=1)], dim=1)
+
+    def value_at(self, q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """Q(s, a) [B] of component actions [B, K]."""
+        if self.joint:
+            idx = torch.zeros(actions.shape[0], dtype=torch.int64, device=q.device)
+            for k, n in enumerate(self.nvec):
+                idx = idx * n + actions[:, k]
+            return q.gather(1, idx[:, None])[:, 0]
+        parts = torch.split(q, self.nvec, dim=1)
+        return sum(p.gather(1, actions[:, k:k + 1])[:, 0] for k, p in enumerate(parts))
+
+    def best(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        """max_a Q(s, a) [B] over the (masked) actions."""
+        q = self._masked(q, mask)
+        if self.joint:
+            return q.max(dim=1).values
+        return sum(p.max(dim=1).values for p in torch.split(q, self.nvec, dim=1))
+
+
 # ---------------------------------------------------------------------------------------------
 # PPO
 

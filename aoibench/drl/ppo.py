@@ -57,21 +57,26 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
-from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from aoibench.drl.buffers import Rollout
 from aoibench.drl.env import VecUAVEnv, encode, join_actions
-from aoibench.drl.features import learned_mask
-from aoibench.drl.losses import clipped_loss, clipped_step, gae
+from aoibench.drl.features import geometry_observer, learned_mask
+from aoibench.drl.losses import (
+    clipped_loss,
+    clipped_step,
+    gae,
+    logp_entropy,
+    masked_log_probs,
+    sample,
+)
 from aoibench.drl.training import (
     CurvePlans,
     TrainResult,
     anytime_of,
     check_device,
-    gumbel_argmax,
     plan_of,
     plan_score,
     plan_until,
@@ -79,8 +84,7 @@ from aoibench.drl.training import (
     start_states,
     torch_threads,
 )
-from aoibench.problem import InputError, Instance, SimState, geometry
-from aoibench.problem.geometry import nearest_cover_straight
+from aoibench.problem import InputError, Instance, SimState
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
@@ -294,65 +298,12 @@ def memory_bytes(inst: Instance, cfg: PpoConfig) -> int:
     return int(rollout + geometry + observer + step)
 
 
-def nearest_cover_offsets(inst: Instance) -> np.ndarray:
-    """[C, D, 2] (dx, dy) / (n-1) from each cell to the nearest cell covering each device (by
-    the number of moves: Chebyshev distance with 9 directions, Manhattan with 5; ties to the
-    straighter path, then the lowest cell; 0 where no cell covers it). From
-    `geometry.nearest_cover_straight`: no [C, C] table."""
-    n = inst.n
-    near = nearest_cover_straight(inst).astype(np.int64)  # [C, D], -1: none covers
-    cells = np.arange(n * n)[:, None]
-    out = np.stack([near % n - cells % n, near // n - cells // n], axis=2).astype(np.float64)
-    out[near < 0] = 0.0
-    return out / max(n - 1, 1)
-
-
-def cover_distance(inst: Instance) -> np.ndarray:
-    """[C, D] moves from each cell to the nearest cell covering each device (Chebyshev with 9
-    directions, Manhattan with 5), capped at n (also where no cell covers it), as float64.
-    The cap is the feature as trained so far: it was the "no cell" value of a minimum over
-    all cells, so a Manhattan distance above n reads n (kept, for equal observations)."""
-    return np.minimum(geometry.cover_distance(inst), inst.n).astype(np.float64)
-
-
-def move_distance(inst: Instance) -> np.ndarray:
-    """[C, directions, D] `cover_distance` after each move, in moves."""
-    return cover_distance(inst)[inst.tables.move_next[:, : inst.directions]]
-
-
 def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.ndarray]:
-    """state -> [B, obs_dim] float32 observations of the config's `features`."""
+    """state -> [B, obs_dim] float32 observations of the config's `features`
+    (`features.geometry_observer` for "geometry")."""
     if cfg.features == "env":
         return lambda state: encode(inst, state)
-    tb = inst.tables
-    offsets, field = observer_tables(inst, cfg.head == "field")
-    cheapest = float(max(tb.cost[:, :, 0].min(), 1))  # quanta of the cheapest slot anywhere
-
-    def observe(state: SimState) -> np.ndarray:
-        b = state.batch
-        left = max(inst.horizon - state.t + 1, 1)
-        # Battery over what the rest of the horizon needs at the cheapest rate (hovering can
-        # cost more than flying): below 1 the UAV will be sent home before the horizon ends.
-        fuel = np.clip((state.energy - tb.reserve[state.pos]) / (cheapest * left), 0.0, 2.0) / 2
-        geo = [tb.cover[state.pos].reshape(b, -1), offsets[state.pos].reshape(b, -1), fuel]
-        if field is not None:  # distances in moves / (n-1), per UAV x move x device
-            geo.append(field[state.pos].reshape(b, -1))
-        return np.concatenate([encode(inst, state), *geo], axis=1).astype(np.float32)
-
-    return observe
-
-
-@lru_cache(maxsize=4)
-def observer_tables(inst: Instance, field: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """(offsets [C, D, 2], field [C, M, D] or None) of `make_observer`, float32 and cached per
-    instance: every evaluation builds an observer, and on 101x101 / 500 devices the tables take
-    seconds and 0.2 GB (float32 holds the same values: observations are float32 in the end)."""
-    offsets = nearest_cover_offsets(inst).astype(np.float32)
-    table = (move_distance(inst) / max(inst.n - 1, 1)).astype(np.float32) if field else None
-    for a in (offsets, table):
-        if a is not None:
-            a.setflags(write=False)
-    return offsets, table
+    return geometry_observer(inst, cfg.head == "field")
 
 
 def component_sizes(inst: Instance, cfg: PpoConfig) -> list[int]:
@@ -377,7 +328,7 @@ def to_env_actions(inst: Instance, cfg: PpoConfig, state: SimState, comp: np.nda
 
 
 # ---------------------------------------------------------------------------------------------
-# Networks and the masked factored categorical
+# The network (its masked factored categorical: `aoibench.drl.losses`)
 
 
 def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
@@ -402,36 +353,6 @@ def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
     with torch.random.fork_rng(devices=[]):
         return ActorCritic(obs_dim(inst, cfg), cfg.hidden, sum(component_sizes(inst, cfg)),
                            field)
-
-
-def masked_log_probs(logits: torch.Tensor, mask: torch.Tensor, sizes: list[int]
-                     ) -> list[torch.Tensor]:
-    """Per component, log-softmax of the logits with invalid actions at -inf."""
-    import torch
-
-    masked = logits.masked_fill(~mask, -torch.inf)
-    return [torch.log_softmax(p, dim=1) for p in torch.split(masked, sizes, dim=1)]
-
-
-def logp_entropy(logp: list[torch.Tensor], mask: torch.Tensor, sizes: list[int],
-                 actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Joint log pi(a|s) [B] of component actions [B, K] and the summed entropy [B] (over the
-    valid actions only: 0 * -inf is taken as 0)."""
-    import torch
-
-    lp = sum(p.gather(1, actions[:, k:k + 1])[:, 0] for k, p in enumerate(logp))
-    ent = 0.0
-    for p, m in zip(logp, torch.split(mask, sizes, dim=1), strict=True):
-        safe = torch.where(m, p, torch.zeros_like(p))  # no -inf reaches the product's gradient
-        ent = ent - torch.where(m, safe.exp() * safe, torch.zeros_like(p)).sum(dim=1)
-    return lp, ent
-
-
-def sample(logp: list[torch.Tensor], rng: np.random.Generator | None) -> np.ndarray:
-    """[B, K] actions: Gumbel-max with numpy noise (argmax when `rng` is None). A masked action
-    has log-probability -inf and is never chosen."""
-    out = [gumbel_argmax(p.detach().cpu().numpy(), rng) for p in logp]
-    return np.stack(out, axis=1).astype(np.int64)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -259,3 +259,12 @@ def gumbel_argmax(logp: np.ndarray, rng: np.random.Generator | None) -> np.ndarr
         logp = logp - np.log(-np.log(rng.random(logp.shape) + 1e-300) + 1e-300)
     return logp.argmax(axis=1)
 
+
+def random_actions(rng: np.random.Generator, mask: np.ndarray, nvec: list[int]) -> np.ndarray:
+    """Uniform random valid action per component, [B, K] (uniform over joint valid actions)."""
+    offsets = np.concatenate([[0], np.cumsum(nvec)])
+    out = np.empty((mask.shape[0], len(nvec)), dtype=np.int64)
+    for k in range(len(nvec)):
+        m = mask[:, offsets[k]:offsets[k + 1]]
+        out[:, k] = np.where(m, rng.random(m.shape), -1.0).argmax(axis=1)
+    return out
