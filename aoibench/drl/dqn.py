@@ -64,13 +64,11 @@ from aoibench.drl.buffers import NStep, Replay
 from aoibench.drl.env import Layout, encode, join_actions
 from aoibench.drl.features import learned_mask, uav_feature_dim, uav_features
 from aoibench.drl.training import (
-    CurvePlans,
+    Evaluations,
     TrainResult,
-    anytime_of,
     check_device,
     plan_of,
     plan_score,
-    plan_until,
     random_actions,
     seeded_torch,
     torch_threads,
@@ -461,17 +459,13 @@ class _Trainer:
         self.env_steps = self.updates = self.vsteps = self.episodes = 0
         self.loss, self.eps, self.last_return = math.nan, cfg.eps_start, math.nan
         self.ep_return = np.zeros(cfg.num_envs)
-        self.best: tuple[float, dict[str, Any] | None] = (math.inf, None)
         self.curve: list[dict[str, Any]] = []
-        # The plan of every anytime point (the kept plan at each evaluation: the best so far
-        # with keep_best, else the current greedy plan), distinct plans stored once, so the
-        # harness can re-simulate the learning curve (`aoibench.problem.anytime`).
-        self.plans = CurvePlans(cfg.keep_best)
+        # The best weights and the plan of every anytime point (the harness re-simulates them).
+        self.ev = Evaluations(inst, "dqn", cfg.keep_best)
         self.started = time.perf_counter()
         self.time_limit_s: float | None = None
         self.eval_s = 0.0  # how long the last evaluation took: the final one is about as long
         self.eval_vstep = -1  # the vector step of the last evaluation
-        self.deadline_cuts = 0  # evaluations whose rollout the time limit cut
 
     def _observe(self, state: SimState) -> None:
         self.state = state
@@ -582,14 +576,8 @@ class _Trainer:
         so an evaluation on a large instance never runs past it."""
         begin = time.perf_counter()
         deadline = None if time_limit_s is None else self.t0 + time_limit_s
-        moves, sched, cut = plan_until(self.inst, greedy_policy(self.inst, self.online,
-                                                                self.cfg), deadline)
-        score = plan_score(self.inst, "dqn", moves, sched)
-        self.plans.add(moves, sched, score, cut=cut)
-        self.deadline_cuts += cut is not None
-        if score < self.best[0]:
-            self.best = (score, {k: v.detach().cpu().clone()
-                                 for k, v in self.online.state_dict().items()})
+        score = self.ev.score(self.online, greedy_policy(self.inst, self.online, self.cfg),
+                              deadline)
         now = time.perf_counter()
         row = {
             "vector_step": self.vsteps, "env_steps": self.env_steps, "updates": self.updates,
@@ -600,8 +588,8 @@ class _Trainer:
         self.curve.append(row)
         self.eval_s, self.eval_vstep = now - begin, self.vsteps
         if on_log is not None:  # with the best plan so far, as PPO's `on_eval` rows
-            best_moves, best_schedule = self.plans.best()
-            on_log(dict(row, best_weighted_aoi=self.best[0], total_steps=self.cfg.total_steps,
+            best_moves, best_schedule = self.ev.plans.best()
+            on_log(dict(row, best_weighted_aoi=self.ev.best[0], total_steps=self.cfg.total_steps,
                         time_limit_s=time_limit_s, best_moves=best_moves,
                         best_schedule=best_schedule))
         return row
@@ -637,24 +625,17 @@ class _Trainer:
 
     def _result(self, stopped_by: str, final: dict[str, Any]) -> TrainResult[DqnConfig]:
         wall = time.perf_counter() - self.started
-        weights = {k: v.detach().cpu().clone() for k, v in self.online.state_dict().items()}
-        if self.cfg.keep_best and self.best[1] is not None \
-                and self.best[0] < final["greedy_weighted_aoi"]:
-            weights = self.best[1]
+        weights = self.ev.weights(self.online, final["greedy_weighted_aoi"])
         stats = {
             "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
             "wall_s": round(wall, 3), "stopped_by": stopped_by,
-            "complete": stopped_by == "steps", "deadline_cuts": self.deadline_cuts,
+            "complete": stopped_by == "steps", "deadline_cuts": self.ev.cuts,
             "env_steps_per_s": round(self.env_steps / max(wall, 1e-9), 1),
             "updates_per_s": round(self.updates / max(wall, 1e-9), 1),
-            "best_weighted_aoi": self.best[0],
+            "best_weighted_aoi": self.ev.best[0],
             "final_weighted_aoi": final["greedy_weighted_aoi"], "seed": self.seed,
-            # The kept plan's score against time since the solve started (keep_best: running
-            # minimum), i.e. the anytime trace of the solver.
-            "anytime": anytime_of(self.curve, self.cfg.keep_best),
-            # ... and the plan of each of those points: [moves, schedule] per distinct plan,
-            # one index per point (what the harness re-simulates).
-            **self.plans.stats(),
+            # The kept plan's score against time since the solve started, and its plans.
+            **self.ev.stats(self.curve),
         }
         return TrainResult(weights, self.cfg, stats, self.curve)
 

@@ -73,13 +73,11 @@ from aoibench.drl.losses import (
     sample,
 )
 from aoibench.drl.training import (
-    CurvePlans,
+    Evaluations,
     TrainResult,
-    anytime_of,
     check_device,
     plan_of,
     plan_score,
-    plan_until,
     seeded_torch,
     start_states,
     torch_threads,
@@ -536,41 +534,35 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     env.state = start_states(inst, cfg.num_envs, cfg.random_starts, rng)
     ep_return, returns = np.zeros(cfg.num_envs), [math.nan]
     env_steps = updates = it = 0
-    best: tuple[float, dict[str, Any] | None] = (math.inf, None)
     curve: list[dict[str, Any]] = []
     info: dict[str, float] = {"approx_kl": math.nan, "entropy": math.nan}
     per_iter = cfg.num_envs * (cfg.num_steps or inst.horizon)
     stopped_by = "steps"
     last_iter_s = 0.0  # how long the last iteration took: the next one is about as long
 
-    plans = CurvePlans(cfg.keep_best)  # the plan of every anytime point
+    ev = Evaluations(inst, "ppo", cfg.keep_best)  # best weights, every anytime point's plan
 
     deadline = None if time_limit_s is None else t0 + time_limit_s
     eval_s = 0.0  # how long the last evaluation took: the final one is about as long
-    # Rollouts, updates and evaluations the deadline cut short: a complete run without any
-    # owes nothing to its budget (`stats["deadline_cuts"]`).
+    # Rollouts and updates the deadline cut short (evaluations: `ev.cuts`): a complete run
+    # without any owes nothing to its budget (`stats["deadline_cuts"]`).
     cuts = 0
 
     def evaluate_now() -> None:
-        nonlocal best, eval_s, cuts
+        nonlocal eval_s
         begin = time.perf_counter()
         # Stopped at the time limit (hover by the max-age rule from there): never past it.
-        moves, sched, cut = plan_until(inst, greedy_policy(inst, agent, cfg), deadline)
-        score = plan_score(inst, "ppo", moves, sched)
-        plans.add(moves, sched, score, cut=cut)
-        cuts += cut is not None
-        if score < best[0]:
-            best = (score, {k: v.detach().clone() for k, v in agent.state_dict().items()})
+        score = ev.score(agent, greedy_policy(inst, agent, cfg), deadline)
         now = time.perf_counter()
         row = {"iteration": it, "env_steps": env_steps, "updates": updates,
                "wall_s": round(now - started, 3), "solve_wall_s": round(now - t0, 4),
                "episode_return": returns[-1],
                "entropy": info["entropy"], "approx_kl": info["approx_kl"],
-               "greedy_weighted_aoi": score, "best_weighted_aoi": best[0]}
+               "greedy_weighted_aoi": score, "best_weighted_aoi": ev.best[0]}
         curve.append(row)
         eval_s = now - begin
         if on_eval is not None:  # with the best plan so far
-            best_moves, best_schedule = plans.best()
+            best_moves, best_schedule = ev.plans.best()
             on_eval(dict(row, best_moves=best_moves, best_schedule=best_schedule))
 
     evaluate_now()  # the untrained policy: the trace starts with a plan in hand
@@ -602,14 +594,10 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     if curve[-1]["iteration"] != it:
         evaluate_now()
     wall = time.perf_counter() - started
-    weights = {k: v.detach().clone() for k, v in agent.state_dict().items()}
-    if cfg.keep_best and best[1] is not None and best[0] < curve[-1]["greedy_weighted_aoi"]:
-        weights = best[1]
+    weights = ev.weights(agent, curve[-1]["greedy_weighted_aoi"])
     stats = _stats(cfg, curve[-1], wall, stopped_by, seed)
-    stats["deadline_cuts"] = cuts
-    # The kept plan's score against seconds since the solve started: the solver's anytime trace.
-    stats["anytime"] = anytime_of(curve, cfg.keep_best)
-    stats.update(plans.stats())  # ... and the plan of each point, for the harness
+    stats["deadline_cuts"] = cuts + ev.cuts
+    stats.update(ev.stats(curve))  # the anytime trace and the plan of each point
     return TrainResult(weights, cfg, stats, curve)
 
 

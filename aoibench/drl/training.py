@@ -219,6 +219,49 @@ class CurvePlans:
                 "anytime_plans_cut": self.cut}
 
 
+def state_copy(net: Any) -> dict[str, Any]:
+    """A CPU copy of a module's state dict (what a checkpoint stores)."""
+    return {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
+
+
+class Evaluations:
+    """The greedy evaluations of one per-instance training run (`dqn`, `ppo`): each plays the
+    current weights' greedy policy, stopped at the deadline (`plan_until`), and re-simulates
+    its plan; the best weights so far, the plan of every anytime point (`CurvePlans`) and how
+    many evaluations the deadline cut are kept here."""
+
+    def __init__(self, inst: Instance, solver: str, keep_best: bool) -> None:
+        self.inst, self.solver, self.keep_best = inst, solver, keep_best
+        self.plans = CurvePlans(keep_best)
+        self.best: tuple[float, dict[str, Any] | None] = (float("inf"), None)
+        """The best score so far and the weights that gave it."""
+        self.cuts = 0
+        """Evaluations whose rollout the deadline cut."""
+
+    def score(self, net: Any, policy: Policy, deadline: float | None) -> float:
+        """The re-simulated score of `policy` (the greedy policy of `net`); `net`'s weights are
+        kept when it is the best so far."""
+        moves, sched, cut = plan_until(self.inst, policy, deadline)
+        score = plan_score(self.inst, self.solver, moves, sched)
+        self.plans.add(moves, sched, score, cut=cut)
+        self.cuts += cut is not None
+        if score < self.best[0]:
+            self.best = (score, state_copy(net))
+        return score
+
+    def weights(self, net: Any, final_score: float) -> dict[str, Any]:
+        """The weights a run keeps: the best evaluation's with `keep_best` when it beats the
+        final one, else `net`'s."""
+        if self.keep_best and self.best[1] is not None and self.best[0] < final_score:
+            return self.best[1]
+        return state_copy(net)
+
+    def stats(self, curve: Sequence[dict[str, Any]]) -> dict[str, Any]:
+        """The anytime trace of the curve and the plan of each of its points (`anytime`,
+        `anytime_plans`, `anytime_plan`, `anytime_plans_cut`), for the harness."""
+        return {"anytime": anytime_of(curve, self.keep_best), **self.plans.stats()}
+
+
 def write_curve(path: str | Path, curve: list[dict[str, Any]], fields: Sequence[str]) -> None:
     """A learning curve as CSV, one row per evaluation, the columns `fields`, written
     atomically (a resumed run's curve is never half a file)."""
