@@ -55,6 +55,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,13 +64,12 @@ from aoibench.drl.buffers import NStep, Replay
 from aoibench.drl.env import Layout, encode, join_actions
 from aoibench.drl.features import learned_mask, uav_feature_dim, uav_features
 from aoibench.drl.training import (
-    CurvePlans,
+    Evaluations,
     TrainResult,
-    anytime_of,
     check_device,
     plan_of,
     plan_score,
-    plan_until,
+    random_actions,
     seeded_torch,
     torch_threads,
 )
@@ -95,6 +95,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": PAPER,
     "fast": {**PAPER, "head": "factored"},
 }
+FORMAT = "aoibench-dqn/1"  # the checkpoint format tag
 JOINT_MAX_ACTIONS = 4096  # "auto" uses a joint head up to this many joint actions
 MB = 1 << 20
 
@@ -350,75 +351,8 @@ def build_qnet(cfg: DqnConfig, inst: Instance) -> torch.nn.Module:
                 dueling=cfg.dueling)
 
 
-def joint_mask(flat_mask: np.ndarray | torch.Tensor, nvec: list[int]):
-    """Component masks [B, sum(nvec)] -> joint mask [B, prod(nvec)] (C order over components,
-    as `numpy.ravel_multi_index`)."""
-    offsets = np.concatenate([[0], np.cumsum(nvec)])
-    m = flat_mask[:, offsets[0]:offsets[1]]
-    for k in range(1, len(nvec)):
-        c = flat_mask[:, offsets[k]:offsets[k + 1]]
-        m = (m[:, :, None] & c[:, None, :]).reshape(m.shape[0], -1)
-    return m
-
-
-class QFunction:
-    """Greedy actions, Q of taken actions and masked maxima for every head (torch tensors)."""
-
-    def __init__(self, cfg: DqnConfig, inst: Instance) -> None:
-        self.joint = cfg.head == "joint"
-        self.nvec = action_nvec(inst, cfg)
-
-    def _masked(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-        if mask is None:
-            return q
-        if self.joint:
-            mask = joint_mask(mask, self.nvec)
-        return q.masked_fill(~mask, -1e9)
-
-    def greedy(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-        """[B, K] component actions maximising Q over the (masked) actions."""
-        import torch
-
-        q = self._masked(q, mask)
-        if self.joint:
-            idx = q.argmax(dim=1).cpu().numpy()
-            return torch.as_tensor(np.stack(np.unravel_index(idx, self.nvec), axis=1))
-        return torch.stack([p.argmax(dim=1) for p in torch.split(q, self.nvec, dim=1)], dim=1)
-
-    def value_at(self, q: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """Q(s, a) [B] of component actions [B, K]."""
-        import torch
-
-        if self.joint:
-            idx = torch.zeros(actions.shape[0], dtype=torch.int64, device=q.device)
-            for k, n in enumerate(self.nvec):
-                idx = idx * n + actions[:, k]
-            return q.gather(1, idx[:, None])[:, 0]
-        parts = torch.split(q, self.nvec, dim=1)
-        return sum(p.gather(1, actions[:, k:k + 1])[:, 0] for k, p in enumerate(parts))
-
-    def best(self, q: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
-        """max_a Q(s, a) [B] over the (masked) actions."""
-        q = self._masked(q, mask)
-        if self.joint:
-            return q.max(dim=1).values
-        import torch
-
-        return sum(p.max(dim=1).values for p in torch.split(q, self.nvec, dim=1))
-
-
 # ---------------------------------------------------------------------------------------------
 # Acting, evaluating
-
-
-def random_actions(rng: np.random.Generator, mask: np.ndarray, nvec: list[int]) -> np.ndarray:
-    """Uniform random valid action per component, [B, K] (uniform over joint valid actions)."""
-    offsets = np.concatenate([[0], np.cumsum(nvec)])
-    out = np.empty((mask.shape[0], len(nvec)), dtype=np.int64)
-    for k in range(len(nvec)):
-        m = mask[:, offsets[k]:offsets[k + 1]]
-        out[:, k] = np.where(m, rng.random(m.shape), -1.0).argmax(axis=1)
-    return out
 
 
 def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
@@ -426,7 +360,9 @@ def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
     """The closed-loop greedy policy of a Q network, for `aoibench.problem.rollout`."""
     import torch
 
-    qf = QFunction(cfg, inst)
+    from aoibench.drl.nets import QFunction
+
+    qf = QFunction(cfg.head == "joint", action_nvec(inst, cfg))
     dev = next(net.parameters()).device
 
     def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
@@ -500,6 +436,7 @@ class _Trainer:
         import torch
 
         from aoibench.drl.env import VecUAVEnv
+        from aoibench.drl.nets import QFunction
 
         self.inst, self.cfg, self.seed, self.t0 = inst, cfg, seed, t0
         self.dev = torch.device(cfg.device)
@@ -511,7 +448,7 @@ class _Trainer:
         self.target.load_state_dict(self.online.state_dict())
         # foreach: one fused update over all tensors (the per-tensor loop dominates tiny nets).
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, foreach=True)
-        self.qf = QFunction(cfg, inst)
+        self.qf = QFunction(cfg.head == "joint", self.nvec)
         self.env = VecUAVEnv(inst, cfg.num_envs)
         self.env.reset(seed=seed)
         self.replay = Replay(cfg.buffer_size or 1, obs_dim(inst, cfg), len(self.nvec),
@@ -522,17 +459,13 @@ class _Trainer:
         self.env_steps = self.updates = self.vsteps = self.episodes = 0
         self.loss, self.eps, self.last_return = math.nan, cfg.eps_start, math.nan
         self.ep_return = np.zeros(cfg.num_envs)
-        self.best: tuple[float, dict[str, Any] | None] = (math.inf, None)
         self.curve: list[dict[str, Any]] = []
-        # The plan of every anytime point (the kept plan at each evaluation: the best so far
-        # with keep_best, else the current greedy plan), distinct plans stored once, so the
-        # harness can re-simulate the learning curve (`aoibench.problem.anytime`).
-        self.plans = CurvePlans(cfg.keep_best)
+        # The best weights and the plan of every anytime point (the harness re-simulates them).
+        self.ev = Evaluations(inst, "dqn", cfg.keep_best)
         self.started = time.perf_counter()
         self.time_limit_s: float | None = None
         self.eval_s = 0.0  # how long the last evaluation took: the final one is about as long
         self.eval_vstep = -1  # the vector step of the last evaluation
-        self.deadline_cuts = 0  # evaluations whose rollout the time limit cut
 
     def _observe(self, state: SimState) -> None:
         self.state = state
@@ -643,14 +576,8 @@ class _Trainer:
         so an evaluation on a large instance never runs past it."""
         begin = time.perf_counter()
         deadline = None if time_limit_s is None else self.t0 + time_limit_s
-        moves, sched, cut = plan_until(self.inst, greedy_policy(self.inst, self.online,
-                                                                self.cfg), deadline)
-        score = plan_score(self.inst, "dqn", moves, sched)
-        self.plans.add(moves, sched, score, cut=cut)
-        self.deadline_cuts += cut is not None
-        if score < self.best[0]:
-            self.best = (score, {k: v.detach().cpu().clone()
-                                 for k, v in self.online.state_dict().items()})
+        score = self.ev.score(self.online, greedy_policy(self.inst, self.online, self.cfg),
+                              deadline)
         now = time.perf_counter()
         row = {
             "vector_step": self.vsteps, "env_steps": self.env_steps, "updates": self.updates,
@@ -661,8 +588,8 @@ class _Trainer:
         self.curve.append(row)
         self.eval_s, self.eval_vstep = now - begin, self.vsteps
         if on_log is not None:  # with the best plan so far, as PPO's `on_eval` rows
-            best_moves, best_schedule = self.plans.best()
-            on_log(dict(row, best_weighted_aoi=self.best[0], total_steps=self.cfg.total_steps,
+            best_moves, best_schedule = self.ev.plans.best()
+            on_log(dict(row, best_weighted_aoi=self.ev.best[0], total_steps=self.cfg.total_steps,
                         time_limit_s=time_limit_s, best_moves=best_moves,
                         best_schedule=best_schedule))
         return row
@@ -698,26 +625,78 @@ class _Trainer:
 
     def _result(self, stopped_by: str, final: dict[str, Any]) -> TrainResult[DqnConfig]:
         wall = time.perf_counter() - self.started
-        weights = {k: v.detach().cpu().clone() for k, v in self.online.state_dict().items()}
-        if self.cfg.keep_best and self.best[1] is not None \
-                and self.best[0] < final["greedy_weighted_aoi"]:
-            weights = self.best[1]
+        weights = self.ev.weights(self.online, final["greedy_weighted_aoi"])
         stats = {
             "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
             "wall_s": round(wall, 3), "stopped_by": stopped_by,
-            "complete": stopped_by == "steps", "deadline_cuts": self.deadline_cuts,
+            "complete": stopped_by == "steps", "deadline_cuts": self.ev.cuts,
             "env_steps_per_s": round(self.env_steps / max(wall, 1e-9), 1),
             "updates_per_s": round(self.updates / max(wall, 1e-9), 1),
-            "best_weighted_aoi": self.best[0],
+            "best_weighted_aoi": self.ev.best[0],
             "final_weighted_aoi": final["greedy_weighted_aoi"], "seed": self.seed,
-            # The kept plan's score against time since the solve started (keep_best: running
-            # minimum), i.e. the anytime trace of the solver.
-            "anytime": anytime_of(self.curve, self.cfg.keep_best),
-            # ... and the plan of each of those points: [moves, schedule] per distinct plan,
-            # one index per point (what the harness re-simulates).
-            **self.plans.stats(),
+            # The kept plan's score against time since the solve started, and its plans.
+            **self.ev.stats(self.curve),
         }
         return TrainResult(weights, self.cfg, stats, self.curve)
+
+
+# ---------------------------------------------------------------------------------------------
+# Checkpoints (the generic file format is `aoibench.drl.checkpoint`)
+
+
+@dataclass(frozen=True)
+class DqnCheckpoint:
+    """A loaded DQN checkpoint."""
+
+    state_dict: dict[str, Any]
+    """The weights."""
+    config: DqnConfig
+    """The resolved config they were trained with."""
+    instance_hash: str
+    """`Instance.hash` of the instance trained on."""
+    instance_name: str
+    """Its name."""
+    seed: int
+    """The training seed."""
+    stats: dict[str, Any]
+    """What the training run did (`TrainResult.stats`)."""
+    versions: dict[str, str]
+    """Library versions that produced it."""
+
+
+def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnConfig],
+                    code: str = "") -> Path:
+    """Write a DQN checkpoint atomically and return its path (`code`: the training solver's
+    code fingerprint; "" for `aoibench train`, whose file is an input of the cells using it)."""
+    from aoibench.drl.checkpoint import save_model_checkpoint
+
+    return save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=result.state_dict,
+                                 identity=result.config.identity(),
+                                 seed=int(result.stats.get("seed", 0)), stats=result.stats,
+                                 code=code)
+
+
+def load_checkpoint(path: str | Path, inst: Instance | None = None,
+                    config: DqnConfig | None = None, code: str | None = None) -> DqnCheckpoint:
+    """Read a DQN checkpoint; with `inst` / `config` / `code` given, refuse one made for another
+    instance, another (resolved) config or by other code with an `InputError` naming the
+    difference."""
+    from aoibench.drl.checkpoint import load_model_checkpoint
+
+    want = None
+    if config is not None:
+        want = config.resolve(inst).identity() if inst is not None else config.identity()
+    blob = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=want, kind="DQN ",
+                                 code=code)
+    ident = dict(blob["config"])
+    if ident.get("hidden") is not None:
+        ident["hidden"] = tuple(ident["hidden"])
+    return DqnCheckpoint(
+        state_dict=blob["state_dict"], config=DqnConfig.from_options(ident),
+        instance_hash=blob["instance_hash"], instance_name=blob["instance_name"],
+        seed=int(blob.get("seed", 0)), stats=dict(blob.get("stats", {})),
+        versions=dict(blob.get("versions", {})),
+    )
 
 
 def load_net(inst: Instance, cfg: DqnConfig, state_dict: dict[str, Any],

@@ -57,29 +57,32 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, fields, replace
-from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from aoibench.drl.buffers import Rollout
 from aoibench.drl.env import VecUAVEnv, encode, join_actions
-from aoibench.drl.features import learned_mask
+from aoibench.drl.features import geometry_observer, learned_mask
+from aoibench.drl.losses import (
+    clipped_loss,
+    clipped_step,
+    gae,
+    logp_entropy,
+    masked_log_probs,
+    sample,
+)
 from aoibench.drl.training import (
-    CurvePlans,
+    Evaluations,
     TrainResult,
-    anytime_of,
     check_device,
-    gumbel_argmax,
     plan_of,
     plan_score,
-    plan_until,
     seeded_torch,
     start_states,
     torch_threads,
 )
-from aoibench.problem import InputError, Instance, SimState, geometry
-from aoibench.problem.geometry import nearest_cover_straight
+from aoibench.problem import InputError, Instance, SimState
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
@@ -293,65 +296,12 @@ def memory_bytes(inst: Instance, cfg: PpoConfig) -> int:
     return int(rollout + geometry + observer + step)
 
 
-def nearest_cover_offsets(inst: Instance) -> np.ndarray:
-    """[C, D, 2] (dx, dy) / (n-1) from each cell to the nearest cell covering each device (by
-    the number of moves: Chebyshev distance with 9 directions, Manhattan with 5; ties to the
-    straighter path, then the lowest cell; 0 where no cell covers it). From
-    `geometry.nearest_cover_straight`: no [C, C] table."""
-    n = inst.n
-    near = nearest_cover_straight(inst).astype(np.int64)  # [C, D], -1: none covers
-    cells = np.arange(n * n)[:, None]
-    out = np.stack([near % n - cells % n, near // n - cells // n], axis=2).astype(np.float64)
-    out[near < 0] = 0.0
-    return out / max(n - 1, 1)
-
-
-def cover_distance(inst: Instance) -> np.ndarray:
-    """[C, D] moves from each cell to the nearest cell covering each device (Chebyshev with 9
-    directions, Manhattan with 5), capped at n (also where no cell covers it), as float64.
-    The cap is the feature as trained so far: it was the "no cell" value of a minimum over
-    all cells, so a Manhattan distance above n reads n (kept, for equal observations)."""
-    return np.minimum(geometry.cover_distance(inst), inst.n).astype(np.float64)
-
-
-def move_distance(inst: Instance) -> np.ndarray:
-    """[C, directions, D] `cover_distance` after each move, in moves."""
-    return cover_distance(inst)[inst.tables.move_next[:, : inst.directions]]
-
-
 def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.ndarray]:
-    """state -> [B, obs_dim] float32 observations of the config's `features`."""
+    """state -> [B, obs_dim] float32 observations of the config's `features`
+    (`features.geometry_observer` for "geometry")."""
     if cfg.features == "env":
         return lambda state: encode(inst, state)
-    tb = inst.tables
-    offsets, field = observer_tables(inst, cfg.head == "field")
-    cheapest = float(max(tb.cost[:, :, 0].min(), 1))  # quanta of the cheapest slot anywhere
-
-    def observe(state: SimState) -> np.ndarray:
-        b = state.batch
-        left = max(inst.horizon - state.t + 1, 1)
-        # Battery over what the rest of the horizon needs at the cheapest rate (hovering can
-        # cost more than flying): below 1 the UAV will be sent home before the horizon ends.
-        fuel = np.clip((state.energy - tb.reserve[state.pos]) / (cheapest * left), 0.0, 2.0) / 2
-        geo = [tb.cover[state.pos].reshape(b, -1), offsets[state.pos].reshape(b, -1), fuel]
-        if field is not None:  # distances in moves / (n-1), per UAV x move x device
-            geo.append(field[state.pos].reshape(b, -1))
-        return np.concatenate([encode(inst, state), *geo], axis=1).astype(np.float32)
-
-    return observe
-
-
-@lru_cache(maxsize=4)
-def observer_tables(inst: Instance, field: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """(offsets [C, D, 2], field [C, M, D] or None) of `make_observer`, float32 and cached per
-    instance: every evaluation builds an observer, and on 101x101 / 500 devices the tables take
-    seconds and 0.2 GB (float32 holds the same values: observations are float32 in the end)."""
-    offsets = nearest_cover_offsets(inst).astype(np.float32)
-    table = (move_distance(inst) / max(inst.n - 1, 1)).astype(np.float32) if field else None
-    for a in (offsets, table):
-        if a is not None:
-            a.setflags(write=False)
-    return offsets, table
+    return geometry_observer(inst, cfg.head == "field")
 
 
 def component_sizes(inst: Instance, cfg: PpoConfig) -> list[int]:
@@ -376,7 +326,7 @@ def to_env_actions(inst: Instance, cfg: PpoConfig, state: SimState, comp: np.nda
 
 
 # ---------------------------------------------------------------------------------------------
-# Networks and the masked factored categorical
+# The network (its masked factored categorical: `aoibench.drl.losses`)
 
 
 def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
@@ -401,36 +351,6 @@ def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
     with torch.random.fork_rng(devices=[]):
         return ActorCritic(obs_dim(inst, cfg), cfg.hidden, sum(component_sizes(inst, cfg)),
                            field)
-
-
-def masked_log_probs(logits: torch.Tensor, mask: torch.Tensor, sizes: list[int]
-                     ) -> list[torch.Tensor]:
-    """Per component, log-softmax of the logits with invalid actions at -inf."""
-    import torch
-
-    masked = logits.masked_fill(~mask, -torch.inf)
-    return [torch.log_softmax(p, dim=1) for p in torch.split(masked, sizes, dim=1)]
-
-
-def logp_entropy(logp: list[torch.Tensor], mask: torch.Tensor, sizes: list[int],
-                 actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Joint log pi(a|s) [B] of component actions [B, K] and the summed entropy [B] (over the
-    valid actions only: 0 * -inf is taken as 0)."""
-    import torch
-
-    lp = sum(p.gather(1, actions[:, k:k + 1])[:, 0] for k, p in enumerate(logp))
-    ent = 0.0
-    for p, m in zip(logp, torch.split(mask, sizes, dim=1), strict=True):
-        safe = torch.where(m, p, torch.zeros_like(p))  # no -inf reaches the product's gradient
-        ent = ent - torch.where(m, safe.exp() * safe, torch.zeros_like(p)).sum(dim=1)
-    return lp, ent
-
-
-def sample(logp: list[torch.Tensor], rng: np.random.Generator | None) -> np.ndarray:
-    """[B, K] actions: Gumbel-max with numpy noise (argmax when `rng` is None). A masked action
-    has log-probability -inf and is never chosen."""
-    out = [gumbel_argmax(p.detach().cpu().numpy(), rng) for p in logp]
-    return np.stack(out, axis=1).astype(np.int64)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -531,20 +451,6 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
     return ro
 
 
-def gae(ro: Rollout, gamma: float, lam: float) -> tuple[np.ndarray, np.ndarray]:
-    """(advantages, returns) [S, B] by GAE(lambda), cut at episode ends."""
-    s = ro.rew.shape[0]
-    adv = np.zeros_like(ro.rew)
-    last = np.zeros_like(ro.last_val)
-    for t in reversed(range(s)):
-        nxt_val = ro.last_val if t == s - 1 else ro.val[t + 1]
-        live = 1.0 - ro.done[t]
-        delta = ro.rew[t] + gamma * nxt_val * live - ro.val[t]
-        last = delta + gamma * lam * live * last
-        adv[t] = last
-    return adv, adv + ro.val
-
-
 def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, sizes: list[int],
            ro: Rollout, rng: np.random.Generator, deadline: float | None = None,
            first_mb_s: float = 0.0) -> dict[str, float]:
@@ -553,7 +459,7 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
     past it (its length: the last one's, `first_mb_s` for the first)."""
     import torch
 
-    adv, ret = gae(ro, cfg.gamma, cfg.gae_lambda)
+    adv, ret = gae(ro.rew, ro.val, ro.last_val, cfg.gamma, cfg.gae_lambda, ro.done)
     n = adv.size
     flat = {k: torch.as_tensor(v.reshape(n, -1) if v.ndim > 2 else v.reshape(n))
             for k, v in (("obs", ro.obs), ("mask", ro.mask), ("act", ro.act), ("logp", ro.logp),
@@ -572,21 +478,13 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
             obs = flat["obs"][i]  # gathered once: a minibatch of large observations is big
             logp = masked_log_probs(agent.logits(obs), flat["mask"][i], sizes)
             new_lp, ent = logp_entropy(logp, flat["mask"][i], sizes, flat["act"][i])
-            log_ratio = new_lp - flat["logp"][i]
-            ratio = log_ratio.exp()
-            a = flat["adv"][i]
-            a = (a - a.mean()) / (a.std() + 1e-8)
-            pg = torch.max(-a * ratio, -a * ratio.clamp(1 - cfg.clip_coef, 1 + cfg.clip_coef))
-            v_loss = 0.5 * ((agent.value(obs) - flat["ret"][i]) ** 2).mean()
-            loss = pg.mean() - cfg.ent_coef * ent.mean() + cfg.vf_coef * v_loss
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(agent.parameters(), cfg.max_grad_norm)
-            opt.step()
+            loss, kl, _ = clipped_loss(new_lp, flat["logp"][i], flat["adv"][i],
+                                       agent.value(obs), flat["ret"][i], ent,
+                                       clip_coef=cfg.clip_coef, ent_coef=cfg.ent_coef,
+                                       vf_coef=cfg.vf_coef)
+            clipped_step(opt, loss, agent, cfg.max_grad_norm)
             steps += 1
-            with torch.no_grad():
-                kl = float(((ratio - 1) - log_ratio).mean())
-                ent_mean = float(ent.mean())
+            ent_mean = float(ent.detach().mean())
             mb_s = time.perf_counter() - begin
         if out_of_time or (cfg.target_kl is not None and kl > cfg.target_kl):
             break
@@ -636,41 +534,35 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     env.state = start_states(inst, cfg.num_envs, cfg.random_starts, rng)
     ep_return, returns = np.zeros(cfg.num_envs), [math.nan]
     env_steps = updates = it = 0
-    best: tuple[float, dict[str, Any] | None] = (math.inf, None)
     curve: list[dict[str, Any]] = []
     info: dict[str, float] = {"approx_kl": math.nan, "entropy": math.nan}
     per_iter = cfg.num_envs * (cfg.num_steps or inst.horizon)
     stopped_by = "steps"
     last_iter_s = 0.0  # how long the last iteration took: the next one is about as long
 
-    plans = CurvePlans(cfg.keep_best)  # the plan of every anytime point
+    ev = Evaluations(inst, "ppo", cfg.keep_best)  # best weights, every anytime point's plan
 
     deadline = None if time_limit_s is None else t0 + time_limit_s
     eval_s = 0.0  # how long the last evaluation took: the final one is about as long
-    # Rollouts, updates and evaluations the deadline cut short: a complete run without any
-    # owes nothing to its budget (`stats["deadline_cuts"]`).
+    # Rollouts and updates the deadline cut short (evaluations: `ev.cuts`): a complete run
+    # without any owes nothing to its budget (`stats["deadline_cuts"]`).
     cuts = 0
 
     def evaluate_now() -> None:
-        nonlocal best, eval_s, cuts
+        nonlocal eval_s
         begin = time.perf_counter()
         # Stopped at the time limit (hover by the max-age rule from there): never past it.
-        moves, sched, cut = plan_until(inst, greedy_policy(inst, agent, cfg), deadline)
-        score = plan_score(inst, "ppo", moves, sched)
-        plans.add(moves, sched, score, cut=cut)
-        cuts += cut is not None
-        if score < best[0]:
-            best = (score, {k: v.detach().clone() for k, v in agent.state_dict().items()})
+        score = ev.score(agent, greedy_policy(inst, agent, cfg), deadline)
         now = time.perf_counter()
         row = {"iteration": it, "env_steps": env_steps, "updates": updates,
                "wall_s": round(now - started, 3), "solve_wall_s": round(now - t0, 4),
                "episode_return": returns[-1],
                "entropy": info["entropy"], "approx_kl": info["approx_kl"],
-               "greedy_weighted_aoi": score, "best_weighted_aoi": best[0]}
+               "greedy_weighted_aoi": score, "best_weighted_aoi": ev.best[0]}
         curve.append(row)
         eval_s = now - begin
         if on_eval is not None:  # with the best plan so far
-            best_moves, best_schedule = plans.best()
+            best_moves, best_schedule = ev.plans.best()
             on_eval(dict(row, best_moves=best_moves, best_schedule=best_schedule))
 
     evaluate_now()  # the untrained policy: the trace starts with a plan in hand
@@ -702,14 +594,10 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     if curve[-1]["iteration"] != it:
         evaluate_now()
     wall = time.perf_counter() - started
-    weights = {k: v.detach().clone() for k, v in agent.state_dict().items()}
-    if cfg.keep_best and best[1] is not None and best[0] < curve[-1]["greedy_weighted_aoi"]:
-        weights = best[1]
+    weights = ev.weights(agent, curve[-1]["greedy_weighted_aoi"])
     stats = _stats(cfg, curve[-1], wall, stopped_by, seed)
-    stats["deadline_cuts"] = cuts
-    # The kept plan's score against seconds since the solve started: the solver's anytime trace.
-    stats["anytime"] = anytime_of(curve, cfg.keep_best)
-    stats.update(plans.stats())  # ... and the plan of each point, for the harness
+    stats["deadline_cuts"] = cuts + ev.cuts
+    stats.update(ev.stats(curve))  # the anytime trace and the plan of each point
     return TrainResult(weights, cfg, stats, curve)
 
 
