@@ -4,6 +4,7 @@ executor with a live progress display, store every finished cell, rebuild the ta
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import threading
@@ -155,6 +156,21 @@ def prepare(instances: list[tuple[Instance, InstanceSource]], solvers: list[str]
                         checked)
 
 
+@contextlib.contextmanager
+def _cell_memory(memory_mb: float):
+    from aoibench.solvers.drl_base import CELL_MEMORY_ENV
+
+    old = os.environ.get(CELL_MEMORY_ENV)
+    os.environ[CELL_MEMORY_ENV] = str(int(memory_mb))
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop(CELL_MEMORY_ENV, None)
+        else:
+            os.environ[CELL_MEMORY_ENV] = old
+
+
 def not_applicable(spec: CellSpec, memory_mb: float = 0,
                    cache: dict[tuple[str, str, str], Any] | None = None) -> CellRow | None:
     """The `n/a` row of a cell whose solver does not apply to its instance, or whose estimated
@@ -175,7 +191,10 @@ def not_applicable(spec: CellSpec, memory_mb: float = 0,
     else:
         try:
             solver, inst = make_solver(spec.solver, **spec.config), spec.instance.load()
-            reason = solver.applicable(inst) or memory_refusal(solver, inst, memory_mb)
+            # the solvers' own size checks read the cell's limit from the environment, as
+            # in a cell process: here it is this run's --memory-limit, not their default
+            with _cell_memory(memory_mb):
+                reason = solver.applicable(inst) or memory_refusal(solver, inst, memory_mb)
         except Exception:  # noqa: BLE001 - the isolated cell process reports it properly
             reason = None
         if cache is not None:

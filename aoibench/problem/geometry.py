@@ -247,6 +247,6 @@ def _nearest_straight(inst: Instance) -> np.ndarray:
 def nearest_cover_straight(inst: Instance) -> np.ndarray:
     """[C, D] (cached) a nearest cell covering d by fewest moves, ties to the smaller
     Manhattan length (the straighter path), then the lowest cell index; -1 where no cell
-    covers d. The rule of `drl.ppo.nearest_cover_offsets`; with 5 directions it is
+    covers d. The rule of `drl.features.nearest_cover_offsets`; with 5 directions it is
     `cover_geometry(inst).nearest`. O(C * sum_d rows(S_d)) by the row decomposition."""
     return _nearest_straight(inst)
