@@ -25,6 +25,9 @@ import sys
 import tempfile
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import add_allow_load, start_guard  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = ROOT / ".venv" / "bin" / "aoibench"
 RUNS = ROOT / "runs" / "library"
@@ -88,7 +91,14 @@ def create(_args: argparse.Namespace) -> None:
                  "--description", text])
 
 
+#: Phases whose figures are timed (the leaderboard's budgets): they refuse a loaded machine
+#: unless --allow-load; the others record quality, whatever the load.
+TIMED_PHASES = ("budget1",)
+
+
 def improve(args: argparse.Namespace) -> None:
+    if args.phase in TIMED_PHASES:
+        start_guard(args)
     for set_name, solvers, limits, bound in PHASES[args.phase]:
         target, extra = set_name, []
         if set_name.endswith("-subset"):  # the long budgets on the fixed subset only
@@ -116,6 +126,7 @@ def main() -> None:
     p = sub.add_parser("improve")
     p.add_argument("--phase", choices=sorted(PHASES), required=True)
     p.add_argument("--only", help="comma-separated sets of the phase to run")
+    add_allow_load(p)
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--subset", type=int, default=SUBSET,
                    help=f"instances of the fixed subset (default {SUBSET})")
