@@ -11,7 +11,7 @@ PYTEST  := PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest
 NONE_COLLECTED = { rc=$$?; [ $$rc -ne 5 ] || echo "$@: no test collected (pytest exit 5)" >&2; exit $$rc; }
 
 .PHONY: venv demo paper test test-fast test-slow lint bench paper-report tiny-report clean \
-        train-general general-report scaling-report
+        train-general general-report scaling-report library-report
 
 venv: $(STAMP)
 
@@ -87,6 +87,17 @@ train-general: venv
 ## and row label (runs in reports/general/runs/, git-ignored; resumable), about an hour at --jobs 2.
 general-report: venv
 	$(BIN)/python benchmarks/general.py --out reports/general
+
+## The reference library's leaderboard and set summary (reports/library/), from the runs that
+## `benchmarks/library.py improve --phase budget1|search|budget60` leave under runs/library/.
+LIB_RUNS := runs/library
+library-report: venv
+	mkdir -p reports/library
+	$(BIN)/aoibench library --json > reports/library/sets.json
+	$(BIN)/aoibench library > reports/library/sets.txt
+	$(BIN)/aoibench leaderboard $(LIB_RUNS)/budget1-uav-mixed-test \
+	  $(LIB_RUNS)/search-uav-mixed-test-subset $(LIB_RUNS)/budget60-uav-mixed-test-subset \
+	  --library uav-mixed-test --out reports/library/leaderboard-uav-mixed-test.md
 
 clean:
 	rm -rf $(VENV) results .pytest_cache
