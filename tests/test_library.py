@@ -230,3 +230,19 @@ def test_library_bound_keeps_the_higher_valid_bound(libdir):
     lower = {h: Bound(0.5 * b.weighted_aoi, "relaxation-R", 99.0) for h, b in got.items()}
     s3, changes = merge_cells(s2, [], lower)  # a lower bound never replaces a higher one
     assert changes == [] and [e.bound for e in s3.entries] == [e.bound for e in s2.entries]
+
+
+@pytest.mark.slow  # a real local Ray
+def test_improve_runs_on_ray_and_resumes(libdir, tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "run"
+    args = ("library", "improve", "mini", "--solvers", "greedy-max-age", "--time-limit", "2",
+            "--bound", "off", "--out", out, "--library-dir", libdir)
+    r = cli(*args, "--executor", "ray", "--jobs", "1")
+    assert r.returncode == 0, r.stderr
+    s = load_set("mini", libdir)
+    assert all(e.best is not None and e.best.solver == "greedy-max-age" for e in s.entries)
+    before = (libdir / "mini.json").read_bytes()
+    r = cli(*args)  # again, locally: every cell is cached, nothing better, no byte written
+    assert r.returncode == 0 and "unchanged" in r.stdout, r.stderr
+    assert (libdir / "mini.json").read_bytes() == before
