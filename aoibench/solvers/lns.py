@@ -25,6 +25,7 @@ nothing; `meta` has the start, the iterations, the improvements and why it stopp
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, ClassVar
 
@@ -165,7 +166,9 @@ class Lns(Solver):
             sub_s = min(self.sub_time_s, max(0.01, limit - t_iter - overhead - 0.05))
             if iters == 1:  # no build measured yet: leave it half of what is left
                 sub_s = min(sub_s, max(0.01, (limit - t_iter) / 2))
-            cand, solved = self._window_step(inst, net, moves, sched, rng, width, sub_s)
+            # CP-SAT's own end: the limit less the scoring and bookkeeping after it
+            end = time.perf_counter() + limit - trace.elapsed() - 0.05
+            cand, solved = self._window_step(inst, net, moves, sched, rng, width, sub_s, end)
             # adapt the window: wider while CP-SAT proves its windows, narrower when it cannot
             proven += int(solved)
             stale = stale + 1 if solved else 0
@@ -191,7 +194,8 @@ class Lns(Solver):
                            meta=meta, anytime=trace.points())
 
     def _window_step(self, inst: Instance, net: Network, moves: np.ndarray,
-                     sched: np.ndarray, rng: np.random.Generator, width: int, sub_s: float
+                     sched: np.ndarray, rng: np.random.Generator, width: int, sub_s: float,
+                     end: float = math.inf
                      ) -> tuple[tuple[np.ndarray, np.ndarray] | None, bool]:
         """One neighbourhood: a random UAV and window of `width` slots; the re-optimised plan
         (or None) and whether CP-SAT proved the window optimal."""
@@ -211,7 +215,7 @@ class Lns(Solver):
         others = sched.copy()
         others[a - 1:b, us] = 0
         fixed = simulate_plan(inst, make_plan(inst, self.name, moves, others)).delivered[0]
-        res, solved = _solve_window(inst, net, tr, fixed, us, a, b, sub_s)
+        res, solved = _solve_window(inst, net, tr, fixed, us, a, b, sub_s, end)
         if res is None:
             return None, solved
         new_moves, new_sched = moves.copy(), sched.copy()
@@ -337,10 +341,12 @@ def _age_part(md: Any, inst: Instance, tr: Any, fixed: np.ndarray, sched: dict, 
 
 
 def _solve_window(inst: Instance, net: Network, tr: Any, fixed: np.ndarray,
-                  us: list[int], a: int, b: int, sub_s: float
+                  us: list[int], a: int, b: int, sub_s: float, end: float = math.inf
                   ) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]] | None, bool]:
     """CP-SAT on the slots a..b of the UAVs `us` (module docstring): per UAV (moves,
-    schedules) of length b-a+1, or None; and whether the window was solved to optimality."""
+    schedules) of length b-a+1, or None; and whether the window was solved to optimality.
+    CP-SAT gets `sub_s`, cut to what is left before `end` (a perf_counter time) once the model
+    is built: a wide window's build can take longer than any before it."""
     from ortools.sat.python import cp_model
 
     from aoibench.solvers.cpsat import weight_scale
@@ -355,7 +361,10 @@ def _solve_window(inst: Instance, net: Network, tr: Any, fixed: np.ndarray,
             sched.setdefault(key, []).append(v)
     md.Minimize(sum(_age_part(md, inst, tr, fixed, sched, a, b, theta)))
     solver = cp_model.CpSolver()
-    solver.parameters.max_time_in_seconds = sub_s
+    left = end - time.perf_counter()
+    if left <= 0.005:
+        return None, False  # the build used the time: no solve past the limit
+    solver.parameters.max_time_in_seconds = min(sub_s, left)
     solver.parameters.num_workers = 1
     solver.parameters.symmetry_level = 0  # symmetry and probing cost more than they save here
     solver.parameters.cp_model_probing_level = 0
