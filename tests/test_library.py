@@ -146,11 +146,13 @@ def test_only_an_exact_solver_proves_optimality(libdir):
 def test_shipped_sets_load_and_check():
     names = set_names()
     assert {"tiny", "paper", "hard", "uav-mixed-test", "uav-ood", "scaling"} <= set(names)
-    tiny = load_set("tiny")
+    # every shipped set checks out against today's simulator (a change of the scores fails
+    # here until the sets are rebuilt: benchmarks/library.py)
+    sets = {n: load_set(n) for n in names}
+    tiny = sets["tiny"]
     assert len(tiny.entries) == len(list((ROOT / "instances" / "tiny").glob("*.yaml")))
-    for e in tiny.entries:  # every shipped bound is at most its plan (checked on load)
-        if e.best is not None and e.bound is not None:
-            assert e.bound.weighted_aoi <= e.best.weighted_aoi * (1 + 1e-6)
+    assert all(e.proven_optimal for e in tiny.entries)
+    assert len(sets["uav-mixed-test"].entries) == 200 and len(sets["uav-ood"].entries) == 40
 
 
 def test_cli_unknown_set_lists_the_sets(libdir):

@@ -25,6 +25,14 @@ def _cli():
     return cli
 
 
+def _print_changes(cli, changes) -> None:
+    """One line per improvement a merge made (`improve.Change`)."""
+    for c in changes:
+        old = "none" if c.old is None else f"{c.old:.4f}"
+        cli.out.print(f"  {c.instance}: {c.what} {old} -> {c.new:.4f} ({c.by})", highlight=False,
+                      soft_wrap=True)
+
+
 @library_app.callback()
 def library_list(
     ctx: typer.Context,
@@ -180,10 +188,7 @@ def library_improve(
         changes, wrote = update_set(set_name, merge_all, library_dir)
     except Exception as exc:  # noqa: BLE001
         cli._fail(exc)
-    for c in changes:
-        old = "none" if c.old is None else f"{c.old:.4f}"
-        cli.out.print(f"  {c.instance}: {c.what} {old} -> {c.new:.4f} ({c.by})", highlight=False,
-                      soft_wrap=True)
+    _print_changes(cli, changes)
     cli.out.print(f"{set_name}: {len(changes)} improvements; "
                   f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
 
@@ -216,10 +221,7 @@ def library_bound(
                                     library_dir)
     except Exception as exc:  # noqa: BLE001
         cli._fail(exc)
-    for c in changes:
-        old = "none" if c.old is None else f"{c.old:.4f}"
-        cli.out.print(f"  {c.instance}: {c.what} {old} -> {c.new:.4f} ({c.by})", highlight=False,
-                      soft_wrap=True)
+    _print_changes(cli, changes)
     cli.out.print(f"{set_name}: {len(changes)} bounds raised; "
                   f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
 
