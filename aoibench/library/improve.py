@@ -1,8 +1,8 @@
 """Growing a library set: new sets from instance files, and improvement from results folders.
 
-`merge_results` is the one way a set changes. It reads a results folder of `aoibench run`
-(every cell re-validated and its plan re-simulated by `harness.store.read_checked_cell`) and,
-per instance of the set:
+`merge_cells` is the one way a set changes. It takes the cells of a results folder of
+`aoibench run` (`read_folder`: every cell re-validated and its plan re-simulated by
+`harness.store.read_checked_cell`) and candidate bounds and, per instance of the set:
 
 - replaces the best-known plan only by a strictly better re-simulated one (the same for the
   best of each budget, `by_budget`);

@@ -308,8 +308,7 @@ def _check_entry(e: Entry, set_name: str) -> None:
         raise LibraryError("proven_optimal without a bound", source=where, field="bound")
 
 
-def parse_set(data: dict[str, Any], name: str, source: str, *, check: bool = True
-              ) -> LibrarySet:
+def parse_set(data: dict[str, Any], name: str, source: str) -> LibrarySet:
     if data.get("set") != name:
         raise LibraryError(f"the file is set {data.get('set')!r}, its name says {name!r}",
                            source=source, field="set")
@@ -321,8 +320,7 @@ def parse_set(data: dict[str, Any], name: str, source: str, *, check: bool = Tru
                                source=source, field=f"entries[{i}]")
         names.add(e.name)
         hashes.add(e.hash)
-        if check:
-            _check_entry(e, name)
+        _check_entry(e, name)
         entries.append(e)
     return LibrarySet(name, str(data.get("description", "")), tuple(entries))
 
