@@ -49,6 +49,7 @@ BUILTIN: dict[str, str] = {
     "milp": "aoibench.solvers.milp:Milp",
     "cpsat": "aoibench.solvers.cpsat:CpSat",
     "lns": "aoibench.solvers.lns:Lns",
+    "alns": "aoibench.solvers.alns:Alns",
 }
 
 
