@@ -7,8 +7,11 @@ UAV serves), played in closed loop while the candidate is simulated, so a change
 every schedule after it. That is the plan shape of the greedy planners, `tour` and
 `ppo-general` alike.
 
-Start: the best plan of the heuristic planners (`STARTS`, as `lns`), re-simulated both as given
-and with the rule schedule. Then, until the time limit, one iteration:
+Start: the best of the greedy chasers of `aoibench.solvers.greedy` (max-age, max-weight and
+Whittle priorities and `start_copies` - 3 noisy ones, played as one batch, `greedy_starts`) and
+the planners of `starts` (default `tour`, through the registry; its plan is kept as given and
+also re-played with the rule schedule); they share `start_share` of the limit. Then, until the
+time limit, one iteration:
 
 1. picks a destroy-and-repair operator by its adaptive weight (roulette wheel);
 2. builds `batch` candidates from the current plan, each replacing part of one or two UAVs'
@@ -53,9 +56,9 @@ from aoibench.problem.geometry import cell_distance, cover_distance
 from aoibench.problem.simulator import initial_state
 from aoibench.solvers.base import Solver, SolveResult
 
-STARTS = ("greedy-max-age", "max-weight", "whittle", "tour")
+STARTS = ("tour",)  # planners run through the registry; the greedy family runs batched here
 DEFAULT_TIME_LIMIT_S = 10.0
-START_SHARE = 0.15  # of the time limit, for the heuristic starts together
+START_SHARE = 0.3  # of the time limit at most, for the starts together (they end sooner)
 OPERATORS = ("detour", "detour-cell", "pair", "shift", "regreedy")
 SEGMENT = 20  # iterations between weight updates
 REACTION = 0.3  # weight <- (1 - r) weight + r * mean reward of the segment
@@ -141,8 +144,9 @@ def _full(inst: Instance, moves: np.ndarray) -> _Incumbent:
 
 
 def _start_plan(inst: Instance, starts: tuple[str, ...], budget_s: float
-                ) -> tuple[Plan, str, float]:
-    """The best start by re-simulated score (as `lns._start_plan`)."""
+                ) -> tuple[Plan, str, float] | None:
+    """The best of the planners `starts` by re-simulated score (as `lns._start_plan`); they
+    share `budget_s` seconds. None without starts."""
     from aoibench.solvers.registry import make_solver
 
     best: tuple[Plan, str, float] | None = None
@@ -153,8 +157,55 @@ def _start_plan(inst: Instance, starts: tuple[str, ...], budget_s: float
         score = float(evaluate(inst, plan).weighted_aoi)
         if best is None or score < best[2]:
             best = (plan, name, score)
-    assert best is not None
     return best
+
+
+def greedy_starts(inst: Instance, copies: int, rng: np.random.Generator, end: float
+                  ) -> tuple[np.ndarray, float, int]:
+    """The greedy chasers of `aoibench.solvers.greedy` in one batch of `copies` rollouts: copy
+    0, 1, 2 rank devices by theta*A (`greedy-max-age`), theta*A*(A+2) (`max-weight`) and
+    theta*A*(A+1)/2 (`whittle`), the others by theta*A with lognormal noise on theta (a
+    GRASP); all schedule by the rule. (moves of the best copy, its weighted-age sum, which
+    copy); past `end` (a perf_counter time) the copies hover to the horizon (the safety rule
+    still applies), and the sum is that of the finished plans."""
+    from aoibench.solvers.greedy import (
+        cell_value,
+        choose_moves,
+        goal_distance,
+        grid_tables,
+        next_cells,
+        pick_targets,
+        post_slot_age,
+    )
+
+    gt = grid_tables(inst)
+    b = max(1, copies)
+    kind = np.minimum(np.arange(b), 3)[:, None]  # 3: noisy theta*A
+    sigma = np.linspace(0.2, 0.8, b)[:, None]
+    theta = inst.tables.weights[None, :] * np.where(
+        kind == 3, np.exp(sigma * rng.normal(size=(b, inst.n_devices))), 1.0)
+    state = initial_state(inst, b)
+    moves = np.zeros((b, inst.horizon, inst.n_uav), dtype=np.int64)
+    total = np.zeros(b)
+    none = np.zeros((b, inst.n_devices), dtype=bool)
+    for t in range(inst.horizon):
+        sched = _rule_schedule(inst, state)
+        if time.perf_counter() > end:  # out of time: hover to the end
+            state, info = step(inst, state, moves[:, t], sched)
+            total += info.weighted_age
+            continue
+        age = post_slot_age(inst, state, sched)
+        post = theta * np.where(kind == 1, age * (age + 2),
+                                np.where(kind == 2, age * (age + 1) / 2, age))
+        targets = pick_targets(inst, gt, state, post, none)
+        nxt = next_cells(inst, state)
+        mv = choose_moves(inst, state, sched, goal_distance(gt, nxt, targets),
+                          cell_value(inst, post, nxt))
+        moves[:, t] = mv
+        state, info = step(inst, state, mv, sched)
+        total += info.weighted_age
+    k = int(total.argmin())
+    return moves[k], float(total[k]), k
 
 
 class Alns(Solver):
@@ -172,7 +223,8 @@ class Alns(Solver):
     uses_seed: ClassVar[bool] = True
     deterministic: ClassVar[bool] = False  # it searches until its time limit
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
-        "batch": int, "window": int, "starts": str, "start_share": float, "max_iters": int}
+        "batch": int, "window": int, "starts": str, "start_share": float, "max_iters": int,
+        "start_copies": int, "patience": int}
 
     @classmethod
     def uses_solvers(cls, options: dict[str, Any]) -> list[str]:
@@ -181,13 +233,15 @@ class Alns(Solver):
         return [s.strip() for s in str(starts).split(",") if s.strip()]
 
     def __init__(self, batch: int = 48, window: int = 16, starts: str = ",".join(STARTS),
-                 start_share: float = START_SHARE, max_iters: int = 0) -> None:
+                 start_share: float = START_SHARE, max_iters: int = 0, start_copies: int = 16,
+                 patience: int = 1000) -> None:
         super().__init__(batch=batch, window=window, starts=starts, start_share=start_share,
-                         max_iters=max_iters)
+                         max_iters=max_iters, start_copies=start_copies, patience=patience)
         from aoibench.problem.errors import InputError
 
         for key, value, low in (("batch", batch, 1), ("window", window, 2),
-                                ("max_iters", max_iters, 0)):
+                                ("max_iters", max_iters, 0), ("start_copies", start_copies, 0),
+                                ("patience", patience, 1)):
             if value < low:
                 raise InputError(f"must be >= {low}, not {value}", field=f"--option alns.{key}")
         if not 0 < start_share < 1:
@@ -195,6 +249,7 @@ class Alns(Solver):
                              field="--option alns.start_share")
         self.batch, self.window, self.max_iters = int(batch), int(window), int(max_iters)
         self.start_share = float(start_share)
+        self.start_copies, self.patience = int(start_copies), int(patience)
         self.starts = tuple(s.strip() for s in starts.split(",") if s.strip())
 
     def warm_up(self) -> None:
@@ -213,20 +268,36 @@ class Alns(Solver):
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
         trace = AnytimeTrace(inst, self.name)
         rng = np.random.default_rng(seed)
-        plan, start_name, start_score = _start_plan(inst, self.starts, self.start_share * limit)
-        trace.record_plan(plan.moves, plan.schedule, start_score)
         horizon = inst.horizon
-        cur = _full(inst, np.asarray(plan.moves, dtype=np.int64))
-        best_plan, best_score = plan, start_score
-        best_total = start_score * horizon  # the start as given (its own schedule)
+        budget = self.start_share * limit
+        greedy = None
+        if self.start_copies or not self.starts:
+            end = time.perf_counter() + budget * (0.6 if self.starts else 1.0)
+            greedy = greedy_starts(inst, self.start_copies or 1, rng, end)
+        found = _start_plan(inst, self.starts, max(0.05, budget - trace.elapsed()))
+        cur: _Incumbent | None = None
+        best_plan, start_name, best_total = None, "", math.inf
+        if found is not None:
+            plan, start_name, score = found
+            cur = _full(inst, np.asarray(plan.moves, dtype=np.int64))
+            best_plan, best_total = plan, score * horizon  # as given, with its own schedule
+        if greedy is not None and (cur is None or greedy[1] < cur.total - 1e-9):
+            cur = _full(inst, greedy[0])
+            start_name = ("greedy-max-age", "max-weight", "whittle")[greedy[2]] \
+                if greedy[2] < 3 else f"greedy-noisy-{greedy[2]}"
+        if cur is None:  # no start in time: hover and schedule by the rule
+            cur = _full(inst, np.zeros((horizon, inst.n_uav), dtype=np.int64))
+            start_name = "hover"
         if cur.total < best_total - 1e-9:
             best_total = cur.total
             best_plan = make_plan(inst, self.name, cur.moves, cur.sched)
-            trace.record_plan(best_plan.moves, best_plan.schedule, cur.total / horizon)
+        assert best_plan is not None
+        start_score = best_total / horizon
+        trace.record_plan(best_plan.moves, best_plan.schedule, start_score)
         weights = np.ones(len(OPERATORS))
         seg_reward, seg_count = np.zeros(len(OPERATORS)), np.zeros(len(OPERATORS))
         used, wins = np.zeros(len(OPERATORS), int), np.zeros(len(OPERATORS), int)
-        iters = improved = accepted = 0
+        iters = improved = accepted = stale = 0
         slowest = 0.0
         temp0 = TEMP0 * cur.total
         search_t0 = trace.elapsed()
@@ -239,6 +310,9 @@ class Alns(Solver):
             now = trace.elapsed()
             if now + 2 * slowest + MARGIN_S > limit:
                 break
+            if stale >= self.patience:
+                stopped = "patience"
+                break
             t_iter = now
             op = int(rng.choice(len(OPERATORS), p=weights / weights.sum()))
             made = ctx.candidates(OPERATORS[op], cur, rng, self.batch, self.window)
@@ -246,6 +320,7 @@ class Alns(Solver):
             used[op] += 1
             if made is None:
                 seg_count[op] += 1
+                stale += 1
                 continue
             r0, cand = made
             tot, app, sch, st = play(inst, cur.st.state(r0, cand.shape[0]), cand, keep=True)
@@ -256,6 +331,7 @@ class Alns(Solver):
             frac = max(0.0, 1.0 - (now - search_t0) / max(1e-9, limit - search_t0))
             temp = temp0 * frac
             reward = REWARDS[3]
+            stale += 1
             if delta < -1e-9 or (temp > 0 and rng.random() < math.exp(-max(delta, 0) / temp)):
                 moves, sched = cur.moves.copy(), cur.sched.copy()
                 moves[r0:], sched[r0:] = app[k], sch[k]
@@ -268,7 +344,7 @@ class Alns(Solver):
                 accepted += 1
                 cur = _Incumbent(moves, sched, _States(pos, energy, mode, age, wsum), total)
                 if total < best_total - 1e-9:
-                    best_total, improved = total, improved + 1
+                    best_total, improved, stale = total, improved + 1, 0
                     wins[op] += 1
                     reward = REWARDS[0]
                     best_plan = make_plan(inst, self.name, cur.moves, cur.sched)
