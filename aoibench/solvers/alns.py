@@ -280,7 +280,9 @@ class Alns(Solver):
         if found is not None:
             plan, start_name, score = found
             cur = _full(inst, np.asarray(plan.moves, dtype=np.int64))
-            best_plan, best_total = plan, score * horizon  # as given, with its own schedule
+            # as given, with its own schedule, under this solver's name
+            best_plan = make_plan(inst, self.name, plan.moves, plan.schedule)
+            best_total = score * horizon
         if greedy is not None and (cur is None or greedy[1] < cur.total - 1e-9):
             cur = _full(inst, greedy[0])
             start_name = ("greedy-max-age", "max-weight", "whittle")[greedy[2]] \
