@@ -103,3 +103,18 @@ def test_bad_options_are_input_errors(options, field) -> None:
         Alns.check_options(options)
         Alns(**options)
     assert exc.value.field == field
+
+
+@pytest.mark.slow  # a big grid at a 2 s limit; the fast tier: the cell above
+def test_alns_stops_within_the_harness_rule_on_a_big_grid() -> None:
+    inst = parse_instance({
+        "name": "alns-big", "grid": {"size": 41}, "horizon": 400, "uav": {"count": 4},
+        "depots": [[10, 10], [30, 10], [10, 30], [30, 30]],
+        "devices": {"count": 60, "seed": 0, "coverage_radius_m": 250.0},
+        "energy": {"battery_j": 10000.0, "quanta": 200}})
+    inst.tables  # noqa: B018
+    t0 = time.perf_counter()
+    res = Alns().solve(inst, seed=0, time_limit_s=2.0)
+    wall = time.perf_counter() - t0
+    assert wall <= allowed_wall_s(2.0), f"alns took {wall:.2f} s on a 2 s limit"
+    assert evaluate(inst, res.plan).weighted_aoi <= res.meta["start_weighted_aoi"] + 1e-9
