@@ -31,7 +31,7 @@ def test_alns_passes_the_conformance_check_within_its_limit() -> None:
     assert res is not None and res.status == "feasible"
     assert wall <= allowed_wall_s(1.5)  # the harness's overrun rule, not a tight timing
     meta = res.meta
-    assert meta["iterations"] >= 1 and meta["stopped"] in ("time limit", "patience")
+    assert meta["iterations"] >= 1 and meta["stopped"] == "time limit"
     assert set(meta["operators"]) == {"detour", "detour-cell", "pair", "shift", "regreedy"}
 
 

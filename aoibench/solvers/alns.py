@@ -36,7 +36,9 @@ Operators (u: a UAV drawn uniformly, a window of L slots drawn from where it fli
   noisy device priorities (lognormal per copy), the other UAVs keep their paths.
 
 The moves stored are the ones the simulator applied (a forced return becomes the path flown).
-The search stops a margin before the time limit (twice its slowest iteration), or after
+The search stops a margin before the time limit (twice its slowest iteration); after
+`patience` iterations without a new best it restarts from the best plan (the annealing walk
+then leaves it another way), so it uses its whole limit; it stops early only after
 `max_iters` iterations when that option is set (then the plan depends only on the seed);
 status `feasible`; `meta` says what it did (start, iterations, improvements, accepted moves,
 operator weights and counts, seconds).
@@ -211,8 +213,10 @@ def greedy_starts(inst: Instance, copies: int, rng: np.random.Generator, end: fl
 class Alns(Solver):
     """ALNS of the module docstring. Options: `batch` (candidates simulated together per
     iteration, default 48), `window` (longest window of a detour, in slots, default 16),
-    `starts` (comma-separated heuristic planners to start from, default the four of
-    `STARTS`), `start_share` (share of the time limit the starts get together, default 0.15),
+    `starts` (comma-separated heuristic planners to start from, default `STARTS`),
+    `start_share` (share of the time limit the starts get together, default 0.15),
+    `start_copies` (greedy chasers played as one batch, default 16), `patience` (iterations
+    without a new best before a restart from the best plan, default 1000),
     `max_iters` (stop after this many iterations, 0: none, the default; with it and a seed
     the plan is the same on any machine as long as the limit does not stop it first)."""
 
@@ -299,7 +303,8 @@ class Alns(Solver):
         weights = np.ones(len(OPERATORS))
         seg_reward, seg_count = np.zeros(len(OPERATORS)), np.zeros(len(OPERATORS))
         used, wins = np.zeros(len(OPERATORS), int), np.zeros(len(OPERATORS), int)
-        iters = improved = accepted = stale = 0
+        iters = improved = accepted = stale = restarts = empty = 0
+        best_cur = cur
         slowest = 0.0
         temp0 = TEMP0 * cur.total
         search_t0 = trace.elapsed()
@@ -312,9 +317,12 @@ class Alns(Solver):
             now = trace.elapsed()
             if now + 2 * slowest + MARGIN_S > limit:
                 break
-            if stale >= self.patience:
-                stopped = "patience"
+            if empty >= self.patience:  # no operator finds anything to change (nothing flies)
+                stopped = "no neighbour"
                 break
+            if stale >= self.patience:
+                # a restart from the best plan, not a stop: the search uses its whole limit
+                cur, stale, restarts = best_cur, 0, restarts + 1
             t_iter = now
             op = int(rng.choice(len(OPERATORS), p=weights / weights.sum()))
             made = ctx.candidates(OPERATORS[op], cur, rng, self.batch, self.window)
@@ -323,7 +331,9 @@ class Alns(Solver):
             if made is None:
                 seg_count[op] += 1
                 stale += 1
+                empty += 1
                 continue
+            empty = 0
             r0, cand = made
             tot, app, sch, st = play(inst, cur.st.state(r0, cand.shape[0]), cand, keep=True)
             assert st is not None
@@ -349,6 +359,7 @@ class Alns(Solver):
                     best_total, improved, stale = total, improved + 1, 0
                     wins[op] += 1
                     reward = REWARDS[0]
+                    best_cur = cur
                     best_plan = make_plan(inst, self.name, cur.moves, cur.sched)
                     trace.record_plan(best_plan.moves, best_plan.schedule, total / horizon)
             seg_reward[op] += reward
@@ -362,7 +373,7 @@ class Alns(Solver):
             slowest = max(slowest, trace.elapsed() - t_iter)
         meta: dict[str, Any] = {
             "start": start_name, "start_weighted_aoi": start_score, "iterations": iters,
-            "improvements": improved, "accepted": accepted,
+            "improvements": improved, "accepted": accepted, "restarts": restarts,
             "search_s": round(trace.elapsed() - search_t0, 3),
             "seconds": round(trace.elapsed(), 3), "time_limit_s": limit, "stopped": stopped,
             "operators": {name: {"used": int(used[i]), "new_best": int(wins[i]),
