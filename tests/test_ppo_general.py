@@ -122,7 +122,7 @@ def test_a_play_cut_by_its_deadline_ends_by_it_hover_tail_included() -> None:
 
 
 def test_candidates_read_the_nearest_devices_and_all_when_k_covers_d() -> None:
-    from aoibench.drl.tokens import observe
+    from aoibench.drl.features import observe_tokens as observe
     from aoibench.problem import initial_state, step
     from aoibench.problem.geometry import cover_geometry
 
@@ -278,13 +278,14 @@ def test_an_instance_over_the_memory_estimate_is_not_applicable(monkeypatch) -> 
 
 
 def test_the_network_shape_is_read_from_the_checkpoint(tmp_path: Path) -> None:
-    from aoibench.drl.attention import NetConfig, build
+    from aoibench.drl.nets import NetConfig, build_attention
     from aoibench.solvers.ppo_general import _load
 
     blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
     narrow = NetConfig(hidden=16)
     path = tmp_path / "h16.pt"
-    torch.save(dict(blob, net=narrow.identity(), state_dict=build(narrow, 1).state_dict()), path)
+    weights = build_attention(narrow, 1).state_dict()
+    torch.save(dict(blob, net=narrow.identity(), state_dict=weights), path)
     inst = unseen(7, 2, 5, 9)
     res = PpoGeneral(checkpoint=str(path), search="greedy").solve(inst, time_limit_s=5)
     assert evaluate(inst, res.plan).weighted_aoi > 0

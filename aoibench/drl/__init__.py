@@ -10,8 +10,8 @@ over the core simulator, and the learners (the paper's DQN, a PPO).
   shares: result, curves, thread scoping), `aoibench.drl.losses` (GAE and the clipped PPO loss
   of both PPOs), `aoibench.drl.features` (observations).
 - `aoibench.drl.checkpoint`: generic checkpoint I/O and refusals, the solvers' cache paths.
-- `aoibench.drl.ppo_general` (with `aoibench.drl.tokens`, `aoibench.drl.attention`): the PPO
-  trained once over an instance distribution.
+- `aoibench.drl.ppo_general`: the PPO trained once over an instance distribution (its device
+  tokens in `aoibench.drl.features`, its device attention in `aoibench.drl.nets`).
 
 ``import aoibench.drl`` registers ``aoibench/UAVAoI-v0`` with Gymnasium by entry-point string,
 so the environment module loads at `gym.make` time (and torch only with a learner).

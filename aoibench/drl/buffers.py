@@ -114,7 +114,7 @@ class TokenRollout:
     """What the distribution PPO's `play` records of one instance's copies, one entry per slot
     (token batches differ in their device count between instances, so they are not stacked)."""
 
-    tokens: list[Any] = field(default_factory=list)  # aoibench.drl.tokens.Tokens of B*U rows
+    tokens: list[Any] = field(default_factory=list)  # aoibench.drl.features.Tokens of B*U rows
     action: list[np.ndarray] = field(default_factory=list)  # [B*U]
     logp: list[np.ndarray] = field(default_factory=list)  # [B*U]
     value: list[np.ndarray] = field(default_factory=list)  # [B*U]

@@ -4,7 +4,8 @@
 - `VecUAVEnv`: many copies stepped at once by one call of `aoibench.problem.simulator.step`
   (numpy over the batch, no Python loop per copy), a `gymnasium.vector.VectorEnv`, for training.
 
-State (paper Sec. III-A, normalised to [-1, 1]), one float32 vector per copy, in this order:
+State (paper Sec. III-A, normalised to [-1, 1]; `aoibench.drl.features.encode`, where every
+observation encoder lives), one float32 vector per copy, in this order:
   per UAV u: x_u, y_u = column / (n-1), row / (n-1) of its cell           (2U)
   per UAV u: Delta_u = (e_u - reserve(cell_u)) / e_max, the battery margin  (U)
   per UAV u: returning, landed flags (the simulator's mode, beyond the paper) (2U)
@@ -35,9 +36,8 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 
+from aoibench.drl.features import encode, move_masks
 from aoibench.problem import (
-    LANDED,
-    RETURNING,
     Instance,
     SimState,
     StepInfo,
@@ -69,7 +69,7 @@ class Layout:
 
     @property
     def obs_dim(self) -> int:
-        return 5 * self.n_uav + self.n_devices + 1
+        return 5 * self.n_uav + self.n_devices + 1  # `features.encode_dim`
 
     @property
     def nvec(self) -> np.ndarray:
@@ -79,39 +79,6 @@ class Layout:
     @staticmethod
     def of(inst: Instance) -> Layout:
         return Layout(inst.n_uav, inst.n_devices, inst.directions)
-
-
-def age_scale(inst: Instance) -> float:
-    """tau of the age feature: the steady age of round-robin service, D / U (at least 1)."""
-    return max(inst.n_devices / max(inst.n_uav, 1), 1.0)
-
-
-def age_features(inst: Instance, age: np.ndarray) -> np.ndarray:
-    """A_d -> 1 - exp(-(A_d - 1) / tau) in [0, 1): monotone, 0 right after a delivery, and
-    steep where scheduling decisions are made (ages around D / U), where A_d / A_max would
-    squeeze every useful difference into a few hundredths."""
-    return 1.0 - np.exp(-(age - 1.0) / age_scale(inst))
-
-
-def encode(inst: Instance, state: SimState) -> np.ndarray:
-    """The normalised state vector of every copy, [B, obs_dim] float32 (layout in the module
-    docstring)."""
-    tb = inst.tables
-    n1 = max(inst.n - 1, 1)
-    col = (state.pos % inst.n) / n1
-    row = (state.pos // inst.n) / n1
-    margin = np.clip((state.energy - tb.reserve[state.pos]) / inst.quanta, -1.0, 1.0)
-    returning = (state.mode == RETURNING).astype(np.float64)
-    landed = (state.mode == LANDED).astype(np.float64)
-    age = age_features(inst, state.age)
-    frac = np.full((state.batch, 1), min((state.t - 1) / inst.horizon, 1.0))
-    obs = np.concatenate([col, row, margin, returning, landed, age, frac], axis=1)
-    return obs.astype(np.float32)
-
-
-def move_masks(inst: Instance, state: SimState) -> np.ndarray:
-    """[B, U, directions] True for moves that keep the UAV inside the grid (hover always)."""
-    return ~inst.tables.move_clipped[state.pos][:, :, : inst.directions]
 
 
 def action_masks(inst: Instance, state: SimState) -> np.ndarray:

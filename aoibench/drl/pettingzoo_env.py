@@ -1,6 +1,6 @@
 """A per-UAV multi-agent form of the paper's MDP: a PettingZoo `ParallelEnv`, one agent per UAV.
 
-Every agent observes the whole state vector of `aoibench.drl.env.encode` (the paper's learning
+Every agent observes the whole state vector of `aoibench.drl.features.encode` (the paper's learning
 is centralised: all states are shared), followed by a one-hot of its own index so that one
 shared network can tell the agents apart. Its action is `MultiDiscrete([directions, D + 1])`
 (move, scheduled device). All agents get the same reward, the paper's shared reward
@@ -19,7 +19,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from aoibench.drl.env import action_masks, encode, resolve_instance, reward
+from aoibench.drl.env import action_masks, resolve_instance, reward
+from aoibench.drl.features import encode
 from aoibench.problem import Instance, initial_state, step
 
 

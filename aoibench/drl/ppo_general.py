@@ -8,11 +8,12 @@ instances):
    starts (random cell and ages). Their content hashes are kept, so that a test set can be
    proven disjoint from everything training drew.
 2. Play them together to their own horizons (`play`): each slot, every instance is stepped by
-   its own batched simulator call, and the tokens of all of them (`aoibench.drl.tokens`,
-   padded along the device axis) go through one forward pass of the device-attention network
-   (`aoibench.drl.attention`). Each UAV samples its move; each UAV serves its covered device of
-   largest theta*A (the rule schedule of `dqn`/`ppo`: an action space, not a planner in the
-   loop: the network learns the trajectories).
+   its own batched simulator call, and the tokens of all of them
+   (`aoibench.drl.features.observe_tokens`, padded along the device axis) go through one forward
+   pass of the device-attention network (`aoibench.drl.nets.DeviceAttention`). Each UAV samples
+   its move; each UAV serves its covered device of largest theta*A (the rule schedule of
+   `dqn`/`ppo`: an action space, not a planner in the loop: the network learns the
+   trajectories).
 3. Rewards: minus the slot's mean weighted age, sum theta A / sum theta / A_max, shared by the
    UAVs of a copy (instances of any size on one scale). Advantages by GAE(lambda) per UAV (the
    UAVs share weights, each is an agent with the team reward, as in MAPPO).
@@ -44,10 +45,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from aoibench.drl.attention import DeviceAttention, NetConfig, build
 from aoibench.drl.buffers import TokenRollout
+from aoibench.drl.features import MOVES, observe_tokens, stack
 from aoibench.drl.losses import clipped_loss, clipped_step, gae
-from aoibench.drl.tokens import MOVES, observe, stack
+from aoibench.drl.nets import DeviceAttention, NetConfig, build_attention
 from aoibench.drl.training import (
     TrainResult,
     gumbel_argmax,
@@ -163,7 +164,7 @@ def break_ties(inst: Instance, state: SimState, moves: np.ndarray, net: DeviceAt
     for r in range(1, top + 1):
         mates = np.where(rank < r, inst.tables.move_next[state.pos, moves], state.pos)
         with torch.no_grad():
-            logits, _ = net.run(observe(inst, state, candidates, mates))
+            logits, _ = net.run(observe_tokens(inst, state, candidates, mates))
         again = choose(logits, rng).reshape(moves.shape)
         moves = np.where(rank == r, again, moves)
     return moves
@@ -214,7 +215,7 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
             return None
         if late and stopped_at is None:
             stopped_at = t
-        toks = [observe(insts[k], states[k], candidates) for k in live] if not late else [
+        toks = [observe_tokens(insts[k], states[k], candidates) for k in live] if not late else [
             _Rows(states[k].batch * insts[k].n_uav) for k in live]
         if late:  # never with buffers: a hovered slot asks torch nothing
             moves = np.zeros(sum(tok.rows for tok in toks), dtype=np.int64)  # hover
@@ -342,7 +343,7 @@ def load(path: str | Path, net_cfg: NetConfig | None = None) -> dict[str, Any]:
     have = {k: net.get(k) for k in want} if isinstance(net, dict) else None
     if have != want:
         raise InputError(f"checkpoint has token layout {have}, this code reads {want} "
-                         f"(`aoibench.drl.tokens.LAYOUT_VERSION`); {RETRAIN}", source=src)
+                         f"(`aoibench.drl.features.LAYOUT_VERSION`); {RETRAIN}", source=src)
     hidden = net.get("hidden")
     if not isinstance(hidden, int) or isinstance(hidden, bool) or hidden < 1:
         raise InputError(f"checkpoint has no valid network width (hidden {hidden!r}); {RETRAIN}",
@@ -360,7 +361,7 @@ def net_config(blob: dict[str, Any]) -> NetConfig:
 
 def net_from(blob: dict[str, Any]) -> DeviceAttention:
     """The network of a `load`ed checkpoint, its shape read from the file, in eval mode."""
-    net = build(net_config(blob), 0)
+    net = build_attention(net_config(blob), 0)
     net.load_state_dict(blob["state_dict"])
     return net.eval()
 
@@ -421,7 +422,7 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
            reference: Callable[[Instance], float] | None) -> TrainResult[GeneralConfig]:
     run_id = {"config": cfg.identity(), "distribution": dist.spec.model_dump(), "seed": seed}
     val = [dist.instance("validation", i) for i in range(cfg.val_count)]
-    net = build(cfg.net, seed)
+    net = build_attention(cfg.net, seed)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
     rng = np.random.default_rng(seed)
     st: dict[str, Any] = {"iteration": 0, "env_steps": 0, "updates": 0, "train_s": 0.0,

@@ -100,7 +100,8 @@ class PpoGeneral(Solver):
 
     Decoding at scale (an instance of the training ranges whose UAVs never share a cell,
     energy and mode is decoded as before): each UAV reads its `candidates` nearest devices
-    (`aoibench.drl.tokens`; default the most devices a training instance had), so the
+    (`aoibench.drl.features.observe_tokens`; default the most devices a training instance
+    had), so the
     attention sees a neighbourhood of the size it learned on, not 500 tokens that dilute it,
     and a forward costs O(U K), not O(U D); and UAVs that share a cell, energy and mode (a pack
     leaving one depot) choose in turn, each seeing the teammates before it at the cells their
