@@ -20,13 +20,15 @@ import json
 import math
 import os
 import platform
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from aoibench.fileio import atomic_write_with
 from aoibench.problem import InputError, Instance
 
 CACHE_ENV = "AOIBENCH_CACHE"
+C = TypeVar("C")
 
 
 def library_versions() -> dict[str, str]:
@@ -168,6 +170,34 @@ def load_model_checkpoint(path: str | Path, *, fmt: str, inst: Instance | None =
                          f"{blob.get('code')!r}, this solver's is {code!r}): an edited module "
                          "or another library version; train it again", source=src)
     return blob
+
+
+@dataclass(frozen=True)
+class ModelCheckpoint(Generic[C]):
+    """A loaded per-instance checkpoint, its config rebuilt by the algorithm that reads it."""
+
+    state_dict: dict[str, Any]
+    """The weights."""
+    config: C
+    """The resolved config they were trained with."""
+    instance_hash: str
+    """`Instance.hash` of the instance trained on."""
+    instance_name: str
+    """Its name."""
+    seed: int
+    """The training seed."""
+    stats: dict[str, Any]
+    """What the training run did (`TrainResult.stats`)."""
+    versions: dict[str, str]
+    """Library versions that produced it."""
+
+    @staticmethod
+    def of(blob: dict[str, Any], config: C) -> ModelCheckpoint[C]:
+        """From `load_model_checkpoint`'s dict and the config its identity gives."""
+        return ModelCheckpoint(
+            state_dict=blob["state_dict"], config=config, instance_hash=blob["instance_hash"],
+            instance_name=blob["instance_name"], seed=int(blob.get("seed", 0)),
+            stats=dict(blob.get("stats", {})), versions=dict(blob.get("versions", {})))
 
 
 def identity_hash(identity: dict[str, Any]) -> str:

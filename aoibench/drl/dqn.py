@@ -1,52 +1,33 @@
-"""The DQN of aoibench in one file, CleanRL style: the paper's (Eldeeb et al., Sec. III-B and
-Table II) as `preset=paper`, and a default built to learn sparse coverage and 2-4 UAVs.
+"""The DQN of aoibench in one file, CleanRL style: its typed config, then the training loop top
+to bottom (act, step, store, update, evaluate), then its checkpoints. The paper's (Eldeeb et al.,
+Sec. III-B and Table II) is `preset=paper`; the default is built to learn sparse coverage and
+2-4 UAVs.
 
-What is the paper's (`preset=paper`): the state of `aoibench.drl.env.encode`, an online and a
-target network (hard copies every `target_update_every` gradient steps), uniform experience
-replay, epsilon-greedy with epsilon from 1 decaying by 0.995 per episode, gamma 0.99, Adam at lr
-4e-4, ReLU, Table II's hidden layers / batch sizes / replay sizes for 1 UAV and for 2+ UAVs, and
-the joint action head (one Q value per joint action (move, schedule) of every UAV), which learns
-both the moves and the schedule.
+The paper's (`preset=paper`): the state `features.encode`, an online and a target network (hard
+copies every `target_update_every` gradient steps), uniform replay, epsilon-greedy decaying by
+0.995 per episode, gamma 0.99, Adam at lr 4e-4, Table II's layers / batch / replay sizes, and
+the joint head (one Q value per joint action (move, schedule) of every UAV).
 
-The default `dqn` (no options) changes four things, each a switch of `DqnConfig` (ablated in
+The default `dqn` changes four things, each a switch of `DqnConfig` (ablated in
 benchmarks/dqn.py, reports/dqn/README.md):
-- `schedule="rule"`: an action-space choice. The network chooses the moves only; each UAV
-  serves the covered device of largest theta_d * A_d (no two UAVs on one device), as the random
-  walk and the greedy planners do (`aoibench.problem.schedule.schedule_by_index`). What is
-  learned is the trajectory. `schedule="learned"` keeps the paper's learned schedule.
-- `obs="geo"`: per-UAV observations that carry the geometry (`aoibench.drl.features`): for
-  every device its age, whether this UAV covers it now, and the moves and offset to its nearest
-  covering cell; the battery margin, the distance home, the slot, the other UAVs' offsets, an id.
-- `head="shared"`: parameter sharing (VDN with shared weights). One network maps one UAV's
-  observation to that UAV's utilities; the team's Q is the sum over UAVs, so the max over joint
-  actions decomposes per UAV and one network serves 1-4 UAVs (4 UAVs x 30 devices fit easily).
-- double DQN, dueling heads and 3-step returns, with the target's max over valid actions only.
+- `schedule="rule"`: the network chooses the moves; each UAV serves the covered device of
+  largest theta_d * A_d (`features.rule_schedule`): an action space, not a planner in the loop.
+- `obs="geo"`: per-UAV observations that carry the geometry (`features.uav_features`).
+- `head="shared"`: parameter sharing (VDN with shared weights): one network maps one UAV's
+  observation to its utilities, the team's Q is the sum over UAVs, so one network serves 1-4
+  UAVs. (`head=factored`: one branch per UAV x component from one torso, Q = [V] + sum_b Q_b.)
+- double DQN, dueling heads and 3-step returns, the target's max over valid actions only.
 
-Other heads (`head=joint|factored`): the factored head (action branching: one branch per UAV x
-{move, schedule} from one torso over the whole state) is ``Q(s, a) = [V(s)] + sum_b Q_b(s, a_b)``;
-the shared head outputs the same layout of branch utilities, one UAV's block per network pass.
-
-Design choices fixed here:
-- Ages enter as 1 - exp(-(A - 1) / (D / U)) rather than A / A_max (`env.age_features`).
-- Epsilon falls linearly from 1 to eps_min over the first `eps_fraction` (30%) of the run, of
-  total_steps when set (a capped run then owes nothing to the clock), else of the time limit,
-  so that exploration fits the budget whatever it is; the
-  paper's per-episode decay (`eps = max(eps_min, 0.995^episodes)`, episodes counted over all
-  copies and fractionally, transitions / T) is `eps_fraction=None` (`preset=paper`).
-- Adam at lr 1e-3 with target copies every 100 updates by default (Table II's 4e-4 and 250 in
-  `preset=paper`): on 2 shared cores a run gets a few thousand updates per minute or two, and
-  the larger steps learned the sparse 1-UAV instance much faster (benchmarks/dqn.py).
-- Training is driven by a `VecUAVEnv` of `num_envs` copies; every `train_every` vector steps it
-  does `updates_per_train` gradient steps.
-- Rewards are scaled by `reward_scale` (default 1 / (10 sum theta)) in the TD loss only.
-- Budget-true: with a time limit it trains until the limit; `total_steps` (None = no cap) caps
-  the transitions only when set. The greedy plan is evaluated every `eval_every` vector steps by
-  re-simulating it with `aoibench.problem.evaluate`; each evaluation is a point of the learning
-  curve and, with `keep_best`, the weights of the best evaluation are kept (the MDP is
-  deterministic, so the evaluation is the plan's true score).
-- Seeding: network initialisation uses `torch.manual_seed(seed)` inside `torch.random.fork_rng`
-  (the global torch RNG is left untouched), every other draw comes from
-  `numpy.random.default_rng(seed)`: the same seed gives the same weights on the same machine.
+Fixed here: epsilon falls linearly to eps_min over the first `eps_fraction` of the run (of
+total_steps when set, so a capped run owes nothing to the clock; else of the time limit);
+Adam at lr 1e-3 with target copies every 100 updates (a few thousand updates a minute on 2
+cores; the larger steps learned the sparse 1-UAV instance much faster); rewards scaled by
+`reward_scale` in the TD loss only. Budget-true: with a time limit it trains until the limit,
+`total_steps` caps transitions when set. Every `eval_every` vector steps the greedy plan is
+re-simulated (`aoibench.problem.evaluate`), a point of the learning curve; with `keep_best` the
+best evaluation's weights are kept (the MDP is deterministic). Seeding: init by
+`torch.manual_seed(seed)` inside `fork_rng`, every other draw from
+`numpy.random.default_rng(seed)`: the same seed gives the same weights on the same machine.
 """
 
 from __future__ import annotations
@@ -54,27 +35,28 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from aoibench.drl import features
 from aoibench.drl.buffers import NStep, Replay
-from aoibench.drl.env import Layout, encode, join_actions
-from aoibench.drl.features import learned_mask, uav_feature_dim, uav_features
+from aoibench.drl.checkpoint import ModelCheckpoint
+from aoibench.drl.env import join_actions
 from aoibench.drl.training import (
     Evaluations,
     TrainResult,
+    check_choices,
     check_device,
+    config_from_options,
     plan_of,
-    plan_score,
     random_actions,
     seeded_torch,
     torch_threads,
 )
 from aoibench.problem import InputError, Instance, SimState
-from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
     import torch
@@ -105,31 +87,23 @@ class DqnConfig:
     """Every knob of the DQN. `None` fields resolve per instance (see `resolve`)."""
 
     total_steps: int | None = None
-    """Cap on environment transitions (summed over copies); None = train until the time limit."""
+    """Cap on environment transitions (over all copies); None = train until the time limit."""
     num_envs: int = 16
     """Copies of the environment stepped together by one batched simulator call."""
     obs: str = "geo"
     """Observation: geo (per-UAV geometry, `aoibench.drl.features`) or flat (the paper's)."""
     schedule: str = "rule"
-    """rule: serve the covered device of largest theta * A (only moves are learned); learned:
-    the network also picks the schedule (the paper's action space)."""
+    """rule (each UAV serves its covered device of max theta * A) or learned (the paper's)."""
     head: str = "shared"
-    """Q head: shared (one network per UAV, team Q = sum, needs obs=geo), joint (the paper's),
-    factored (one branch per action component) or auto (joint while it has at most 4096 joint
-    actions and U <= 2, else factored)."""
+    """shared (one net per UAV, Q = sum; obs=geo), joint, factored, auto (joint if small)."""
     hidden: tuple[int, ...] | None = None
-    """Hidden widths; None = (256, 256) for the shared head, Table II else: (64, 64) for 1 UAV,
-    (64, 128, 256, 128, 128) for more."""
+    """Hidden widths; None = (256, 256) shared, else Table II's (64, 64) / (64, 128, 256, ...)."""
     batch_size: int | None = None
     """Minibatch size; None = Table II: 64 for 1 UAV, 128 else."""
     buffer_size: int | None = None
-    """Replay capacity in transitions; None = Table II (1e5 for 1 UAV, 1e6 else), capped at
-    total_steps and at `replay_mb` of observations."""
+    """Replay capacity; None = Table II's (1e5 / 1e6), capped by total_steps and replay_mb."""
     replay_mb: float = 1024.0
-    """Memory budget in MB of a default replay's observations (obs and next obs, float32, of
-    U x per-UAV features): 16 UAVs x 500 devices (195 kB an observation) get ~2700 transitions
-    in 1 GiB rather than 1e6 in 390 GB. Not part of a checkpoint's identity: the capacity it
-    gives is."""
+    """MB of a default replay's observations (16 UAVs x 500 devices: 1e6 would be 390 GB)."""
     lr: float = 1e-3
     """Adam learning rate (Table II: 4e-4, `preset=paper`)."""
     gamma: float = 0.99
@@ -141,9 +115,7 @@ class DqnConfig:
     eps_min: float = 0.01
     """Floor of epsilon (the paper does not give one)."""
     eps_fraction: float | None = 0.3
-    """Epsilon falls linearly from eps_start to eps_min over this fraction of the run (of the
-    time limit, or of total_steps when set), so exploration fits the budget; None = the
-    paper's per-episode decay by eps_decay."""
+    """Share of the run over which epsilon falls linearly; None = the paper's per-episode decay."""
     learning_starts: int = 2_000
     """Transitions collected before the first gradient step."""
     train_every: int = 1
@@ -163,8 +135,7 @@ class DqnConfig:
     mask_uncovered: bool = False
     """Learned schedule only: also treat schedules of devices not covered as invalid."""
     mask_battery: bool = False
-    """Also mask moves after which the battery could not bring the UAV home (the simulator would
-    turn it back); hover stays valid."""
+    """Also mask moves after which the battery could not bring the UAV home (hover stays)."""
     reward_scale: float | None = None
     """Factor on rewards in the TD loss; None = 1 / (10 sum_d theta_d)."""
     grad_clip: float | None = 10.0
@@ -178,12 +149,16 @@ class DqnConfig:
     threads: int = 1
     """torch.set_num_threads for training (1 is fastest for these small nets on 2 cores)."""
 
+    def action_sizes(self, inst: Instance) -> list[int]:
+        """Sizes of the learned components ((move, sched) or move, per UAV)."""
+        return features.action_sizes(inst, self.schedule == "learned")
+
+    def obs_dim(self, inst: Instance) -> int:
+        """Length of one copy's observation (`features.obs_dim` of `obs`)."""
+        return features.obs_dim(inst, self.obs)
+
     def _check_choices(self) -> None:
-        for name, allowed in (("head", HEADS), ("obs", OBS), ("schedule", SCHEDULES)):
-            value = getattr(self, name)
-            if value not in allowed:
-                raise InputError(f"unknown {name} {value!r}; expected one of "
-                                 f"{', '.join(allowed)}", field=name)
+        check_choices(self, {"head": HEADS, "obs": OBS, "schedule": SCHEDULES})
         if self.n_step < 1:
             raise InputError("n_step must be >= 1", field="n_step")
         if self.total_steps is not None and self.total_steps < 1:
@@ -192,7 +167,7 @@ class DqnConfig:
             raise InputError("head=shared needs obs=geo (per-UAV observations)", field="head")
 
     def _resolve_head(self, inst: Instance) -> str:
-        joint_size = int(np.prod(action_nvec(inst, self), dtype=np.float64))
+        joint_size = int(np.prod(self.action_sizes(inst), dtype=np.float64))
         head = self.head
         if head == "auto":
             head = "joint" if inst.n_uav <= 2 and joint_size <= JOINT_MAX_ACTIONS else "factored"
@@ -212,7 +187,7 @@ class DqnConfig:
         hidden = self.hidden or ((256, 256) if head == "shared" else table2)
         batch = self.batch_size or (64 if one else 128)
         buf = self.buffer_size or min(100_000 if one else 1_000_000,
-                                      int(self.replay_mb * MB) // (8 * obs_dim(inst, self)))
+                                      int(self.replay_mb * MB) // (8 * self.obs_dim(inst)))
         if self.total_steps is not None:
             buf = min(buf, self.total_steps)
         scale = self.reward_scale or 1.0 / (10.0 * float(sum(inst.weights) or 1.0))
@@ -232,56 +207,20 @@ class DqnConfig:
     def from_options(options: dict[str, Any]) -> DqnConfig:
         """Build a config from keyword options (optionally `preset=NAME` of `PRESETS`, which the
         other options override), refusing unknown ones with a clear message."""
-        known = {f.name for f in fields(DqnConfig)}
-        opts = dict(options)
-        preset = opts.pop("preset", None)
-        bad = sorted(set(opts) - known)
-        if bad:
-            raise InputError(f"unknown DQN option(s) {', '.join(bad)}; known: preset, "
-                             f"{', '.join(sorted(known))}", field=bad[0])
-        if preset is not None:
-            if preset not in PRESETS:
-                raise InputError(f"unknown DQN preset {preset!r}; known: {', '.join(PRESETS)}",
-                                 field="preset")
-            opts = {**PRESETS[preset], **opts}
-        if opts.get("hidden") is not None:
-            opts["hidden"] = tuple(int(h) for h in opts["hidden"])
-        cfg = DqnConfig(**opts)
+        cfg = config_from_options(DqnConfig, options, "DQN", PRESETS)
         cfg._check_choices()
         return cfg
 
 
 def option_types() -> dict[str, type | tuple[type, ...]]:
-    """The type of every option of `DqnConfig.from_options` (for `Solver.check_options`),
-    read off the field annotations."""
-    base = {"int": int, "float": float, "bool": bool, "str": str}
-    out: dict[str, type | tuple[type, ...]] = {"preset": str}
-    for f in fields(DqnConfig):
-        ann = str(f.type)
-        kinds: list[type] = [tuple, list] if ann.startswith("tuple") else \
-            [base[ann.split(" |")[0]]]
-        if "None" in ann:
-            kinds.append(type(None))
-        out[f.name] = tuple(kinds)
-    return out
+    """The type of every option of `DqnConfig.from_options` (for `Solver.check_options`)."""
+    from aoibench.drl.training import option_types as field_types
+
+    return {"preset": str, **field_types(DqnConfig)}
 
 
 # ---------------------------------------------------------------------------------------------
-# What the network sees and chooses
-
-
-def action_nvec(inst: Instance, cfg: DqnConfig) -> list[int]:
-    """Sizes of the learned action components: (move_1, sched_1, move_2, ...) with a learned
-    schedule, (move_1, move_2, ...) with the rule schedule."""
-    per = [inst.directions] if cfg.schedule == "rule" else [inst.directions, inst.n_devices + 1]
-    return per * inst.n_uav
-
-
-def obs_dim(inst: Instance, cfg: DqnConfig) -> int:
-    """Length of the observation vector of one copy."""
-    if cfg.obs == "geo":
-        return inst.n_uav * uav_feature_dim(inst)
-    return Layout.of(inst).obs_dim
+# Memory, network, greedy policy
 
 
 def memory_bytes(inst: Instance, cfg: DqnConfig) -> int:
@@ -292,8 +231,8 @@ def memory_bytes(inst: Instance, cfg: DqnConfig) -> int:
     (float64 [B, U, D, 6] stacks, a few alive at once) and a sampled minibatch in numpy and
     torch. The interpreter and torch are `aoibench.solvers.drl_base.BASE_MB`."""
     c, d, u = inst.n_cells, inst.n_devices, inst.n_uav
-    dim, k = obs_dim(inst, cfg), len(action_nvec(inst, cfg))
-    mask = int(sum(action_nvec(inst, cfg)))
+    dim, k = cfg.obs_dim(inst), len(cfg.action_sizes(inst))
+    mask = int(sum(cfg.action_sizes(inst)))
     per_transition = 8 * dim + mask + 8 * k + 8
     replay = (cfg.buffer_size or 1) * per_transition
     geometry = c * d * (1 + 8 + 24 + 16)  # cover; cover_geometry; features; its build arrays
@@ -306,34 +245,10 @@ def memory_bytes(inst: Instance, cfg: DqnConfig) -> int:
 PER_DEVICE_F64 = 6 * 8  # bytes of one UAV's per-device features as the float64 stack builds them
 
 
-def observe(inst: Instance, cfg: DqnConfig, state: SimState) -> np.ndarray:
-    """[B, obs_dim] float32: the per-UAV features flattened UAV-major, or the paper's state."""
-    if cfg.obs == "geo":
-        return uav_features(inst, state).reshape(state.batch, -1)
-    return encode(inst, state)
-
-
-def rule_schedule(inst: Instance, state: SimState) -> np.ndarray:
-    """[B, U] the rule schedule: each UAV serves the covered device of largest theta_d * A_d
-    that no lower-numbered UAV serves in this slot (0 when it covers none)."""
-    return schedule_by_index(inst, state, weighted_age(inst, state))
-
-
-def env_actions(inst: Instance, cfg: DqnConfig, state: SimState, act: np.ndarray) -> np.ndarray:
-    """Learned components [B, K] -> the env's (move, sched) x U layout [B, 2U]."""
-    if cfg.schedule == "learned":
-        return act
-    return join_actions(act, rule_schedule(inst, state))
-
-
 def state_mask(inst: Instance, state: SimState, cfg: DqnConfig) -> np.ndarray:
     """[B, sum(nvec)] valid-action mask of the learned components (`features.learned_mask`)."""
-    return learned_mask(inst, state, rule_schedule=cfg.schedule == "rule",
+    return features.learned_mask(inst, state, rule_schedule=cfg.schedule == "rule",
                         mask_uncovered=cfg.mask_uncovered, mask_battery=cfg.mask_battery)
-
-
-# ---------------------------------------------------------------------------------------------
-# Networks
 
 
 def build_qnet(cfg: DqnConfig, inst: Instance) -> torch.nn.Module:
@@ -343,16 +258,13 @@ def build_qnet(cfg: DqnConfig, inst: Instance) -> torch.nn.Module:
     UAV's block of the observation."""
     from aoibench.drl.nets import QNet
 
-    nvec = action_nvec(inst, cfg)
+    nvec = cfg.action_sizes(inst)
     if cfg.head == "shared":
-        return QNet(uav_feature_dim(inst), cfg.hidden or (), nvec[: len(nvec) // inst.n_uav],
-                    joint=False, dueling=cfg.dueling, per_uav=inst.n_uav)
-    return QNet(obs_dim(inst, cfg), cfg.hidden or (), nvec, joint=cfg.head == "joint",
+        per = nvec[: len(nvec) // inst.n_uav]
+        return QNet(features.uav_feature_dim(inst), cfg.hidden or (), per, joint=False,
+                    dueling=cfg.dueling, per_uav=inst.n_uav)
+    return QNet(cfg.obs_dim(inst), cfg.hidden or (), nvec, joint=cfg.head == "joint",
                 dueling=cfg.dueling)
-
-
-# ---------------------------------------------------------------------------------------------
-# Acting, evaluating
 
 
 def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
@@ -362,16 +274,16 @@ def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
 
     from aoibench.drl.nets import QFunction
 
-    qf = QFunction(cfg.head == "joint", action_nvec(inst, cfg))
+    qf = QFunction(cfg.head == "joint", cfg.action_sizes(inst))
     dev = next(net.parameters()).device
+    observe = features.observer(inst, cfg.obs)
 
     def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
         with torch.no_grad():
-            obs = torch.as_tensor(observe(inst, cfg, state), device=dev)
+            obs = torch.as_tensor(observe(state), device=dev)
             mask = torch.as_tensor(state_mask(inst, state, cfg), device=dev)
             act = qf.greedy(net(obs), mask).cpu().numpy()
-        a = env_actions(inst, cfg, state, act).reshape(state.batch, inst.n_uav, 2)
-        return a[:, :, 0], a[:, :, 1]
+        return features.to_env_actions(inst, state, act, cfg.schedule == "learned")
 
     return policy
 
@@ -380,11 +292,6 @@ def greedy_plan(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
                 ) -> tuple[np.ndarray, np.ndarray]:
     """The open-loop plan (moves [T, U], schedule [T, U]) of the greedy rollout."""
     return plan_of(inst, greedy_policy(inst, net, cfg))
-
-
-def greedy_score(inst: Instance, net: torch.nn.Module, cfg: DqnConfig) -> float:
-    """weighted_aoi of the greedy plan, re-simulated by the scorer."""
-    return plan_score(inst, "dqn", *greedy_plan(inst, net, cfg))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -440,7 +347,8 @@ class _Trainer:
 
         self.inst, self.cfg, self.seed, self.t0 = inst, cfg, seed, t0
         self.dev = torch.device(cfg.device)
-        self.nvec = action_nvec(inst, cfg)
+        self.nvec = cfg.action_sizes(inst)
+        self.observe = features.observer(inst, cfg.obs)
         self.rng = np.random.default_rng(seed)
         with seeded_torch(seed):  # the global torch RNG is spared
             self.online = build_qnet(cfg, inst).to(self.dev)
@@ -451,7 +359,7 @@ class _Trainer:
         self.qf = QFunction(cfg.head == "joint", self.nvec)
         self.env = VecUAVEnv(inst, cfg.num_envs)
         self.env.reset(seed=seed)
-        self.replay = Replay(cfg.buffer_size or 1, obs_dim(inst, cfg), len(self.nvec),
+        self.replay = Replay(cfg.buffer_size or 1, cfg.obs_dim(inst), len(self.nvec),
                              int(sum(self.nvec)))
         self.nstep = NStep(cfg.n_step, cfg.gamma)
         self.gamma_n = cfg.gamma ** cfg.n_step
@@ -459,17 +367,14 @@ class _Trainer:
         self.env_steps = self.updates = self.vsteps = self.episodes = 0
         self.loss, self.eps, self.last_return = math.nan, cfg.eps_start, math.nan
         self.ep_return = np.zeros(cfg.num_envs)
-        self.curve: list[dict[str, Any]] = []
         # The best weights and the plan of every anytime point (the harness re-simulates them).
-        self.ev = Evaluations(inst, "dqn", cfg.keep_best)
-        self.started = time.perf_counter()
+        self.ev = Evaluations(inst, "dqn", cfg.keep_best, t0)
         self.time_limit_s: float | None = None
-        self.eval_s = 0.0  # how long the last evaluation took: the final one is about as long
         self.eval_vstep = -1  # the vector step of the last evaluation
 
     def _observe(self, state: SimState) -> None:
         self.state = state
-        self.obs = observe(self.inst, self.cfg, state)
+        self.obs = self.observe(state)
         self.mask = state_mask(self.inst, state, self.cfg)
 
     def progress(self) -> float:
@@ -510,8 +415,9 @@ class _Trainer:
         """Step every copy, store the completed n-step transitions, reset at the horizon."""
         inst, cfg = self.inst, self.cfg
         obs = self.obs
-        state, _, r = self.env.step_state(env_actions(inst, cfg, self.state, act))
-        next_obs = observe(inst, cfg, state)
+        moves, sched = features.to_env_actions(inst, self.state, act, cfg.schedule == "learned")
+        state, _, r = self.env.step_state(join_actions(moves, sched))
+        next_obs = self.observe(state)
         next_mask = state_mask(inst, state, cfg)
         done = state.t > inst.horizon
         self.ep_return += r
@@ -574,24 +480,17 @@ class _Trainer:
         """Score the greedy plan by re-simulation; keep the best weights; log a curve row. The
         rollout stops at the time limit (`plan_until`: hover by the max-age rule from there),
         so an evaluation on a large instance never runs past it."""
-        begin = time.perf_counter()
         deadline = None if time_limit_s is None else self.t0 + time_limit_s
-        score = self.ev.score(self.online, greedy_policy(self.inst, self.online, self.cfg),
-                              deadline)
-        now = time.perf_counter()
-        row = {
+        row = self.ev.record(self.online, greedy_policy(self.inst, self.online, self.cfg),
+                             deadline, {
             "vector_step": self.vsteps, "env_steps": self.env_steps, "updates": self.updates,
-            "episodes": self.episodes, "wall_s": round(now - self.started, 3),
-            "solve_wall_s": round(now - self.t0, 4), "eps": round(self.eps, 5),
-            "loss": self.loss, "episode_return": self.last_return, "greedy_weighted_aoi": score,
-        }
-        self.curve.append(row)
-        self.eval_s, self.eval_vstep = now - begin, self.vsteps
+            "episodes": self.episodes, "eps": round(self.eps, 5), "loss": self.loss,
+            "episode_return": self.last_return})
+        self.eval_vstep = self.vsteps
         if on_log is not None:  # with the best plan so far, as PPO's `on_eval` rows
             best_moves, best_schedule = self.ev.plans.best()
-            on_log(dict(row, best_weighted_aoi=self.ev.best[0], total_steps=self.cfg.total_steps,
-                        time_limit_s=time_limit_s, best_moves=best_moves,
-                        best_schedule=best_schedule))
+            on_log(dict(row, total_steps=self.cfg.total_steps, time_limit_s=time_limit_s,
+                        best_moves=best_moves, best_schedule=best_schedule))
         return row
 
     def _stop_reason(self, time_limit_s: float | None) -> str | None:
@@ -599,7 +498,7 @@ class _Trainer:
             return "steps"
         # Stop one evaluation's time early: the final evaluation then ends within the limit.
         if time_limit_s is not None \
-                and time.perf_counter() - self.t0 + self.eval_s >= time_limit_s:
+                and time.perf_counter() - self.t0 + self.ev.eval_s >= time_limit_s:
             return "time_limit"
         return None
 
@@ -617,51 +516,17 @@ class _Trainer:
                 self.evaluate(on_log, time_limit_s)
         out_of_time = time_limit_s is not None \
             and time.perf_counter() - self.t0 >= time_limit_s
-        if out_of_time and self.eval_vstep == self.vsteps:
-            final = self.curve[-1]  # nothing trained since, and a rollout now would be all hover
-        else:
-            final = self.evaluate(on_log, time_limit_s)
-        return self._result(stopped_by, final)
-
-    def _result(self, stopped_by: str, final: dict[str, Any]) -> TrainResult[DqnConfig]:
-        wall = time.perf_counter() - self.started
-        weights = self.ev.weights(self.online, final["greedy_weighted_aoi"])
-        stats = {
-            "env_steps": self.env_steps, "updates": self.updates, "episodes": self.episodes,
-            "wall_s": round(wall, 3), "stopped_by": stopped_by,
-            "complete": stopped_by == "steps", "deadline_cuts": self.ev.cuts,
-            "env_steps_per_s": round(self.env_steps / max(wall, 1e-9), 1),
-            "updates_per_s": round(self.updates / max(wall, 1e-9), 1),
-            "best_weighted_aoi": self.ev.best[0],
-            "final_weighted_aoi": final["greedy_weighted_aoi"], "seed": self.seed,
-            # The kept plan's score against time since the solve started, and its plans.
-            **self.ev.stats(self.curve),
-        }
-        return TrainResult(weights, self.cfg, stats, self.curve)
+        if not (out_of_time and self.eval_vstep == self.vsteps):  # else nothing trained since,
+            self.evaluate(on_log, time_limit_s)  # and a rollout now would be all hover
+        counts = {"env_steps": self.env_steps, "updates": self.updates,
+                  "episodes": self.episodes}
+        weights, stats = self.ev.finish(self.online, counts, stopped_by=stopped_by,
+                                        complete=stopped_by == "steps", seed=self.seed)
+        return TrainResult(weights, self.cfg, stats, self.ev.curve)
 
 
 # ---------------------------------------------------------------------------------------------
 # Checkpoints (the generic file format is `aoibench.drl.checkpoint`)
-
-
-@dataclass(frozen=True)
-class DqnCheckpoint:
-    """A loaded DQN checkpoint."""
-
-    state_dict: dict[str, Any]
-    """The weights."""
-    config: DqnConfig
-    """The resolved config they were trained with."""
-    instance_hash: str
-    """`Instance.hash` of the instance trained on."""
-    instance_name: str
-    """Its name."""
-    seed: int
-    """The training seed."""
-    stats: dict[str, Any]
-    """What the training run did (`TrainResult.stats`)."""
-    versions: dict[str, str]
-    """Library versions that produced it."""
 
 
 def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnConfig],
@@ -677,7 +542,8 @@ def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnCon
 
 
 def load_checkpoint(path: str | Path, inst: Instance | None = None,
-                    config: DqnConfig | None = None, code: str | None = None) -> DqnCheckpoint:
+                    config: DqnConfig | None = None, code: str | None = None
+                    ) -> ModelCheckpoint[DqnConfig]:
     """Read a DQN checkpoint; with `inst` / `config` / `code` given, refuse one made for another
     instance, another (resolved) config or by other code with an `InputError` naming the
     difference."""
@@ -691,12 +557,7 @@ def load_checkpoint(path: str | Path, inst: Instance | None = None,
     ident = dict(blob["config"])
     if ident.get("hidden") is not None:
         ident["hidden"] = tuple(ident["hidden"])
-    return DqnCheckpoint(
-        state_dict=blob["state_dict"], config=DqnConfig.from_options(ident),
-        instance_hash=blob["instance_hash"], instance_name=blob["instance_name"],
-        seed=int(blob.get("seed", 0)), stats=dict(blob.get("stats", {})),
-        versions=dict(blob.get("versions", {})),
-    )
+    return ModelCheckpoint.of(blob, DqnConfig.from_options(ident))
 
 
 def load_net(inst: Instance, cfg: DqnConfig, state_dict: dict[str, Any],

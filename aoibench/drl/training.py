@@ -13,7 +13,7 @@ import csv
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
@@ -52,6 +52,57 @@ class TrainResult(Generic[C]):
     path: Path | None = None
     """Where the trainer wrote its checkpoint (the distribution PPO's resumable file), if it
     did."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Configs: typed dataclasses built from keyword options
+
+
+def option_types(cls: type) -> dict[str, type | tuple[type, ...]]:
+    """The type of every field of a config dataclass (for `Solver.check_options`), read off
+    its annotations: `int`, `float`, `bool`, `str`, tuples (given as lists too), `| None`."""
+    base = {"int": int, "float": float, "bool": bool, "str": str}
+    out: dict[str, type | tuple[type, ...]] = {}
+    for f in fields(cls):
+        ann = str(f.type)
+        kinds: list[type] = [tuple, list] if ann.startswith("tuple") else \
+            [base[ann.split(" |")[0]]]
+        if "None" in ann:
+            kinds.append(type(None))
+        out[f.name] = tuple(kinds) if len(kinds) > 1 else kinds[0]
+    return out
+
+
+def config_from_options(cls: type[C], options: dict[str, Any], kind: str,
+                        presets: dict[str, dict[str, Any]] | None = None) -> C:
+    """A config dataclass from keyword options (with `presets`, `preset=NAME` first, which the
+    other options override); an unknown option or preset is an `InputError` naming the known
+    ones. Lists of widths become tuples."""
+    known = {f.name for f in fields(cls)}
+    opts = dict(options)
+    preset = opts.pop("preset", None) if presets is not None else None
+    bad = sorted(set(opts) - known)
+    if bad:
+        names = (["preset"] if presets is not None else []) + sorted(known)
+        raise InputError(f"unknown {kind} option(s) {', '.join(bad)}; known: "
+                         f"{', '.join(names)}", field=bad[0])
+    if preset is not None:
+        if preset not in (presets or {}):
+            raise InputError(f"unknown {kind} preset {preset!r}; known: "
+                             f"{', '.join(presets or {})}", field="preset")
+        opts = {**(presets or {})[preset], **opts}
+    if opts.get("hidden") is not None:
+        opts["hidden"] = tuple(int(h) for h in opts["hidden"])
+    return cls(**opts)
+
+
+def check_choices(cfg: Any, choices: dict[str, Sequence[str]]) -> None:
+    """`InputError` (field: the option) for a string option outside its allowed values."""
+    for name, allowed in choices.items():
+        value = getattr(cfg, name)
+        if value not in allowed:
+            raise InputError(f"unknown {name} {value!r}; expected one of "
+                             f"{', '.join(allowed)}", field=name)
 
 
 def check_device(device: str) -> None:
@@ -230,13 +281,52 @@ class Evaluations:
     its plan; the best weights so far, the plan of every anytime point (`CurvePlans`) and how
     many evaluations the deadline cut are kept here."""
 
-    def __init__(self, inst: Instance, solver: str, keep_best: bool) -> None:
+    def __init__(self, inst: Instance, solver: str, keep_best: bool,
+                 t0: float | None = None) -> None:
         self.inst, self.solver, self.keep_best = inst, solver, keep_best
         self.plans = CurvePlans(keep_best)
         self.best: tuple[float, dict[str, Any] | None] = (float("inf"), None)
         """The best score so far and the weights that gave it."""
         self.cuts = 0
         """Evaluations whose rollout the deadline cut."""
+        self.started = time.perf_counter()
+        self.t0 = self.started if t0 is None else t0
+        """When the solve started (`solve_wall_s` counts from it)."""
+        self.curve: list[dict[str, Any]] = []
+        """The learning curve: one row per `record`."""
+        self.eval_s = 0.0
+        """How long the last `record` took: the next (the final) one is about as long."""
+
+    def record(self, net: Any, policy: Policy, deadline: float | None,
+               row: dict[str, Any]) -> dict[str, Any]:
+        """`score` the greedy policy and append the curve row: the algorithm's `row`, the
+        clocks, the score and the best so far."""
+        begin = time.perf_counter()
+        score = self.score(net, policy, deadline)
+        now = time.perf_counter()
+        row = {**row, "wall_s": round(now - self.started, 3),
+               "solve_wall_s": round(now - self.t0, 4), "greedy_weighted_aoi": score,
+               "best_weighted_aoi": self.best[0]}
+        self.curve.append(row)
+        self.eval_s = now - begin
+        return row
+
+    def finish(self, net: Any, counts: dict[str, Any], *, stopped_by: str, complete: bool,
+               seed: int, cuts: int = 0) -> tuple[dict[str, Any], dict[str, Any]]:
+        """(kept weights, stats) of a finished run, its last curve row the final evaluation:
+        the algorithm's `counts` (env_steps, updates, ...), rates, why it stopped, the deadline
+        cuts (`cuts` of its own plus the evaluations'), scores and the anytime trace."""
+        wall = time.perf_counter() - self.started
+        final = self.curve[-1]["greedy_weighted_aoi"]
+        stats = {
+            **counts, "wall_s": round(wall, 3), "stopped_by": stopped_by, "complete": complete,
+            "deadline_cuts": cuts + self.cuts,
+            "env_steps_per_s": round(counts["env_steps"] / max(wall, 1e-9), 1),
+            "updates_per_s": round(counts["updates"] / max(wall, 1e-9), 2),
+            "best_weighted_aoi": self.best[0], "final_weighted_aoi": final, "seed": seed,
+            **self.stats(self.curve),  # the kept plan's score against time, and its plans
+        }
+        return self.weights(net, final), stats
 
     def score(self, net: Any, policy: Policy, deadline: float | None) -> float:
         """The re-simulated score of `policy` (the greedy policy of `net`); `net`'s weights are
