@@ -17,16 +17,14 @@ from aoibench.cli import app
 from aoibench.drl.dqn import (
     PRESETS,
     DqnConfig,
-    action_nvec,
     build_qnet,
     greedy_plan,
     load_checkpoint,
     load_net,
-    obs_dim,
-    rule_schedule,
     save_checkpoint,
     train,
 )
+from aoibench.drl.features import rule_schedule
 from aoibench.drl.nets import QFunction, joint_mask
 from aoibench.problem import (
     InputError,
@@ -134,10 +132,10 @@ def test_joint_mask_follows_ravel_order() -> None:
 def test_greedy_action_attains_the_masked_max(head: str, schedule: str) -> None:
     inst = inst_of(2)
     cfg = replace(TINY, head=head, schedule=schedule, obs="geo", dueling=True).resolve(inst)
-    nvec = np.array(action_nvec(inst, cfg))
-    qf = QFunction(cfg.head == "joint", action_nvec(inst, cfg))
+    nvec = np.array(cfg.action_sizes(inst))
+    qf = QFunction(cfg.head == "joint", cfg.action_sizes(inst))
     torch.manual_seed(0)
-    q = build_qnet(cfg, inst)(torch.randn(7, obs_dim(inst, cfg)))
+    q = build_qnet(cfg, inst)(torch.randn(7, cfg.obs_dim(inst)))
     mask = torch.as_tensor(np.random.default_rng(1).random((7, int(nvec.sum()))) < 0.7)
     offsets = np.concatenate([[0], np.cumsum(nvec)])
     mask[:, offsets[:-1]] = True  # hover / no schedule is always allowed
@@ -204,7 +202,7 @@ def test_shared_head_is_one_network_applied_per_uav() -> None:
     res = train(inst, cfg, seed=0)
     assert res.state_dict["adv.weight"].shape[0] == inst.directions
     net = load_net(inst, res.config, res.state_dict)
-    x = torch.randn(3, obs_dim(inst, cfg))
+    x = torch.randn(3, cfg.obs_dim(inst))
     blocks = x.reshape(3, 4, -1)
     swapped = blocks[:, [1, 0, 2, 3]].reshape(3, -1)
     q, qs = net(x).reshape(3, 4, -1), net(swapped).reshape(3, 4, -1)

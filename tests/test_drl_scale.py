@@ -38,12 +38,12 @@ OVERSIZE = spread(201, 16, 5000, 600, name="oversize")
 
 
 def test_replay_and_rollout_fit_their_budgets():
-    from aoibench.drl.dqn import DqnConfig, obs_dim
+    from aoibench.drl.dqn import DqnConfig
     from aoibench.drl.ppo import PpoConfig, sample_bytes
 
     big = parse_instance(spread(101, 16, 500, 600), default_name="big")
     q = DqnConfig().resolve(big)
-    assert q.buffer_size * 8 * obs_dim(big, q) <= q.replay_mb * 2**20
+    assert q.buffer_size * 8 * q.obs_dim(big) <= q.replay_mb * 2**20
     p = PpoConfig().resolve(big)
     assert p.num_envs * p.num_steps * sample_bytes(big, p) <= p.rollout_mb * 2**20
     assert p.num_steps < big.horizon

@@ -12,15 +12,13 @@ import torch
 from aoibench.drl.buffers import Rollout
 from aoibench.drl.checkpoint import load_model_checkpoint
 from aoibench.drl.env import VecUAVEnv, move_masks
+from aoibench.drl.features import observer
 from aoibench.drl.losses import gae, masked_log_probs, sample
 from aoibench.drl.ppo import (
     OPTION_TYPES,
     PpoConfig,
     build_agent,
     collect,
-    component_sizes,
-    make_observer,
-    obs_dim,
     policy_mask,
     train,
 )
@@ -74,7 +72,7 @@ def test_masked_actions_are_never_sampled(schedule: str) -> None:
     inst = inst_of(uavs=2)
     cfg = PpoConfig(schedule=schedule, hidden=(16,)).resolve(inst)
     agent = build_agent(inst, cfg)
-    sizes = component_sizes(inst, cfg)
+    sizes = cfg.action_sizes(inst)
     # Push the logits of every action far up, so an unmasked sampler would pick masked ones.
     with torch.no_grad():
         agent.actor[-1].bias.fill_(50.0)
@@ -83,7 +81,7 @@ def test_masked_actions_are_never_sampled(schedule: str) -> None:
     mask = policy_mask(inst, cfg, state)
     assert not mask.all()
     assert np.array_equal(mask[:, : inst.directions], move_masks(inst, state)[:, 0])
-    logits = agent.logits(torch.as_tensor(make_observer(inst, cfg)(state)))
+    logits = agent.logits(torch.as_tensor(observer(inst, cfg.observation)(state)))
     logp = masked_log_probs(logits, torch.as_tensor(mask), sizes)
     rng = np.random.default_rng(0)
     offsets = np.concatenate([[0], np.cumsum(sizes)])
@@ -100,10 +98,10 @@ def test_rollout_actions_respect_their_masks() -> None:
     env = VecUAVEnv(inst, cfg.num_envs)
     env.reset(seed=0)
     ro = collect(env, build_agent(inst, cfg), cfg, np.random.default_rng(0),
-                 make_observer(inst, cfg), np.zeros(16), [])
-    sizes = component_sizes(inst, cfg)
+                 observer(inst, cfg.observation), np.zeros(16), [])
+    sizes = cfg.action_sizes(inst)
     offsets = np.concatenate([[0], np.cumsum(sizes)])
-    assert ro.obs.shape == (inst.horizon, 16, obs_dim(inst, cfg))
+    assert ro.obs.shape == (inst.horizon, 16, cfg.obs_dim(inst))
     for k in range(len(sizes)):
         chosen = np.take_along_axis(ro.mask, (offsets[k] + ro.act[:, :, k])[..., None], axis=2)
         assert chosen.all()
@@ -268,7 +266,7 @@ def test_a_rollout_past_its_deadline_is_cut_where_its_update_still_fits(monkeypa
         monkeypatch.setattr(ppo_mod, "time", Clock())
         env = VecUAVEnv(inst, cfg.num_envs)
         env.reset(seed=0)
-        return collect(env, agent, cfg, np.random.default_rng(0), make_observer(inst, cfg),
+        return collect(env, agent, cfg, np.random.default_rng(0), observer(inst, cfg.observation),
                        np.zeros(16), [], deadline)
 
     learn = cfg.update_epochs * UPDATE_COST  # seconds of update per collected slot

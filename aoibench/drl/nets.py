@@ -160,8 +160,8 @@ def tanh_mlp(in_dim: int, hidden: Sequence[int], out: int, std: float) -> nn.Seq
 
 @dataclass(frozen=True)
 class FieldLayout:
-    """Where the field head's inputs sit in the PPO observation (`ppo.make_observer` fixes the
-    layout; `ppo.build_agent` fills this in)."""
+    """Where the field head's inputs sit in the PPO observation (`features.field_inputs`, the
+    layout of `features.geometry_observer`)."""
 
     n_uav: int
     """U: UAVs."""

@@ -56,14 +56,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from aoibench.drl import features
 from aoibench.drl.buffers import Rollout
-from aoibench.drl.env import VecUAVEnv, encode, join_actions
-from aoibench.drl.features import geometry_observer, learned_mask
+from aoibench.drl.env import VecUAVEnv, join_actions
 from aoibench.drl.losses import (
     clipped_loss,
     clipped_step,
@@ -75,15 +75,16 @@ from aoibench.drl.losses import (
 from aoibench.drl.training import (
     Evaluations,
     TrainResult,
+    check_choices,
     check_device,
+    config_from_options,
+    option_types,
     plan_of,
-    plan_score,
     seeded_torch,
     start_states,
     torch_threads,
 )
 from aoibench.problem import InputError, Instance, SimState
-from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
     import torch
@@ -167,12 +168,24 @@ class PpoConfig:
     threads: int = 1
     """torch.set_num_threads for training (1 is fastest for these small nets on 2 cores)."""
 
+    @property
+    def observation(self) -> str:
+        """The `features.observer` kind: flat (features="env"), geometry, or field (its head)."""
+        if self.features == "env":
+            return "flat"
+        return "field" if self.head == "field" else "geometry"
+
+    def action_sizes(self, inst: Instance) -> list[int]:
+        """Sizes of the categoricals: per UAV [directions] (rule) or [directions, D+1]."""
+        return features.action_sizes(inst, self.schedule == "learned")
+
+    def obs_dim(self, inst: Instance) -> int:
+        """Length of one copy's observation."""
+        return features.obs_dim(inst, self.observation)
+
     def check(self) -> None:
         """InputError (field: the option's name) for a value out of its range."""
-        for name, allowed in (("schedule", SCHEDULES), ("features", FEATURES), ("head", HEADS)):
-            if getattr(self, name) not in allowed:
-                raise InputError(f"unknown {name} {getattr(self, name)!r}; expected one of "
-                                 f"{', '.join(allowed)}", field=name)
+        check_choices(self, {"schedule": SCHEDULES, "features": FEATURES, "head": HEADS})
         positive = ("update_epochs", "num_minibatches", "eval_every", "threads")
         for name in (*positive, "num_envs", "num_steps", "total_steps"):
             v = getattr(self, name)
@@ -227,51 +240,23 @@ class PpoConfig:
     @staticmethod
     def from_options(options: dict[str, Any]) -> PpoConfig:
         """Build a config from keyword options, refusing unknown ones."""
-        known = {f.name for f in fields(PpoConfig)}
-        bad = sorted(set(options) - known)
-        if bad:
-            raise InputError(f"unknown PPO option(s) {', '.join(bad)}; known: "
-                             f"{', '.join(sorted(known))}")
-        opts = dict(options)
-        if opts.get("hidden") is not None:
-            opts["hidden"] = tuple(int(h) for h in opts["hidden"])
-        return PpoConfig(**opts)
+        return config_from_options(PpoConfig, options, "PPO")
 
 
 #: The type of each option (for `Solver.check_options`): one entry per `PpoConfig` field.
-OPTION_TYPES: dict[str, type | tuple[type, ...]] = {
-    "schedule": str, "features": str, "head": str, "mask_uncovered": bool,
-    "total_steps": (int, type(None)),
-    "num_envs": (int, type(None)), "num_steps": (int, type(None)), "rollout_mb": float,
-    "hidden": (list, tuple), "lr": float,
-    "gamma": float, "gae_lambda": float, "update_epochs": int, "num_minibatches": int,
-    "clip_coef": float, "ent_coef": float, "vf_coef": float, "max_grad_norm": float,
-    "target_kl": (float, type(None)), "reward_scale": (float, type(None)), "eval_every": int,
-    "random_starts": float,
-    "keep_best": bool, "device": str, "threads": int,
-}
+OPTION_TYPES: dict[str, type | tuple[type, ...]] = option_types(PpoConfig)
 
 
 # ---------------------------------------------------------------------------------------------
-# Observations, action components, masks
-
-
-def obs_dim(inst: Instance, cfg: PpoConfig) -> int:
-    base = 5 * inst.n_uav + inst.n_devices + 1
-    if cfg.features != "geometry":
-        return base
-    per_uav = 3 * inst.n_devices + 1
-    if cfg.head == "field":
-        per_uav += inst.directions * inst.n_devices
-    return base + per_uav * inst.n_uav
+# Memory, network, greedy policy
 
 
 def sample_bytes(inst: Instance, cfg: PpoConfig) -> int:
     """Bytes one transition of a rollout costs at the update's peak: its stored observation,
     mask, actions and scalars, plus its share of one minibatch (the gathered observations and,
     with the field head, the activations autograd keeps: `FIELD_ROW_BYTES` per UAV x device)."""
-    dim = obs_dim(inst, cfg)
-    mask, k = sum(component_sizes(inst, cfg)), len(component_sizes(inst, cfg))
+    dim, sizes = cfg.obs_dim(inst), cfg.action_sizes(inst)
+    mask, k = sum(sizes), len(sizes)
     stored = 4 * dim + mask + 8 * k + 20
     row = 4 * dim + (FIELD_ROW_BYTES * inst.n_uav * inst.n_devices if cfg.head == "field" else 0)
     return int(stored + row // max(cfg.num_minibatches, 1)) + 1
@@ -292,69 +277,28 @@ def memory_bytes(inst: Instance, cfg: PpoConfig) -> int:
     if cfg.features == "geometry":
         fm = m if cfg.head == "field" else 0
         observer = 4 * c * d * (2 + fm) + 8 * c * d * (3 + 2 * fm)
-    step = envs * (8 * obs_dim(inst, cfg) + FIELD_ROW_BYTES // 4 * inst.n_uav * d)
+    step = envs * (8 * cfg.obs_dim(inst) + FIELD_ROW_BYTES // 4 * inst.n_uav * d)
     return int(rollout + geometry + observer + step)
 
 
-def make_observer(inst: Instance, cfg: PpoConfig) -> Callable[[SimState], np.ndarray]:
-    """state -> [B, obs_dim] float32 observations of the config's `features`
-    (`features.geometry_observer` for "geometry")."""
-    if cfg.features == "env":
-        return lambda state: encode(inst, state)
-    return geometry_observer(inst, cfg.head == "field")
-
-
-def component_sizes(inst: Instance, cfg: PpoConfig) -> list[int]:
-    """Sizes of the categoricals: per UAV [directions] (rule) or [directions, D+1] (learned)."""
-    per = [inst.directions] if cfg.schedule == "rule" else [inst.directions, inst.n_devices + 1]
-    return per * inst.n_uav
-
-
 def policy_mask(inst: Instance, cfg: PpoConfig, state: SimState) -> np.ndarray:
-    """[B, sum(component_sizes)] True for the actions the policy may take."""
-    return learned_mask(inst, state, rule_schedule=cfg.schedule == "rule",
+    """[B, sum(action_sizes)] True for the actions the policy may take."""
+    return features.learned_mask(inst, state, rule_schedule=cfg.schedule == "rule",
                         mask_uncovered=cfg.mask_uncovered)
-
-
-def to_env_actions(inst: Instance, cfg: PpoConfig, state: SimState, comp: np.ndarray
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """Policy components [B, K] -> (moves [B, U], schedule [B, U]) for the simulator."""
-    if cfg.schedule == "rule":
-        return comp, schedule_by_index(inst, state, weighted_age(inst, state))
-    a = comp.reshape(state.batch, inst.n_uav, 2)
-    return a[:, :, 0], a[:, :, 1]
-
-
-# ---------------------------------------------------------------------------------------------
-# The network (its masked factored categorical: `aoibench.drl.losses`)
 
 
 def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
     """Actor (one logit per action of every component) and critic MLPs, CleanRL's init
-    (`aoibench.drl.nets.ActorCritic`); the field head reads its inputs where `make_observer`
-    puts them. Built inside `torch.random.fork_rng`: the global torch RNG is left as it was."""
+    (`aoibench.drl.nets.ActorCritic`); the field head reads its inputs where the observer puts
+    them (`features.field_inputs`). Built inside `torch.random.fork_rng`: the global torch RNG
+    is left as it was."""
     import torch
 
     from aoibench.drl.nets import ActorCritic, FieldLayout
 
-    field = None
-    if cfg.head == "field":
-        u, d = inst.n_uav, inst.n_devices
-        # Where its inputs sit in the observation (the layout of `make_observer`): encode's
-        # 5U + D + 1 features (ages from 5U, the slot last), then U x D cover flags, U x D x 2
-        # offsets, U fuel ratios and U x M x D distances.
-        cov = 5 * u + d + 1
-        w = np.asarray(inst.weights) / max(max(inst.weights), 1e-9)
-        field = FieldLayout(n_uav=u, n_devices=d, directions=inst.directions,
-                            ages=slice(5 * u, 5 * u + d), cover_at=cov, fuel_at=cov + 3 * u * d,
-                            grid_scale=max(inst.n - 1, 1), weights=tuple(float(x) for x in w))
+    field = FieldLayout(**features.field_inputs(inst)) if cfg.head == "field" else None
     with torch.random.fork_rng(devices=[]):
-        return ActorCritic(obs_dim(inst, cfg), cfg.hidden, sum(component_sizes(inst, cfg)),
-                           field)
-
-
-# ---------------------------------------------------------------------------------------------
-# Greedy plan
+        return ActorCritic(cfg.obs_dim(inst), cfg.hidden, sum(cfg.action_sizes(inst)), field)
 
 
 def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
@@ -362,8 +306,8 @@ def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
     """The closed-loop argmax policy, for `aoibench.problem.rollout`."""
     import torch
 
-    sizes = component_sizes(inst, cfg)
-    observe = make_observer(inst, cfg)
+    sizes = cfg.action_sizes(inst)
+    observe = features.observer(inst, cfg.observation)
     dev = next(agent.parameters()).device
 
     def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
@@ -371,7 +315,7 @@ def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
             obs = torch.as_tensor(observe(state), device=dev)
             mask = torch.as_tensor(policy_mask(inst, cfg, state), device=dev)
             comp = sample(masked_log_probs(agent.logits(obs), mask, sizes), None)
-        return to_env_actions(inst, cfg, state, comp)
+        return features.to_env_actions(inst, state, comp, cfg.schedule == "learned")
 
     return policy
 
@@ -380,11 +324,6 @@ def greedy_plan(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
                 ) -> tuple[np.ndarray, np.ndarray]:
     """The open-loop plan (moves [T, U], schedule [T, U]) of the greedy rollout."""
     return plan_of(inst, greedy_policy(inst, agent, cfg))
-
-
-def greedy_score(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig) -> float:
-    """weighted_aoi of the greedy plan, re-simulated by the scorer."""
-    return plan_score(inst, "ppo", *greedy_plan(inst, agent, cfg))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -407,8 +346,8 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
     import torch
 
     inst, s, b = env.inst, cfg.num_steps or env.inst.horizon, env.num_envs
-    sizes = component_sizes(inst, cfg)
-    dim, k = obs_dim(inst, cfg), len(sizes)
+    sizes = cfg.action_sizes(inst)
+    dim, k = cfg.obs_dim(inst), len(sizes)
     ro = Rollout.zeros(s, b, dim, sum(sizes), k)
     begin = time.perf_counter()
     for t in range(s):
@@ -436,7 +375,7 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
             a = torch.as_tensor(ro.act[t])
             ro.logp[t] = sum(p.gather(1, a[:, j:j + 1])[:, 0] for j, p in enumerate(logp))
             ro.val[t] = agent.value(o).numpy()
-        moves, sched = to_env_actions(inst, cfg, state, ro.act[t])
+        moves, sched = features.to_env_actions(inst, state, ro.act[t], cfg.schedule == "learned")
         nxt, _, r = env.step_state(join_actions(moves, sched))
         ro.rew[t] = r * cfg.reward_scale
         ep_return += r
@@ -522,45 +461,35 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
            ) -> TrainResult[PpoConfig]:
     import torch
 
-    started = time.perf_counter()
     rng = np.random.default_rng(seed)
     with seeded_torch(seed):
         agent = build_agent(inst, cfg)
     opt = torch.optim.Adam(agent.parameters(), lr=cfg.lr, eps=1e-5, foreach=True)
-    sizes = component_sizes(inst, cfg)
-    observe = make_observer(inst, cfg)
+    sizes = cfg.action_sizes(inst)
+    observe = features.observer(inst, cfg.observation)
     env = VecUAVEnv(inst, cfg.num_envs)
     env.reset(seed=seed)
     env.state = start_states(inst, cfg.num_envs, cfg.random_starts, rng)
     ep_return, returns = np.zeros(cfg.num_envs), [math.nan]
     env_steps = updates = it = 0
-    curve: list[dict[str, Any]] = []
     info: dict[str, float] = {"approx_kl": math.nan, "entropy": math.nan}
     per_iter = cfg.num_envs * (cfg.num_steps or inst.horizon)
     stopped_by = "steps"
     last_iter_s = 0.0  # how long the last iteration took: the next one is about as long
 
-    ev = Evaluations(inst, "ppo", cfg.keep_best)  # best weights, every anytime point's plan
-
+    # The best weights, every anytime point's plan, the curve and its clocks.
+    ev = Evaluations(inst, "ppo", cfg.keep_best, t0)
     deadline = None if time_limit_s is None else t0 + time_limit_s
-    eval_s = 0.0  # how long the last evaluation took: the final one is about as long
     # Rollouts and updates the deadline cut short (evaluations: `ev.cuts`): a complete run
     # without any owes nothing to its budget (`stats["deadline_cuts"]`).
     cuts = 0
 
     def evaluate_now() -> None:
-        nonlocal eval_s
-        begin = time.perf_counter()
         # Stopped at the time limit (hover by the max-age rule from there): never past it.
-        score = ev.score(agent, greedy_policy(inst, agent, cfg), deadline)
-        now = time.perf_counter()
-        row = {"iteration": it, "env_steps": env_steps, "updates": updates,
-               "wall_s": round(now - started, 3), "solve_wall_s": round(now - t0, 4),
-               "episode_return": returns[-1],
-               "entropy": info["entropy"], "approx_kl": info["approx_kl"],
-               "greedy_weighted_aoi": score, "best_weighted_aoi": ev.best[0]}
-        curve.append(row)
-        eval_s = now - begin
+        row = ev.record(agent, greedy_policy(inst, agent, cfg), deadline, {
+            "iteration": it, "env_steps": env_steps, "updates": updates,
+            "episode_return": returns[-1], "entropy": info["entropy"],
+            "approx_kl": info["approx_kl"]})
         if on_eval is not None:  # with the best plan so far
             best_moves, best_schedule = ev.plans.best()
             on_eval(dict(row, best_moves=best_moves, best_schedule=best_schedule))
@@ -570,12 +499,12 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
         # An iteration is coarse (a whole rollout and its update epochs), so stop before one
         # that would end past the limit rather than after: the solver's reserve stays whole.
         begin = time.perf_counter()
-        if time_limit_s is not None and begin - t0 + last_iter_s + eval_s > time_limit_s:
+        if time_limit_s is not None and begin - t0 + last_iter_s + ev.eval_s > time_limit_s:
             stopped_by = "time_limit"
             break
         # The iteration must leave room for the evaluation after it (on a large instance both
         # are seconds): the rollout gives up early when its pace says it would not.
-        until = None if deadline is None else deadline - eval_s
+        until = None if deadline is None else deadline - ev.eval_s
         ro = collect(env, agent, cfg, rng, observe, ep_return, returns, until)
         if ro is None:
             stopped_by = "time_limit"
@@ -591,29 +520,13 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
         if it % cfg.eval_every == 0:
             evaluate_now()
         last_iter_s = time.perf_counter() - begin
-    if curve[-1]["iteration"] != it:
+    if ev.curve[-1]["iteration"] != it:
         evaluate_now()
-    wall = time.perf_counter() - started
-    weights = ev.weights(agent, curve[-1]["greedy_weighted_aoi"])
-    stats = _stats(cfg, curve[-1], wall, stopped_by, seed)
-    stats["deadline_cuts"] = cuts + ev.cuts
-    stats.update(ev.stats(curve))  # the anytime trace and the plan of each point
-    return TrainResult(weights, cfg, stats, curve)
-
-
-def _stats(cfg: PpoConfig, last: dict[str, Any], wall: float, stopped_by: str, seed: int
-           ) -> dict[str, Any]:
-    """What a training run did (stored in the checkpoint), from its last curve row."""
-    steps, updates = last["env_steps"], last["updates"]
-    return {
-        "env_steps": steps, "updates": updates, "iterations": last["iteration"],
-        "wall_s": round(wall, 3), "stopped_by": stopped_by,
-        "complete": cfg.total_steps is not None and stopped_by == "steps",
-        "env_steps_per_s": round(steps / max(wall, 1e-9), 1),
-        "updates_per_s": round(updates / max(wall, 1e-9), 2),
-        "best_weighted_aoi": last["best_weighted_aoi"],
-        "final_weighted_aoi": last["greedy_weighted_aoi"], "seed": seed,
-    }
+    weights, stats = ev.finish(
+        agent, {"env_steps": env_steps, "updates": updates, "iterations": it},
+        stopped_by=stopped_by, complete=cfg.total_steps is not None and stopped_by == "steps",
+        seed=seed, cuts=cuts)
+    return TrainResult(weights, cfg, stats, ev.curve)
 
 
 def load_agent(inst: Instance, cfg: PpoConfig, state_dict: dict[str, Any]) -> torch.nn.Module:
