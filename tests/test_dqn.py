@@ -18,7 +18,7 @@ from aoibench.drl.dqn import (
     PRESETS,
     DqnConfig,
     build_qnet,
-    greedy_plan,
+    greedy_policy,
     load_checkpoint,
     load_net,
     save_checkpoint,
@@ -26,6 +26,7 @@ from aoibench.drl.dqn import (
 )
 from aoibench.drl.features import rule_schedule
 from aoibench.drl.nets import QFunction, joint_mask
+from aoibench.drl.training import plan_of
 from aoibench.problem import (
     InputError,
     evaluate,
@@ -101,7 +102,7 @@ def test_each_option_trains(options: dict, head: str, uavs: int) -> None:
         init = build_qnet(res.config, inst).state_dict()
     assert weights_changed(init, res.state_dict)
     net = load_net(inst, res.config, res.state_dict)
-    moves, sched = greedy_plan(inst, net, res.config)
+    moves, sched = plan_of(inst, greedy_policy(inst, net, res.config))
     score = evaluate(inst, make_plan(inst, "dqn", moves, sched))
     assert score.weighted_aoi == pytest.approx(res.curve[-1]["greedy_weighted_aoi"])
 

@@ -51,7 +51,6 @@ from aoibench.drl.training import (
     check_choices,
     check_device,
     config_from_options,
-    plan_of,
     random_actions,
     seeded_torch,
     torch_threads,
@@ -286,12 +285,6 @@ def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
         return features.to_env_actions(inst, state, act, cfg.schedule == "learned")
 
     return policy
-
-
-def greedy_plan(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """The open-loop plan (moves [T, U], schedule [T, U]) of the greedy rollout."""
-    return plan_of(inst, greedy_policy(inst, net, cfg))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -79,7 +79,6 @@ from aoibench.drl.training import (
     check_device,
     config_from_options,
     option_types,
-    plan_of,
     seeded_torch,
     start_states,
     torch_threads,
@@ -318,12 +317,6 @@ def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
         return features.to_env_actions(inst, state, comp, cfg.schedule == "learned")
 
     return policy
-
-
-def greedy_plan(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """The open-loop plan (moves [T, U], schedule [T, U]) of the greedy rollout."""
-    return plan_of(inst, greedy_policy(inst, agent, cfg))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -73,9 +73,10 @@ class Dqn(DrlSolver):
 
     def greedy_plan(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]
                     ) -> tuple[np.ndarray, np.ndarray]:
-        from aoibench.drl.dqn import greedy_plan, load_net
+        from aoibench.drl.dqn import greedy_policy, load_net
+        from aoibench.drl.training import plan_of
 
-        return greedy_plan(inst, load_net(inst, cfg, state_dict), cfg)
+        return plan_of(inst, greedy_policy(inst, load_net(inst, cfg, state_dict), cfg))
 
     def greedy_policy(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]) -> Any:
         from aoibench.drl.dqn import greedy_policy, load_net

@@ -70,9 +70,10 @@ class Ppo(DrlSolver):
 
     def greedy_plan(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]
                     ) -> tuple[np.ndarray, np.ndarray]:
-        from aoibench.drl.ppo import greedy_plan, load_agent
+        from aoibench.drl.ppo import greedy_policy, load_agent
+        from aoibench.drl.training import plan_of
 
-        return greedy_plan(inst, load_agent(inst, cfg, state_dict), cfg)
+        return plan_of(inst, greedy_policy(inst, load_agent(inst, cfg, state_dict), cfg))
 
     def greedy_policy(self, inst: Instance, cfg: Any, state_dict: dict[str, Any]) -> Any:
         from aoibench.drl.ppo import greedy_policy, load_agent
