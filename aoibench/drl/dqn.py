@@ -1,31 +1,20 @@
-"""The DQN of aoibench in one file, CleanRL style: its typed config, then the training loop top
-to bottom (act, step, store, update, evaluate), then its checkpoints. The paper's (Eldeeb et al.,
-Sec. III-B and Table II) is `preset=paper`; the default is built to learn sparse coverage and
-2-4 UAVs.
+"""The DQN of aoibench in one file, CleanRL style: its typed config, the training loop top to
+bottom (act, step, store, update, evaluate), then its checkpoints.
 
-The paper's (`preset=paper`): the state `features.encode`, an online and a target network (hard
-copies every `target_update_every` gradient steps), uniform replay, epsilon-greedy decaying by
-0.995 per episode, gamma 0.99, Adam at lr 4e-4, Table II's layers / batch / replay sizes, and
-the joint head (one Q value per joint action (move, schedule) of every UAV).
+`preset=paper` is the paper's (Eldeeb et al., Sec. III-B, Table II): the state
+`features.encode`, online and target networks (hard copies every `target_update_every` gradient
+steps), uniform replay, epsilon decaying by 0.995 per episode, the joint head. The default is
+built to learn sparse coverage and 2-4 UAVs, by four switches of `DqnConfig` (ablated in
+benchmarks/dqn.py, reports/dqn/README.md): `schedule="rule"` (the network moves; each UAV serves
+its covered device of largest theta_d * A_d: an action space, not a planner in the loop),
+`obs="geo"` (per-UAV geometry), `head="shared"` (one network per UAV, the team's Q the sum:
+VDN with shared weights, so one network serves 1-4 UAVs), and double DQN, dueling heads, 3-step
+returns with the target's max over valid actions only.
 
-The default `dqn` changes four things, each a switch of `DqnConfig` (ablated in
-benchmarks/dqn.py, reports/dqn/README.md):
-- `schedule="rule"`: the network chooses the moves; each UAV serves the covered device of
-  largest theta_d * A_d (`features.rule_schedule`): an action space, not a planner in the loop.
-- `obs="geo"`: per-UAV observations that carry the geometry (`features.uav_features`).
-- `head="shared"`: parameter sharing (VDN with shared weights): one network maps one UAV's
-  observation to its utilities, the team's Q is the sum over UAVs, so one network serves 1-4
-  UAVs. (`head=factored`: one branch per UAV x component from one torso, Q = [V] + sum_b Q_b.)
-- double DQN, dueling heads and 3-step returns, the target's max over valid actions only.
-
-Fixed here: epsilon falls linearly to eps_min over the first `eps_fraction` of the run (of
-total_steps when set, so a capped run owes nothing to the clock; else of the time limit);
-Adam at lr 1e-3 with target copies every 100 updates (a few thousand updates a minute on 2
-cores; the larger steps learned the sparse 1-UAV instance much faster); rewards scaled by
-`reward_scale` in the TD loss only. Budget-true: with a time limit it trains until the limit,
-`total_steps` caps transitions when set. Every `eval_every` vector steps the greedy plan is
-re-simulated (`aoibench.problem.evaluate`), a point of the learning curve; with `keep_best` the
-best evaluation's weights are kept (the MDP is deterministic). Seeding: init by
+Budget-true: with a time limit it trains until the limit; `total_steps` caps transitions, and
+then epsilon falls over the steps alone, so the run owes nothing to the clock. Every
+`eval_every` vector steps the greedy plan is re-simulated, a point of the learning curve; with
+`keep_best` the best evaluation's weights are kept (the MDP is deterministic). Seeding: init by
 `torch.manual_seed(seed)` inside `fork_rng`, every other draw from
 `numpy.random.default_rng(seed)`: the same seed gives the same weights on the same machine.
 """
@@ -35,7 +24,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -45,12 +34,17 @@ from aoibench.drl import features
 from aoibench.drl.buffers import NStep, Replay
 from aoibench.drl.checkpoint import ModelCheckpoint
 from aoibench.drl.env import join_actions
+from aoibench.drl.memory import MB
 from aoibench.drl.training import (
     Evaluations,
+    Policy,
     TrainResult,
     check_choices,
     check_device,
     config_from_options,
+    config_identity,
+    net_policy,
+    option_types,
     random_actions,
     seeded_torch,
     torch_threads,
@@ -64,21 +58,15 @@ HEADS = ("auto", "joint", "factored", "shared")
 OBS = ("flat", "geo")
 SCHEDULES = ("rule", "learned")
 
-#: Named option sets, applied under the user's own options. "paper": Table II as printed
-#: (the paper's state, learned schedule, joint head for U <= 2, one-step targets). "fast": the
-#: paper's state and learned schedule with the factored head, which learned the paper's 2-UAV
-#: instance much faster than the joint head of 2916 actions.
+#: Option sets under the user's own options. "paper": Table II as printed; "fast": its factored
+#: head, which learned the paper's 2-UAV instance much faster than the joint head of 2916 actions.
 PAPER: dict[str, Any] = {"obs": "flat", "schedule": "learned", "head": "auto", "double": False,
                          "dueling": False, "n_step": 1, "mask_target": False,
                          "eps_fraction": None, "lr": 4e-4, "target_update_every": 250}
-PRESETS: dict[str, dict[str, Any]] = {
-    "default": {},
-    "paper": PAPER,
-    "fast": {**PAPER, "head": "factored"},
-}
+PRESETS: dict[str, dict[str, Any]] = {"default": {}, "paper": PAPER,
+                                       "fast": {**PAPER, "head": "factored"}}
 FORMAT = "aoibench-dqn/1"  # the checkpoint format tag
 JOINT_MAX_ACTIONS = 4096  # "auto" uses a joint head up to this many joint actions
-MB = 1 << 20
 
 
 @dataclass(frozen=True)
@@ -165,23 +153,17 @@ class DqnConfig:
         if self.head == "shared" and self.obs != "geo":
             raise InputError("head=shared needs obs=geo (per-UAV observations)", field="head")
 
-    def _resolve_head(self, inst: Instance) -> str:
+    def resolve(self, inst: Instance) -> DqnConfig:
+        """Fill the None fields for this instance (Table II per UAV count for the paper's heads)."""
+        self._check_choices()
+        one = inst.n_uav == 1
         joint_size = int(np.prod(self.action_sizes(inst), dtype=np.float64))
         head = self.head
         if head == "auto":
             head = "joint" if inst.n_uav <= 2 and joint_size <= JOINT_MAX_ACTIONS else "factored"
         if head == "joint" and joint_size > JOINT_MAX_ACTIONS * 4:
-            raise InputError(
-                f"a joint head would need {joint_size} outputs on {inst.name}; use head=factored",
-                field="head",
-            )
-        return head
-
-    def resolve(self, inst: Instance) -> DqnConfig:
-        """Fill the None fields for this instance (Table II per UAV count for the paper's heads)."""
-        self._check_choices()
-        one = inst.n_uav == 1
-        head = self._resolve_head(inst)
+            raise InputError(f"a joint head would need {joint_size} outputs on {inst.name}; "
+                             "use head=factored", field="head")
         table2 = (64, 64) if one else (64, 128, 256, 128, 128)
         hidden = self.hidden or ((256, 256) if head == "shared" else table2)
         batch = self.batch_size or (64 if one else 128)
@@ -194,54 +176,24 @@ class DqnConfig:
                        buffer_size=int(max(buf, 1)), reward_scale=float(scale), head=head)
 
     def identity(self) -> dict[str, Any]:
-        """What a checkpoint must match: every field but where and how fast it runs."""
-        d = asdict(self)
-        for k in ("device", "threads", "replay_mb"):  # replay_mb: its buffer_size is kept
-            d.pop(k)
-        if d["hidden"] is not None:
-            d["hidden"] = list(d["hidden"])
-        return d
+        """What a checkpoint must match (replay_mb out: its buffer_size is kept)."""
+        return config_identity(self, ("device", "threads", "replay_mb"))
 
     @staticmethod
     def from_options(options: dict[str, Any]) -> DqnConfig:
-        """Build a config from keyword options (optionally `preset=NAME` of `PRESETS`, which the
-        other options override), refusing unknown ones with a clear message."""
+        """A config from keyword options (`preset=NAME` of `PRESETS` under them); unknown ones
+        are refused."""
         cfg = config_from_options(DqnConfig, options, "DQN", PRESETS)
         cfg._check_choices()
         return cfg
 
 
-def option_types() -> dict[str, type | tuple[type, ...]]:
-    """The type of every option of `DqnConfig.from_options` (for `Solver.check_options`)."""
-    from aoibench.drl.training import option_types as field_types
-
-    return {"preset": str, **field_types(DqnConfig)}
+#: The type of each option of `DqnConfig.from_options` (for `Solver.check_options`).
+OPTION_TYPES: dict[str, type | tuple[type, ...]] = {"preset": str, **option_types(DqnConfig)}
 
 
 # ---------------------------------------------------------------------------------------------
-# Memory, network, greedy policy
-
-
-def memory_bytes(inst: Instance, cfg: DqnConfig) -> int:
-    """Bytes a training run of a resolved config holds at its peak, from the sizes alone (no
-    table is built): the replay (obs, next obs, masks, actions), the per-instance geometry
-    (`features.geometry` and `problem.geometry.cover_geometry`, [C, D] tables, and the latter's
-    [n, n, D] work arrays while it is built), the per-step features of `num_envs` copies
-    (float64 [B, U, D, 6] stacks, a few alive at once) and a sampled minibatch in numpy and
-    torch. The interpreter and torch are `aoibench.solvers.drl_base.BASE_MB`."""
-    c, d, u = inst.n_cells, inst.n_devices, inst.n_uav
-    dim, k = cfg.obs_dim(inst), len(cfg.action_sizes(inst))
-    mask = int(sum(cfg.action_sizes(inst)))
-    per_transition = 8 * dim + mask + 8 * k + 8
-    replay = (cfg.buffer_size or 1) * per_transition
-    geometry = c * d * (1 + 8 + 24 + 16)  # cover; cover_geometry; features; its build arrays
-    b = cfg.num_envs
-    features = 4 * b * u * d * PER_DEVICE_F64 + (cfg.n_step + 2) * b * 4 * dim
-    batch = 2 * (cfg.batch_size or 128) * per_transition
-    return int(replay + geometry + features + batch)
-
-
-PER_DEVICE_F64 = 6 * 8  # bytes of one UAV's per-device features as the float64 stack builds them
+# Network, masks, greedy policy
 
 
 def state_mask(inst: Instance, state: SimState, cfg: DqnConfig) -> np.ndarray:
@@ -252,9 +204,7 @@ def state_mask(inst: Instance, state: SimState, cfg: DqnConfig) -> np.ndarray:
 
 def build_qnet(cfg: DqnConfig, inst: Instance) -> torch.nn.Module:
     """The Q network of a resolved config (`aoibench.drl.nets.QNet`): an MLP torso and a
-    joint, factored or shared head. All heads but the joint one output branch utilities
-    [B, sum(nvec)] in the action layout; the shared head is one UAV's network applied to each
-    UAV's block of the observation."""
+    joint, factored or shared head (one UAV's network applied to each UAV's block)."""
     from aoibench.drl.nets import QNet
 
     nvec = cfg.action_sizes(inst)
@@ -266,25 +216,14 @@ def build_qnet(cfg: DqnConfig, inst: Instance) -> torch.nn.Module:
                 dueling=cfg.dueling)
 
 
-def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig
-                  ) -> Callable[[SimState], tuple[np.ndarray, np.ndarray]]:
+def greedy_policy(inst: Instance, net: torch.nn.Module, cfg: DqnConfig) -> Policy:
     """The closed-loop greedy policy of a Q network, for `aoibench.problem.rollout`."""
-    import torch
-
     from aoibench.drl.nets import QFunction
 
     qf = QFunction(cfg.head == "joint", cfg.action_sizes(inst))
-    dev = next(net.parameters()).device
-    observe = features.observer(inst, cfg.obs)
-
-    def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
-        with torch.no_grad():
-            obs = torch.as_tensor(observe(state), device=dev)
-            mask = torch.as_tensor(state_mask(inst, state, cfg), device=dev)
-            act = qf.greedy(net(obs), mask).cpu().numpy()
-        return features.to_env_actions(inst, state, act, cfg.schedule == "learned")
-
-    return policy
+    return net_policy(inst, net, features.observer(inst, cfg.obs),
+                      lambda s: state_mask(inst, s, cfg),
+                      lambda o, m: qf.greedy(net(o), m).cpu().numpy(), cfg.schedule == "learned")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -295,227 +234,165 @@ CURVE_FIELDS = ("vector_step", "env_steps", "updates", "episodes", "wall_s", "so
                 "eps", "loss", "episode_return", "greedy_weighted_aoi")
 
 
-def train(
-    inst: Instance,
-    cfg: DqnConfig | None = None,
-    *,
-    seed: int = 0,
-    time_limit_s: float | None = None,
-    on_log: Callable[[dict[str, Any]], None] | None = None,
-    t0: float | None = None,
-    demo: np.ndarray | None = None,
-) -> TrainResult[DqnConfig]:
+def train(inst: Instance, cfg: DqnConfig | None = None, *, seed: int = 0,
+          time_limit_s: float | None = None, on_log: Callable[[dict[str, Any]], None] | None = None,
+          t0: float | None = None, demo: np.ndarray | None = None) -> TrainResult[DqnConfig]:
     """Train a DQN on `inst` until `time_limit_s` (seconds from `t0`, a `time.perf_counter()`
-    reading, default now) or `cfg.total_steps` transitions, whichever comes first; without
-    either it refuses (an unbounded run is never what was meant).
-
-    `on_log` receives a dict of progress figures after every evaluation (and at the end), with
-    the best greedy plan so far as `best_moves` / `best_schedule` ([T, U] arrays); the same rows,
-    less those, form `TrainResult.curve` (the learning curve, `solve_wall_s` counted from `t0`).
-    `stats` holds the anytime trace (`anytime`) and the plan of each of its points
-    (`anytime_plans`, `anytime_plan`: `aoibench.drl.training.CurvePlans`).
-    `demo` (learned components per slot, [T, K]; only the hybrid `dqn-demo` solver passes one)
-    seeds the replay with episodes that follow it, perturbed (`_Trainer.add_demonstrations`).
-    """
+    reading, default now) or `cfg.total_steps` transitions, whichever comes first (one of them
+    must be set). `on_log` gets every curve row with the best greedy plan so far
+    (`best_moves` / `best_schedule`); `stats` holds the anytime trace and its plans
+    (`aoibench.drl.training.CurvePlans`). `demo` (learned components per slot, [T, K]; only the
+    hybrid `dqn-demo` passes one) seeds the replay with perturbed episodes that follow it."""
     cfg = (cfg or DqnConfig()).resolve(inst)
     if cfg.total_steps is None and time_limit_s is None:
         raise InputError("give total_steps or a time limit: training would never stop",
                          field="total_steps")
     check_device(cfg.device)
     with torch_threads(cfg.threads):  # the caller's setting comes back afterwards
-        trainer = _Trainer(inst, cfg, seed, time.perf_counter() if t0 is None else t0)
-        if demo is not None:
-            trainer.add_demonstrations(np.asarray(demo, dtype=np.int64))
-        return trainer.run(time_limit_s, on_log)
+        return _train(inst, cfg, seed, time.perf_counter() if t0 is None else t0, time_limit_s,
+                      on_log, None if demo is None else np.asarray(demo, dtype=np.int64))
 
 
-class _Trainer:
-    """One training run, in named steps: act, step the env, store, update, evaluate."""
+def _train(inst: Instance, cfg: DqnConfig, seed: int, t0: float, time_limit_s: float | None,
+           on_log: Callable[[dict[str, Any]], None] | None, demo: np.ndarray | None
+           ) -> TrainResult[DqnConfig]:
+    import torch
 
-    def __init__(self, inst: Instance, cfg: DqnConfig, seed: int, t0: float) -> None:
-        import torch
+    from aoibench.drl.env import VecUAVEnv
+    from aoibench.drl.nets import QFunction
 
-        from aoibench.drl.env import VecUAVEnv
-        from aoibench.drl.nets import QFunction
+    dev = torch.device(cfg.device)
+    nvec = cfg.action_sizes(inst)
+    learned = cfg.schedule == "learned"
+    observe = features.observer(inst, cfg.obs)
+    rng = np.random.default_rng(seed)
+    with seeded_torch(seed):  # the global torch RNG is spared
+        online = build_qnet(cfg, inst).to(dev)
+        target = build_qnet(cfg, inst).to(dev)
+    target.load_state_dict(online.state_dict())
+    # foreach: one fused update over all tensors (the per-tensor loop dominates tiny nets).
+    opt = torch.optim.Adam(online.parameters(), lr=cfg.lr, foreach=True)
+    qf = QFunction(cfg.head == "joint", nvec)
+    env = VecUAVEnv(inst, cfg.num_envs)
+    env.reset(seed=seed)
+    replay = Replay(cfg.buffer_size or 1, cfg.obs_dim(inst), len(nvec), int(sum(nvec)))
+    nstep = NStep(cfg.n_step, cfg.gamma)
+    gamma_n = cfg.gamma ** cfg.n_step
+    state = env.state
+    obs, mask = observe(state), state_mask(inst, state, cfg)
+    n = {"env_steps": 0, "updates": 0, "episodes": 0, "vsteps": 0}
+    loss, eps, last_return = math.nan, cfg.eps_start, math.nan
+    ep_return = np.zeros(cfg.num_envs)
+    ev = Evaluations(inst, "dqn", cfg.keep_best, t0)  # best weights, anytime plans, curve
+    deadline = None if time_limit_s is None else t0 + time_limit_s
+    eval_vstep = -1  # the vector step of the last evaluation
 
-        self.inst, self.cfg, self.seed, self.t0 = inst, cfg, seed, t0
-        self.dev = torch.device(cfg.device)
-        self.nvec = cfg.action_sizes(inst)
-        self.observe = features.observer(inst, cfg.obs)
-        self.rng = np.random.default_rng(seed)
-        with seeded_torch(seed):  # the global torch RNG is spared
-            self.online = build_qnet(cfg, inst).to(self.dev)
-            self.target = build_qnet(cfg, inst).to(self.dev)
-        self.target.load_state_dict(self.online.state_dict())
-        # foreach: one fused update over all tensors (the per-tensor loop dominates tiny nets).
-        self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg.lr, foreach=True)
-        self.qf = QFunction(cfg.head == "joint", self.nvec)
-        self.env = VecUAVEnv(inst, cfg.num_envs)
-        self.env.reset(seed=seed)
-        self.replay = Replay(cfg.buffer_size or 1, cfg.obs_dim(inst), len(self.nvec),
-                             int(sum(self.nvec)))
-        self.nstep = NStep(cfg.n_step, cfg.gamma)
-        self.gamma_n = cfg.gamma ** cfg.n_step
-        self._observe(self.env.state)
-        self.env_steps = self.updates = self.vsteps = self.episodes = 0
-        self.loss, self.eps, self.last_return = math.nan, cfg.eps_start, math.nan
-        self.ep_return = np.zeros(cfg.num_envs)
-        # The best weights and the plan of every anytime point (the harness re-simulates them).
-        self.ev = Evaluations(inst, "dqn", cfg.keep_best, t0)
-        self.time_limit_s: float | None = None
-        self.eval_vstep = -1  # the vector step of the last evaluation
+    def env_step(act: np.ndarray) -> None:
+        """Step every copy, store the completed n-step transitions, reset at the horizon."""
+        nonlocal state, obs, mask, last_return
+        moves, sched = features.to_env_actions(inst, state, act, learned)
+        state, _, r = env.step_state(join_actions(moves, sched))
+        next_obs, next_mask = observe(state), state_mask(inst, state, cfg)
+        done = state.t > inst.horizon
+        ep_return[:] += r
+        for tr in nstep.push(obs, act, r, next_obs, done, next_mask):
+            replay.add(*tr)
+        if done:  # every copy ends together: reset all copies
+            n["episodes"] += cfg.num_envs
+            last_return = float(ep_return.mean())
+            ep_return[:] = 0.0
+            env.reset()
+            state = env.state
+        obs, mask = observe(state), state_mask(inst, state, cfg)
+        n["env_steps"] += cfg.num_envs
+        n["vsteps"] += 1
 
-    def _observe(self, state: SimState) -> None:
-        self.state = state
-        self.obs = self.observe(state)
-        self.mask = state_mask(self.inst, state, self.cfg)
+    def evaluate() -> None:
+        # The rollout stops at the time limit (`plan_until`: hover from there).
+        nonlocal eval_vstep
+        row = ev.record(online, greedy_policy(inst, online, cfg), deadline, {
+            "vector_step": n["vsteps"], "env_steps": n["env_steps"], "updates": n["updates"],
+            "episodes": n["episodes"], "eps": round(eps, 5), "loss": loss,
+            "episode_return": last_return})
+        eval_vstep = n["vsteps"]
+        if on_log is not None:  # with the best plan so far, as PPO's `on_eval` rows
+            best_moves, best_schedule = ev.plans.best()
+            on_log(dict(row, total_steps=cfg.total_steps, time_limit_s=time_limit_s,
+                        best_moves=best_moves, best_schedule=best_schedule))
 
-    def progress(self) -> float:
-        """Fraction of the run done: of total_steps when set, else of the time limit. A capped
-        run counts steps alone, so its epsilon, and its weights, owe nothing to the clock: the
-        same seed and steps train the same weights whatever the budget (a complete checkpoint
-        serves every larger budget, `aoibench.solvers.drl_base.budget_free`)."""
-        if self.cfg.total_steps is not None:
-            return min(self.env_steps / self.cfg.total_steps, 1.0)
-        if self.time_limit_s is not None:
-            return min((time.perf_counter() - self.t0) / max(self.time_limit_s, 1e-9), 1.0)
-        return 0.0
+    if demo is not None:
+        # dqn-demo only: 4 vector episodes that follow the plan, each component replaced by a
+        # random valid one with probability 0.1 (the states around the demonstrated path).
+        offsets = np.concatenate([[0], np.cumsum(nvec)])[:-1]
+        for _ in range(4):
+            for t in range(inst.horizon):
+                rand = random_actions(rng, mask, nvec)
+                want = np.broadcast_to(demo[t], rand.shape)
+                valid = mask[np.arange(rand.shape[0])[:, None], offsets + want]
+                env_step(np.where(valid & (rng.random(rand.shape) >= 0.1), want, rand))
+        n["env_steps"] = n["vsteps"] = 0  # the budget counts the agent's own transitions
 
-    def _epsilon(self) -> float:
-        cfg = self.cfg
+    evaluate()  # the untrained plan: the trace starts at once
+    while True:
+        if cfg.total_steps is not None and n["env_steps"] >= cfg.total_steps:
+            stopped_by = "steps"
+            break
+        elapsed = time.perf_counter() - t0
+        # Stop one evaluation's time early: the final evaluation then ends within the limit.
+        if time_limit_s is not None and elapsed + ev.eval_s >= time_limit_s:
+            stopped_by = "time_limit"
+            break
+        # Epsilon: of total_steps when set (a capped run owes nothing to the clock, so a
+        # complete checkpoint serves every larger budget), else of the time limit.
         if cfg.eps_fraction is None:  # the paper's: decay per episode over all copies
-            return max(cfg.eps_min, cfg.eps_start * cfg.eps_decay
-                       ** (self.env_steps / self.inst.horizon))
-        frac = min(self.progress() / max(cfg.eps_fraction, 1e-9), 1.0)
-        return cfg.eps_start + frac * (cfg.eps_min - cfg.eps_start)
-
-    def act(self) -> np.ndarray:
-        """Epsilon-greedy learned components [B, K] for the current state."""
-        import torch
-
-        cfg = self.cfg
-        self.eps = self._epsilon()
-        explore = self.rng.random(cfg.num_envs) < self.eps
-        act = random_actions(self.rng, self.mask, self.nvec)
+            eps = max(cfg.eps_min, cfg.eps_start * cfg.eps_decay
+                      ** (n["env_steps"] / inst.horizon))
+        else:
+            if cfg.total_steps is not None:
+                progress = min(n["env_steps"] / cfg.total_steps, 1.0)
+            else:
+                progress = min(elapsed / max(time_limit_s or 0.0, 1e-9), 1.0)
+            frac = min(progress / max(cfg.eps_fraction, 1e-9), 1.0)
+            eps = cfg.eps_start + frac * (cfg.eps_min - cfg.eps_start)
+        explore = rng.random(cfg.num_envs) < eps
+        act = random_actions(rng, mask, nvec)
         if not explore.all():
             with torch.no_grad():
-                q = self.online(torch.as_tensor(self.obs, device=self.dev))
-                g = self.qf.greedy(q, torch.as_tensor(self.mask, device=self.dev)).cpu().numpy()
+                q = online(torch.as_tensor(obs, device=dev))
+                g = qf.greedy(q, torch.as_tensor(mask, device=dev)).cpu().numpy()
             act = np.where(explore[:, None], act, g)
-        return act
-
-    def env_step(self, act: np.ndarray) -> None:
-        """Step every copy, store the completed n-step transitions, reset at the horizon."""
-        inst, cfg = self.inst, self.cfg
-        obs = self.obs
-        moves, sched = features.to_env_actions(inst, self.state, act, cfg.schedule == "learned")
-        state, _, r = self.env.step_state(join_actions(moves, sched))
-        next_obs = self.observe(state)
-        next_mask = state_mask(inst, state, cfg)
-        done = state.t > inst.horizon
-        self.ep_return += r
-        for tr in self.nstep.push(obs, act, r, next_obs, done, next_mask):
-            self.replay.add(*tr)
-        if done:  # every copy ends together: reset all copies
-            self.episodes += cfg.num_envs
-            self.last_return = float(self.ep_return.mean())
-            self.ep_return[:] = 0.0
-            self.env.reset()
-            state = self.env.state
-        self._observe(state)
-        self.env_steps += cfg.num_envs
-        self.vsteps += 1
-
-    def add_demonstrations(self, demo: np.ndarray, episodes: int = 4,
-                           noise: float = 0.1) -> None:
-        """Fill the replay with `episodes` vector episodes that follow the demonstration plan
-        `demo` [T, K], each component replaced by a random valid one with probability `noise`
-        (so the copies visit the states around the demonstrated path). A planner in the loop:
-        only the hybrid `dqn-demo` solver calls this, never the default `dqn`."""
-        for _ in range(episodes):
-            for t in range(self.inst.horizon):
-                rand = random_actions(self.rng, self.mask, self.nvec)
-                want = np.broadcast_to(demo[t], rand.shape)
-                offsets = np.concatenate([[0], np.cumsum(self.nvec)])[:-1]
-                valid = self.mask[np.arange(rand.shape[0])[:, None], offsets + want]
-                keep = valid & (self.rng.random(rand.shape) >= noise)
-                self.env_step(np.where(keep, want, rand))
-        self.env_steps = self.vsteps = 0  # the budget counts the agent's own transitions
-
-    def update(self) -> None:
-        """One gradient step on a uniform minibatch; hard target copies on schedule."""
-        import torch
-
-        cfg, dev, qf = self.cfg, self.dev, self.qf
-        o, a, r, o2, d, m2 = (torch.as_tensor(x, device=dev)
-                              for x in self.replay.sample(self.rng, cfg.batch_size or 64))
-        m2 = m2 if cfg.mask_target else None
-        with torch.no_grad():
-            q_next = self.target(o2)
-            if cfg.double:
-                nxt = qf.value_at(q_next, qf.greedy(self.online(o2), m2).to(dev))
-            else:
-                nxt = qf.best(q_next, m2)
-            y = r * cfg.reward_scale + self.gamma_n * (1.0 - d) * nxt
-        loss = torch.nn.functional.mse_loss(qf.value_at(self.online(o), a), y)
-        self.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if cfg.grad_clip:
-            torch.nn.utils.clip_grad_norm_(self.online.parameters(), cfg.grad_clip)
-        self.opt.step()
-        self.loss = float(loss.detach())
-        self.updates += 1
-        if self.updates % cfg.target_update_every == 0:
-            self.target.load_state_dict(self.online.state_dict())
-
-    def evaluate(self, on_log: Callable[[dict[str, Any]], None] | None,
-                 time_limit_s: float | None) -> dict[str, Any]:
-        """Score the greedy plan by re-simulation; keep the best weights; log a curve row. The
-        rollout stops at the time limit (`plan_until`: hover by the max-age rule from there),
-        so an evaluation on a large instance never runs past it."""
-        deadline = None if time_limit_s is None else self.t0 + time_limit_s
-        row = self.ev.record(self.online, greedy_policy(self.inst, self.online, self.cfg),
-                             deadline, {
-            "vector_step": self.vsteps, "env_steps": self.env_steps, "updates": self.updates,
-            "episodes": self.episodes, "eps": round(self.eps, 5), "loss": self.loss,
-            "episode_return": self.last_return})
-        self.eval_vstep = self.vsteps
-        if on_log is not None:  # with the best plan so far, as PPO's `on_eval` rows
-            best_moves, best_schedule = self.ev.plans.best()
-            on_log(dict(row, total_steps=self.cfg.total_steps, time_limit_s=time_limit_s,
-                        best_moves=best_moves, best_schedule=best_schedule))
-        return row
-
-    def _stop_reason(self, time_limit_s: float | None) -> str | None:
-        if self.cfg.total_steps is not None and self.env_steps >= self.cfg.total_steps:
-            return "steps"
-        # Stop one evaluation's time early: the final evaluation then ends within the limit.
-        if time_limit_s is not None \
-                and time.perf_counter() - self.t0 + self.ev.eval_s >= time_limit_s:
-            return "time_limit"
-        return None
-
-    def run(self, time_limit_s: float | None,
-            on_log: Callable[[dict[str, Any]], None] | None) -> TrainResult[DqnConfig]:
-        cfg = self.cfg
-        self.time_limit_s = time_limit_s
-        self.evaluate(on_log, time_limit_s)  # the untrained plan: the trace starts at once
-        while (stopped_by := self._stop_reason(time_limit_s)) is None:
-            self.env_step(self.act())
-            if self.env_steps >= cfg.learning_starts and self.vsteps % cfg.train_every == 0:
-                for _ in range(cfg.updates_per_train):
-                    self.update()
-            if self.vsteps % cfg.eval_every == 0:
-                self.evaluate(on_log, time_limit_s)
-        out_of_time = time_limit_s is not None \
-            and time.perf_counter() - self.t0 >= time_limit_s
-        if not (out_of_time and self.eval_vstep == self.vsteps):  # else nothing trained since,
-            self.evaluate(on_log, time_limit_s)  # and a rollout now would be all hover
-        counts = {"env_steps": self.env_steps, "updates": self.updates,
-                  "episodes": self.episodes}
-        weights, stats = self.ev.finish(self.online, counts, stopped_by=stopped_by,
-                                        complete=stopped_by == "steps", seed=self.seed)
-        return TrainResult(weights, self.cfg, stats, self.ev.curve)
+        env_step(act)
+        if n["env_steps"] >= cfg.learning_starts and n["vsteps"] % cfg.train_every == 0:
+            for _ in range(cfg.updates_per_train):
+                o, a, r, o2, d, m2 = (torch.as_tensor(x, device=dev)
+                                      for x in replay.sample(rng, cfg.batch_size or 64))
+                m2 = m2 if cfg.mask_target else None
+                with torch.no_grad():
+                    q_next = target(o2)
+                    if cfg.double:
+                        nxt = qf.value_at(q_next, qf.greedy(online(o2), m2).to(dev))
+                    else:
+                        nxt = qf.best(q_next, m2)
+                    y = r * cfg.reward_scale + gamma_n * (1.0 - d) * nxt
+                td = torch.nn.functional.mse_loss(qf.value_at(online(o), a), y)
+                opt.zero_grad(set_to_none=True)
+                td.backward()
+                if cfg.grad_clip:
+                    torch.nn.utils.clip_grad_norm_(online.parameters(), cfg.grad_clip)
+                opt.step()
+                loss = float(td.detach())
+                n["updates"] += 1
+                if n["updates"] % cfg.target_update_every == 0:
+                    target.load_state_dict(online.state_dict())
+        if n["vsteps"] % cfg.eval_every == 0:
+            evaluate()
+    out_of_time = time_limit_s is not None and time.perf_counter() - t0 >= time_limit_s
+    if not (out_of_time and eval_vstep == n["vsteps"]):  # else nothing trained since, and a
+        evaluate()  # rollout now would be all hover
+    counts = {k: n[k] for k in ("env_steps", "updates", "episodes")}
+    weights, stats = ev.finish(online, counts, stopped_by=stopped_by,
+                               complete=stopped_by == "steps", seed=seed)
+    return TrainResult(weights, cfg, stats, ev.curve)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -524,8 +401,8 @@ class _Trainer:
 
 def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnConfig],
                     code: str = "") -> Path:
-    """Write a DQN checkpoint atomically and return its path (`code`: the training solver's
-    code fingerprint; "" for `aoibench train`, whose file is an input of the cells using it)."""
+    """Write a DQN checkpoint atomically (`code`: the training solver's code fingerprint; ""
+    for `aoibench train`, whose file is an input of the cells using it)."""
     from aoibench.drl.checkpoint import save_model_checkpoint
 
     return save_model_checkpoint(path, inst, fmt=FORMAT, state_dict=result.state_dict,
@@ -537,9 +414,8 @@ def save_checkpoint(path: str | Path, inst: Instance, result: TrainResult[DqnCon
 def load_checkpoint(path: str | Path, inst: Instance | None = None,
                     config: DqnConfig | None = None, code: str | None = None
                     ) -> ModelCheckpoint[DqnConfig]:
-    """Read a DQN checkpoint; with `inst` / `config` / `code` given, refuse one made for another
-    instance, another (resolved) config or by other code with an `InputError` naming the
-    difference."""
+    """Read a DQN checkpoint; with `inst` / `config` / `code`, refuse (`InputError`) one of
+    another instance, resolved config or code."""
     from aoibench.drl.checkpoint import load_model_checkpoint
 
     want = None
@@ -547,10 +423,7 @@ def load_checkpoint(path: str | Path, inst: Instance | None = None,
         want = config.resolve(inst).identity() if inst is not None else config.identity()
     blob = load_model_checkpoint(path, fmt=FORMAT, inst=inst, identity=want, kind="DQN ",
                                  code=code)
-    ident = dict(blob["config"])
-    if ident.get("hidden") is not None:
-        ident["hidden"] = tuple(ident["hidden"])
-    return ModelCheckpoint.of(blob, DqnConfig.from_options(ident))
+    return ModelCheckpoint.of(blob, DqnConfig.from_options(dict(blob["config"])))
 
 
 def load_net(inst: Instance, cfg: DqnConfig, state_dict: dict[str, Any],

@@ -13,7 +13,7 @@ import csv
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
@@ -96,6 +96,13 @@ def config_from_options(cls: type[C], options: dict[str, Any], kind: str,
     return cls(**opts)
 
 
+def config_identity(cfg: Any, skip: Sequence[str]) -> dict[str, Any]:
+    """What a checkpoint must match: a config's fields less `skip` (where and how fast it runs,
+    or an input whose resolved sizes are kept), tuples as lists (as JSON reads them back)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()
+            if k not in skip}
+
+
 def check_choices(cfg: Any, choices: dict[str, Sequence[str]]) -> None:
     """`InputError` (field: the option) for a string option outside its allowed values."""
     for name, allowed in choices.items():
@@ -176,6 +183,26 @@ def seeded_torch(seed: int) -> Iterator[None]:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield
+
+
+def net_policy(inst: Instance, net: Any, observe: Callable[[SimState], np.ndarray],
+               mask_of: Callable[[SimState], np.ndarray], pick: Callable[[Any, Any], np.ndarray],
+               learned_schedule: bool) -> Policy:
+    """The closed-loop policy of a network for `aoibench.problem.rollout`: `pick(obs, mask)`
+    (torch tensors on the net's device, no grad) gives the learned components [B, K]."""
+    import torch
+
+    from aoibench.drl.features import to_env_actions
+
+    dev = next(net.parameters()).device
+
+    def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
+        with torch.no_grad():
+            comp = pick(torch.as_tensor(observe(state), device=dev),
+                        torch.as_tensor(mask_of(state), device=dev))
+        return to_env_actions(inst, state, comp, learned_schedule)
+
+    return policy
 
 
 def plan_of(inst: Instance, policy: Policy) -> tuple[np.ndarray, np.ndarray]:

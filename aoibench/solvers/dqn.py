@@ -46,9 +46,9 @@ class Dqn(DrlSolver):
     def check_options(cls, options: dict[str, Any]) -> None:
         """Unknown option, wrong type, unknown preset or choice -> InputError `--option dqn.KEY`
         (raised when the harness builds the solver, before any training)."""
-        from aoibench.drl.dqn import DqnConfig, option_types
+        from aoibench.drl.dqn import OPTION_TYPES, DqnConfig
 
-        check_option_types(cls.name, options, {**option_types(), "checkpoint": str})
+        check_option_types(cls.name, options, {**OPTION_TYPES, "checkpoint": str})
         opts = {k: v for k, v in options.items() if k != "checkpoint"}
         try:
             DqnConfig.from_options(opts)
@@ -84,9 +84,9 @@ class Dqn(DrlSolver):
         return greedy_policy(inst, load_net(inst, cfg, state_dict), cfg)
 
     def memory_bytes(self, inst: Instance, cfg: Any) -> int | None:
-        from aoibench.drl.dqn import memory_bytes
+        from aoibench.drl.memory import dqn_bytes
 
-        return memory_bytes(inst, cfg)
+        return dqn_bytes(inst, cfg)
 
     def extra_meta(self, cfg: Any) -> dict[str, Any]:
         return {"head": cfg.head, "obs": cfg.obs}

@@ -81,9 +81,9 @@ class Ppo(DrlSolver):
         return greedy_policy(inst, load_agent(inst, cfg, state_dict), cfg)
 
     def memory_bytes(self, inst: Instance, cfg: Any) -> int | None:
-        from aoibench.drl.ppo import memory_bytes
+        from aoibench.drl.memory import ppo_bytes
 
-        return memory_bytes(inst, cfg)
+        return ppo_bytes(inst, cfg)
 
     def extra_meta(self, cfg: Any) -> dict[str, Any]:
         return {"head": cfg.head, "features": cfg.features}
