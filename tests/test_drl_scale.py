@@ -39,7 +39,8 @@ OVERSIZE = spread(201, 16, 5000, 600, name="oversize")
 
 def test_replay_and_rollout_fit_their_budgets():
     from aoibench.drl.dqn import DqnConfig
-    from aoibench.drl.ppo import PpoConfig, sample_bytes
+    from aoibench.drl.memory import ppo_sample_bytes as sample_bytes
+    from aoibench.drl.ppo import PpoConfig
 
     big = parse_instance(spread(101, 16, 500, 600), default_name="big")
     q = DqnConfig().resolve(big)

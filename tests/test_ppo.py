@@ -247,6 +247,7 @@ def test_random_starts_vary_cells_and_ages_only() -> None:
 
 def test_a_rollout_past_its_deadline_is_cut_where_its_update_still_fits(monkeypatch) -> None:
     import aoibench.drl.ppo as ppo_mod
+    import aoibench.drl.training as training_mod
     from aoibench.drl.ppo import MIN_CUT_STEPS, UPDATE_COST
 
     class Clock:  # one second per reading: the pace is one second a slot, whatever the machine
@@ -263,7 +264,9 @@ def test_a_rollout_past_its_deadline_is_cut_where_its_update_still_fits(monkeypa
     agent = build_agent(inst, cfg)
 
     def run(deadline: float | None):
-        monkeypatch.setattr(ppo_mod, "time", Clock())
+        clock = Clock()  # one clock for the rollout and its pacing (`training.rollout_pace`)
+        monkeypatch.setattr(ppo_mod, "time", clock)
+        monkeypatch.setattr(training_mod, "time", clock)
         env = VecUAVEnv(inst, cfg.num_envs)
         env.reset(seed=0)
         return collect(env, agent, cfg, np.random.default_rng(0), observer(inst, cfg.observation),

@@ -2,53 +2,27 @@
 style (after CleanRL's ppo.py, with invalid-action masking as in Huang & Ontanon 2020).
 
 The loop: collect `num_steps` slots from `num_envs` copies of `VecUAVEnv` (one batched simulator
-call per slot, no Python loop per copy), compute advantages by GAE(lambda), then `update_epochs`
-passes of the clipped surrogate objective with an entropy bonus and a value loss over shuffled
-minibatches. Repeat until the time limit (budget-true) or `total_steps` when it is set.
+call per slot), advantages by GAE(lambda), then `update_epochs` passes of the clipped surrogate
+with an entropy bonus and a value loss over shuffled minibatches; until the time limit
+(budget-true) or `total_steps`.
 
-Policy head: factored (MultiDiscrete): one categorical per action component, all from one
-torso, log pi(a|s) = sum over components. Which components the network chooses is the
-`schedule` switch:
-- ``"rule"`` (default): the network chooses each UAV's move only; each UAV schedules the
-  covered device of largest theta_d * A_d (`schedule_by_index` of `aoibench.problem.schedule`,
-  the random walk's schedule). This is a choice of action space, not a planner in the loop:
-  what is learned is the trajectory.
-- ``"learned"``: the network chooses (move, schedule) per UAV, the paper's action space; with
-  `mask_uncovered` the schedules of devices the UAV does not cover are masked (they can only
-  cost the penalty z).
+The policy is factored (one categorical per action component, log pi = their sum). With
+`schedule="rule"` (default) the network chooses each UAV's move and each UAV serves its covered
+device of largest theta_d * A_d: an action space, not a planner in the loop; `"learned"` is the
+paper's (move, schedule) per UAV. Invalid actions get logit -inf, so sampling (Gumbel-max with
+numpy noise), the argmax and the entropy never see them. Observations: `features.observer`
+(`features="geometry"` adds per-UAV coverage, offsets to each device's nearest cover and a fuel
+ratio). `head="field"` (default) adds to each move's logit a learned per-device urgency (one
+small network shared by every device) times how much the move shortens the way to the device's
+coverage: every parameter is learned, no planner in it.
 
-Masking: the logits of invalid actions are set to -inf before the softmax (moves that would
-leave the grid, by `aoibench.drl.env.move_masks`, and uncovered schedules when asked), so a
-masked action has probability exactly 0: sampling (Gumbel-max with numpy noise) and the greedy
-argmax never pick one, and the entropy sums only over valid actions.
-
-Observations: `aoibench.drl.env.encode`, plus with ``features="geometry"`` per UAV which devices
-it covers now, the offset (dx, dy) / (n-1) to each device's nearest covering cell (a fixed
-instance gives the map, but the offsets tell the network where to go in one linear step) and a
-fuel ratio: battery margin over what the remaining slots cost at the cheapest rate (hovering
-often costs more than flying, and a UAV that hovers early is sent home by the safety rule long
-before the horizon: the ratio makes that visible at once rather than 30 slots later).
-
-Move head (`head`): "mlp" is CleanRL's actor MLP. "field" (default) adds to each move's logit
--sum_d urgency(u, d) * (moves from the cell after the move to device d's coverage), where
-urgency is one small network of (age_d, theta_d, covered, moves now, t, fuel) shared by every
-device: a learned potential field over geometry the observation already carries, so that what
-the network learns about one device's ageing applies to all of them. Every parameter is
-learned; there is no planner in it.
-
-`random_starts` (default 0.5): half the training copies start each episode at a random cell with
-random ages (exploring starts); the plan is always the rollout from the instance's own start.
-Without it the PPO settles on the 5-device Fig. 6 copy in a cycle that never serves one far
-device (1.39x the best planner after 300 s); with it, 0.98x (reports/ppo).
-
-Design choices, fixed here: rewards scaled by `reward_scale` (default 1 / (10 sum theta)) for the
-value loss; advantages normalised per minibatch; separate actor and critic MLPs (tanh,
-orthogonal init, CleanRL's); the greedy plan (argmax of every component, re-simulated by
-`aoibench.problem.evaluate`) is evaluated every `eval_every` iterations and with `keep_best` the
-weights of the best evaluation are kept (the MDP is deterministic, so that is the plan's true
-score). Seeding: init by `torch.manual_seed(seed)` inside `torch.random.fork_rng`, every draw
-(actions, minibatch order) from `numpy.random.default_rng(seed)`: the same seed and the same
-step cap give the same weights on the same machine.
+`random_starts` (default 0.5): half the training copies start each episode at a random cell
+with random ages; the plan is always the rollout from the instance's start (without it the
+5-device Fig. 6 copy settles in a cycle that never serves one far device: 1.39x the best
+planner after 300 s; with it 0.98x, reports/ppo). With `keep_best` the weights of the best
+greedy evaluation are kept (the MDP is deterministic). Seeding: init by `torch.manual_seed`
+inside `fork_rng`, every draw from `numpy.random.default_rng(seed)`: the same seed and step cap
+give the same weights on the same machine.
 """
 
 from __future__ import annotations
@@ -56,7 +30,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -72,13 +46,21 @@ from aoibench.drl.losses import (
     masked_log_probs,
     sample,
 )
+from aoibench.drl.memory import DEFAULT_ENVS, MB
+from aoibench.drl.memory import ppo_sample_bytes as sample_bytes
 from aoibench.drl.training import (
+    MIN_CUT_STEPS,
+    UPDATE_COST,
     Evaluations,
+    Policy,
     TrainResult,
     check_choices,
     check_device,
     config_from_options,
+    config_identity,
+    net_policy,
     option_types,
+    rollout_pace,
     seeded_torch,
     start_states,
     torch_threads,
@@ -91,15 +73,7 @@ if TYPE_CHECKING:  # torch is imported lazily inside the functions that need it
 SCHEDULES = ("rule", "learned")
 HEADS = ("mlp", "field")
 FEATURES = ("env", "geometry")
-DEFAULT_ENVS = 64  # copies when num_envs is None and they fit `rollout_mb`
 MIN_STEPS = 16  # a memory-shortened rollout keeps at least this many slots per copy
-MB = 1 << 20
-FIELD_ROW_BYTES = 400  # field head activations kept for backward, per UAV x device of a row
-#: An update pass over a sample costs about this many collection steps of it (forward and
-#: backward of the actor and critic against one no-grad forward, the features and the
-#: simulator; measured on 61x61 / 8 UAVs / 150 devices): it predicts an iteration's length.
-UPDATE_COST = 3.0
-MIN_CUT_STEPS = 8  # a rollout cut short at its deadline keeps at least this many slots
 
 
 @dataclass(frozen=True)
@@ -111,26 +85,17 @@ class PpoConfig:
     features: str = "geometry"
     """Observation: "env" (`aoibench.drl.env.encode`) or "geometry" (plus coverage and offsets)."""
     head: str = "field"
-    """Move logits: "mlp" (an MLP of the observation) or "field" (the MLP plus a learned
-    per-device urgency, one small network shared by all devices, times how much each move
-    shortens the way to the device's coverage; see `build_agent`)."""
+    """Move logits: "mlp" (an MLP of the observation) or "field" (plus the learned urgency)."""
     mask_uncovered: bool = True
     """With schedule="learned", mask schedules of devices the UAV does not cover."""
     total_steps: int | None = None
     """Cap on environment transitions (None: train until the time limit)."""
     num_envs: int | None = None
-    """Copies of the environment stepped together by one batched simulator call; None = 64,
-    fewer when even `MIN_STEPS` slots of 64 copies would not fit `rollout_mb`."""
+    """Copies stepped together; None = 64, fewer when `MIN_STEPS` slots would not fit."""
     num_steps: int | None = None
-    """Slots per copy per rollout; None = the horizon T (one whole episode per copy), fewer
-    when num_envs x T transitions would not fit `rollout_mb` (the rollout then ends mid-episode
-    and GAE bootstraps from the critic, as CleanRL's)."""
+    """Slots per copy per rollout; None = the horizon, fewer when they would not fit."""
     rollout_mb: float = 3072.0
-    """Memory budget in MB of one rollout and its update: the stored transitions plus one
-    minibatch's copy and the field head's activations (~400 bytes per UAV x device a row). It
-    sizes num_steps / num_envs left at None: 16 UAVs x 500 devices (0.39 MB an observation)
-    would need 40 GB for 64 copies x 600 slots. Not part of a checkpoint's identity: the sizes
-    it gives are."""
+    """MB of one rollout and its update (`memory.ppo_sample_bytes`), sizing the None shapes."""
     hidden: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the actor and of the critic."""
     lr: float = 1e-3
@@ -156,8 +121,7 @@ class PpoConfig:
     reward_scale: float | None = None
     """Factor on rewards for the value function; None = 1 / (10 sum_d theta_d)."""
     random_starts: float = 0.5
-    """Share of training copies that start each episode at a random cell with random ages
-    (exploring starts); the plan is always rolled out from the instance's start."""
+    """Share of training copies that start each episode at a random cell with random ages."""
     eval_every: int = 2
     """Iterations (rollout + update) between greedy evaluations."""
     keep_best: bool = True
@@ -216,9 +180,8 @@ class PpoConfig:
                        hidden=tuple(int(h) for h in self.hidden))
 
     def _rollout_shape(self, inst: Instance) -> tuple[int, int]:
-        """(num_envs, num_steps): the given ones, else 64 copies x T slots shrunk to fit
-        `rollout_mb`, slots first (down to `MIN_STEPS`: more copies keep the batch diverse),
-        then copies (down to one)."""
+        """(num_envs, num_steps): the given ones, else 64 x T shrunk to fit `rollout_mb`, slots
+        first (down to `MIN_STEPS`: more copies keep the batch diverse), then copies."""
         envs = self.num_envs or DEFAULT_ENVS
         steps = self.num_steps or inst.horizon
         fit = int(self.rollout_mb * MB) // sample_bytes(inst, self)  # transitions that fit
@@ -229,12 +192,8 @@ class PpoConfig:
         return envs, steps
 
     def identity(self) -> dict[str, Any]:
-        """What a checkpoint must match: every field but where and how fast it runs."""
-        d = asdict(self)
-        for k in ("device", "threads", "rollout_mb"):  # rollout_mb: the sizes it gave are kept
-            d.pop(k)
-        d["hidden"] = list(d["hidden"])
-        return d
+        """What a checkpoint must match (rollout_mb out: the sizes it gave are kept)."""
+        return config_identity(self, ("device", "threads", "rollout_mb"))
 
     @staticmethod
     def from_options(options: dict[str, Any]) -> PpoConfig:
@@ -247,37 +206,7 @@ OPTION_TYPES: dict[str, type | tuple[type, ...]] = option_types(PpoConfig)
 
 
 # ---------------------------------------------------------------------------------------------
-# Memory, network, greedy policy
-
-
-def sample_bytes(inst: Instance, cfg: PpoConfig) -> int:
-    """Bytes one transition of a rollout costs at the update's peak: its stored observation,
-    mask, actions and scalars, plus its share of one minibatch (the gathered observations and,
-    with the field head, the activations autograd keeps: `FIELD_ROW_BYTES` per UAV x device)."""
-    dim, sizes = cfg.obs_dim(inst), cfg.action_sizes(inst)
-    mask, k = sum(sizes), len(sizes)
-    stored = 4 * dim + mask + 8 * k + 20
-    row = 4 * dim + (FIELD_ROW_BYTES * inst.n_uav * inst.n_devices if cfg.head == "field" else 0)
-    return int(stored + row // max(cfg.num_minibatches, 1)) + 1
-
-
-def memory_bytes(inst: Instance, cfg: PpoConfig) -> int:
-    """Bytes a training run of a resolved config holds at its peak, from the sizes alone (no
-    table is built): the rollout and its update (`sample_bytes`), the observer's tables
-    (float32 [C, D, 2] offsets and [C, M, D] field, and the float64 arrays they are made from
-    while they are built), the per-instance geometry ([C, D] tables and their build arrays) and
-    one collection step of `num_envs` copies. The interpreter and torch are
-    `aoibench.solvers.drl_base.BASE_MB`."""
-    c, d, m = inst.n_cells, inst.n_devices, inst.directions
-    envs, steps = cfg.num_envs or DEFAULT_ENVS, cfg.num_steps or inst.horizon
-    rollout = envs * steps * sample_bytes(inst, cfg)
-    geometry = c * d * (1 + 8 + 16 + 8)  # cover; cover_geometry; its build arrays; nearest
-    observer = 0
-    if cfg.features == "geometry":
-        fm = m if cfg.head == "field" else 0
-        observer = 4 * c * d * (2 + fm) + 8 * c * d * (3 + 2 * fm)
-    step = envs * (8 * cfg.obs_dim(inst) + FIELD_ROW_BYTES // 4 * inst.n_uav * d)
-    return int(rollout + geometry + observer + step)
+# Network, masks, greedy policy
 
 
 def policy_mask(inst: Instance, cfg: PpoConfig, state: SimState) -> np.ndarray:
@@ -287,10 +216,8 @@ def policy_mask(inst: Instance, cfg: PpoConfig, state: SimState) -> np.ndarray:
 
 
 def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
-    """Actor (one logit per action of every component) and critic MLPs, CleanRL's init
-    (`aoibench.drl.nets.ActorCritic`); the field head reads its inputs where the observer puts
-    them (`features.field_inputs`). Built inside `torch.random.fork_rng`: the global torch RNG
-    is left as it was."""
+    """Actor and critic MLPs, CleanRL's init (`nets.ActorCritic`; the field head reads
+    `features.field_inputs`), built inside `fork_rng`: the global torch RNG is spared."""
     import torch
 
     from aoibench.drl.nets import ActorCritic, FieldLayout
@@ -300,23 +227,13 @@ def build_agent(inst: Instance, cfg: PpoConfig) -> torch.nn.Module:
         return ActorCritic(cfg.obs_dim(inst), cfg.hidden, sum(cfg.action_sizes(inst)), field)
 
 
-def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig
-                  ) -> Callable[[SimState], tuple[np.ndarray, np.ndarray]]:
+def greedy_policy(inst: Instance, agent: torch.nn.Module, cfg: PpoConfig) -> Policy:
     """The closed-loop argmax policy, for `aoibench.problem.rollout`."""
-    import torch
-
     sizes = cfg.action_sizes(inst)
-    observe = features.observer(inst, cfg.observation)
-    dev = next(agent.parameters()).device
-
-    def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
-        with torch.no_grad():
-            obs = torch.as_tensor(observe(state), device=dev)
-            mask = torch.as_tensor(policy_mask(inst, cfg, state), device=dev)
-            comp = sample(masked_log_probs(agent.logits(obs), mask, sizes), None)
-        return features.to_env_actions(inst, state, comp, cfg.schedule == "learned")
-
-    return policy
+    return net_policy(inst, agent, features.observer(inst, cfg.observation),
+                      lambda s: policy_mask(inst, cfg, s),
+                      lambda o, m: sample(masked_log_probs(agent.logits(o), m, sizes), None),
+                      cfg.schedule == "learned")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -331,33 +248,26 @@ def collect(env: VecUAVEnv, agent: torch.nn.Module, cfg: PpoConfig, rng: np.rand
             observe: Callable[[SimState], np.ndarray], ep_return: np.ndarray,
             returns: list[float], deadline: float | None = None) -> Rollout | None:
     """Step every copy `num_steps` slots with the sampled policy (autoreset at the horizon).
-    With a `deadline` (a `time.perf_counter()` reading), when the pace so far says the rollout
-    and its update (`UPDATE_COST` per sample and epoch) would end past it (on a large instance
-    the first iteration alone can take a minute), it ends the rollout early at the last slot
-    whose update still fits, bootstrapped by the critic as a rollout that ends mid-episode
-    does; it gives up, returning None, when fewer than `MIN_CUT_STEPS` slots would fit."""
+    With a `deadline` the rollout ends early at the last slot whose update still fits
+    (`training.rollout_pace`), bootstrapped by the critic as one that ends mid-episode; None
+    when not even `MIN_CUT_STEPS` slots would fit (on a large instance one iteration can take a
+    minute)."""
     import torch
 
     inst, s, b = env.inst, cfg.num_steps or env.inst.horizon, env.num_envs
     sizes = cfg.action_sizes(inst)
-    dim, k = cfg.obs_dim(inst), len(sizes)
-    ro = Rollout.zeros(s, b, dim, sum(sizes), k)
+    ro = Rollout.zeros(s, b, cfg.obs_dim(inst), sum(sizes), len(sizes))
+    least = max(MIN_CUT_STEPS, -(-cfg.num_minibatches // b))
     begin = time.perf_counter()
     for t in range(s):
         if t == 1:  # the pace is taken from the second step on: the first one warms up
             begin = time.perf_counter()
-        if deadline is not None and t > 1:
-            now = time.perf_counter()
-            pace = (now - begin) / (t - 1)
-            learn = pace * cfg.update_epochs * UPDATE_COST  # per collected slot
-            if now + pace * (s - t) + learn * s > deadline:  # the whole rollout would not fit
-                least = max(MIN_CUT_STEPS, -(-cfg.num_minibatches // b))
-                if t < least:
-                    if now + pace * (least - t) + learn * least > deadline:
-                        return None  # not even the shortest rollout worth an update
-                elif now + pace + learn * (t + 1) > deadline:  # not one slot more: cut here
-                    ro = ro.head(t)
-                    break
+        pace = rollout_pace(t, s, begin, deadline, cfg.update_epochs, least)
+        if pace == "give up":
+            return None
+        if pace == "cut":
+            ro = ro.head(t)
+            break
         state = env.state
         ro.obs[t], ro.mask[t] = observe(state), policy_mask(inst, cfg, state)
         with torch.no_grad():
@@ -423,21 +333,13 @@ def update(agent: torch.nn.Module, opt: torch.optim.Optimizer, cfg: PpoConfig, s
     return {"updates": steps, "approx_kl": kl, "entropy": ent_mean, "cut": float(out_of_time)}
 
 
-def train(
-    inst: Instance,
-    cfg: PpoConfig | None = None,
-    *,
-    seed: int = 0,
-    time_limit_s: float | None = None,
-    on_eval: Callable[[dict[str, Any]], None] | None = None,
-    t0: float | None = None,
-) -> TrainResult[PpoConfig]:
+def train(inst: Instance, cfg: PpoConfig | None = None, *, seed: int = 0,
+          time_limit_s: float | None = None,
+          on_eval: Callable[[dict[str, Any]], None] | None = None, t0: float | None = None
+          ) -> TrainResult[PpoConfig]:
     """Train until `time_limit_s` (seconds from `t0`, a `time.perf_counter()` reading, default
-    now) or `cfg.total_steps` transitions, whichever comes first (at least one of them must be
-    set). `on_eval` gets each curve row (`solve_wall_s` counted from `t0`), with the best greedy
-    plan so far as `best_moves` / `best_schedule` ([T, U] arrays). `stats` holds the anytime
-    trace (`anytime`) and the plan of each of its points (`anytime_plans`, `anytime_plan`:
-    `aoibench.drl.training.CurvePlans`)."""
+    now) or `cfg.total_steps` transitions, whichever comes first (one must be set). `on_eval`
+    gets each curve row with the best greedy plan so far (`best_moves` / `best_schedule`)."""
     cfg = (cfg or PpoConfig()).resolve(inst)
     if time_limit_s is None and cfg.total_steps is None:
         raise InputError("PPO needs a time limit or total_steps", field="total_steps")
@@ -470,8 +372,7 @@ def _train(inst: Instance, cfg: PpoConfig, seed: int, time_limit_s: float | None
     stopped_by = "steps"
     last_iter_s = 0.0  # how long the last iteration took: the next one is about as long
 
-    # The best weights, every anytime point's plan, the curve and its clocks.
-    ev = Evaluations(inst, "ppo", cfg.keep_best, t0)
+    ev = Evaluations(inst, "ppo", cfg.keep_best, t0)  # best weights, anytime plans, curve
     deadline = None if time_limit_s is None else t0 + time_limit_s
     # Rollouts and updates the deadline cut short (evaluations: `ev.cuts`): a complete run
     # without any owes nothing to its budget (`stats["deadline_cuts"]`).

@@ -396,6 +396,34 @@ def write_curve(path: str | Path, curve: list[dict[str, Any]], fields: Sequence[
 
 
 # ---------------------------------------------------------------------------------------------
+# The per-instance PPO's rollout pacing
+
+#: An update pass over a sample costs about this many collection steps of it (forward and
+#: backward of the actor and critic against one no-grad forward, the features and the
+#: simulator; measured on 61x61 / 8 UAVs / 150 devices): it predicts an iteration's length.
+UPDATE_COST = 3.0
+MIN_CUT_STEPS = 8  # a rollout cut short at its deadline keeps at least this many slots
+
+
+def rollout_pace(t: int, steps: int, begin: float, deadline: float | None, epochs: int,
+                 least: int) -> str | None:
+    """Before slot `t` of a rollout of `steps` slots whose second slot began at `begin` (the
+    first one warms up): "cut" when the rollout and its update (`UPDATE_COST` per sample and
+    epoch) would end past `deadline` and not one slot more fits, "give up" when not even the
+    `least` slots worth an update would, else None (go on)."""
+    if deadline is None or t <= 1:
+        return None
+    now = time.perf_counter()
+    pace = (now - begin) / (t - 1)
+    learn = pace * epochs * UPDATE_COST  # per collected slot
+    if now + pace * (steps - t) + learn * steps <= deadline:  # the whole rollout fits
+        return None
+    if t < least:
+        return "give up" if now + pace * (least - t) + learn * least > deadline else None
+    return "cut" if now + pace + learn * (t + 1) > deadline else None
+
+
+# ---------------------------------------------------------------------------------------------
 # Exploring starts and sampling, shared by the PPOs
 
 
