@@ -96,7 +96,7 @@ def test_a_play_cut_by_its_deadline_ends_by_it_hover_tail_included() -> None:
     """Past the point where the slots left could no longer all be hovered by the deadline the
     network is not asked again: the plan, hover tail and all, is back by the deadline (plus a
     slot's slack), and every slot from the cut on hovers."""
-    from aoibench.drl.ppo_general import play
+    from aoibench.drl.decode import play
     from aoibench.drl.training import torch_threads
     from aoibench.problem import initial_state
     from aoibench.problem.geometry import cover_geometry
@@ -160,7 +160,7 @@ def test_candidate_plans_are_valid_and_equal_the_full_decoding_when_k_covers_d()
 
 
 def test_a_pack_leaving_one_depot_splits_when_its_uavs_choose_in_turn() -> None:
-    from aoibench.drl.ppo_general import tie_rank
+    from aoibench.drl.decode import tie_rank
     from aoibench.problem import initial_state
     from aoibench.problem.scoring import simulate_plan
 
@@ -297,7 +297,7 @@ def test_the_network_shape_is_read_from_the_checkpoint(tmp_path: Path) -> None:
 
 
 def test_training_skips_validation_and_test_instances() -> None:
-    from aoibench.drl.ppo_general import draw_train, held_out_hashes
+    from aoibench.drl.data import draw_train, held_out_hashes
 
     dist = parse_distribution(TINY, source="tiny")
     held = held_out_hashes(dist, 1)

@@ -10,8 +10,11 @@ over the core simulator, and the learners (the paper's DQN, a PPO).
   shares: result, curves, thread scoping), `aoibench.drl.losses` (GAE and the clipped PPO loss
   of both PPOs), `aoibench.drl.features` (observations).
 - `aoibench.drl.checkpoint`: generic checkpoint I/O and refusals, the solvers' cache paths.
+- `aoibench.drl.memory`: the per-instance trainers' peak-memory estimates.
 - `aoibench.drl.ppo_general`: the PPO trained once over an instance distribution (its device
-  tokens in `aoibench.drl.features`, its device attention in `aoibench.drl.nets`).
+  tokens in `aoibench.drl.features`, its device attention in `aoibench.drl.nets`, its decoding,
+  shared with the `ppo-general` solver, in `aoibench.drl.decode`, its training stream in
+  `aoibench.drl.data`).
 
 ``import aoibench.drl`` registers ``aoibench/UAVAoI-v0`` with Gymnasium by entry-point string,
 so the environment module loads at `gym.make` time (and torch only with a learner).

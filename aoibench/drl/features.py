@@ -365,7 +365,7 @@ def observer(inst: Instance, kind: str) -> Callable[[SimState], np.ndarray]:
 # The K nearest are the neighbourhood a UAV of a training grid sees; with K >= D nothing changes.
 # The features that speak of the whole instance (mean weight, the nearest other UAV) are computed
 # over all devices first. `mates` replaces the cells from which the nearest other UAV is measured
-# (the cells teammates that already chose will move to: `ppo_general.play`).
+# (the cells teammates that already chose will move to: `decode.play`).
 #
 # Rows are ordered copy-major (row = b * U + u). `stack` pads several instances' tokens along
 # the device axis into one batch (with `dev_mask`), which is how one network forward serves a

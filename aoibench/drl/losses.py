@@ -66,6 +66,16 @@ def clipped_step(opt: torch.optim.Optimizer, loss: torch.Tensor, net: torch.nn.M
     opt.step()
 
 
+def masked_entropy(logp: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Entropy [N] of log-probabilities [N, M] over the valid actions of `mask` only."""
+    import torch
+
+    # Masked actions have log-probability -inf: zero them before the product, or their
+    # 0 * -inf poisons the gradient with NaN.
+    safe = torch.where(mask, logp, torch.zeros_like(logp))
+    return -(safe.exp() * safe * mask).sum(1)
+
+
 # ---------------------------------------------------------------------------------------------
 # The masked factored categorical (one categorical per action component)
 

@@ -1,34 +1,22 @@
 """PPO over a distribution of instances: one policy for instances it has never seen, in one file.
 
 The loop, top to bottom (CleanRL's ppo.py, with what changes when every rollout holds other
-instances):
+instances): draw `instances` new instances from the train split (`aoibench.drl.data`: never a
+validation or test one, their hashes kept), `copies` copies each, a share with exploring starts;
+play them together to their horizons (`play`: each slot one batched simulator call per instance
+and one forward of the device-attention network over the tokens of all of them); each UAV
+samples its move and serves its covered device of largest theta*A (the rule schedule of
+`dqn`/`ppo`). Rewards: minus the slot's mean weighted age over sum theta and A_max, shared by a
+copy's UAVs (one scale for every size); GAE(lambda) per UAV (shared weights, the team reward, as
+in MAPPO); `epochs` passes of the clipped surrogate + value loss + entropy bonus. Every
+`eval_every_s` seconds the greedy policy is scored on the validation split (the curve, with its
+ratio to `greedy-max-age` as a yardstick); every `save_every_s` seconds and at the end a
+checkpoint (weights, optimizer, RNG state, stream position, curve, drawn hashes) is written
+atomically, so a killed run resumes where it stands.
 
-1. Draw `instances` new instances from the train split's endless stream
-   (`aoibench.problem.distribution`); each gets `copies` copies, a share of them with exploring
-   starts (random cell and ages). Their content hashes are kept, so that a test set can be
-   proven disjoint from everything training drew.
-2. Play them together to their own horizons (`play`): each slot, every instance is stepped by
-   its own batched simulator call, and the tokens of all of them
-   (`aoibench.drl.features.observe_tokens`, padded along the device axis) go through one forward
-   pass of the device-attention network (`aoibench.drl.nets.DeviceAttention`). Each UAV samples
-   its move; each UAV serves its covered device of largest theta*A (the rule schedule of
-   `dqn`/`ppo`: an action space, not a planner in the loop: the network learns the
-   trajectories).
-3. Rewards: minus the slot's mean weighted age, sum theta A / sum theta / A_max, shared by the
-   UAVs of a copy (instances of any size on one scale). Advantages by GAE(lambda) per UAV (the
-   UAVs share weights, each is an agent with the team reward, as in MAPPO).
-4. `epochs` passes of the clipped surrogate + value loss + entropy bonus over shuffled
-   minibatches of rows.
-5. Every `eval_every_s` seconds, the greedy policy on the validation split; the curve (mean
-   weighted AoI over the validation instances, and its ratio to `greedy-max-age` there, a
-   yardstick for the curve only) is saved as CSV. Every `save_every_s` seconds and at the end
-   a checkpoint (weights, optimizer, RNG state, stream position, curve, drawn hashes) is
-   written atomically, so a killed run resumes where its checkpoint stands.
-
-Budget-true: training stops at `time_limit_s` of training time (summed over resumes) or at
-`total_steps` environment transitions (copy-slots), whichever comes first. With `total_steps`
-and a seed, a run is reproducible on one machine: every draw comes from
-`numpy.random.default_rng` state saved in the checkpoint, and torch only does arithmetic.
+Budget-true: it stops at `time_limit_s` of training time (summed over resumes) or `total_steps`
+copy-slots. With `total_steps` and a seed a run is reproducible on one machine: every draw comes
+from `numpy.random.default_rng` state saved in the checkpoint; torch only does arithmetic.
 """
 
 from __future__ import annotations
@@ -46,20 +34,20 @@ import numpy as np
 import torch
 
 from aoibench.drl.buffers import TokenRollout
-from aoibench.drl.features import MOVES, observe_tokens, stack
-from aoibench.drl.losses import clipped_loss, clipped_step, gae
+from aoibench.drl.data import draw_train, held_out_hashes
+from aoibench.drl.decode import greedy_scores, play
+from aoibench.drl.features import MOVES, stack
+from aoibench.drl.losses import clipped_loss, clipped_step, gae, masked_entropy
 from aoibench.drl.nets import DeviceAttention, NetConfig, build_attention
 from aoibench.drl.training import (
     TrainResult,
-    gumbel_argmax,
     start_states,
     torch_threads,
     write_curve,
 )
 from aoibench.fileio import atomic_write_with
-from aoibench.problem import FLYING, InputError, Instance, SimState, initial_state, step
-from aoibench.problem.distribution import Distribution, content_hash
-from aoibench.problem.schedule import schedule_by_index, weighted_age
+from aoibench.problem import InputError, Instance
+from aoibench.problem.distribution import Distribution
 
 FORMAT = "aoibench-ppo-general/1"
 
@@ -126,138 +114,6 @@ class GeneralConfig:
         return d
 
 
-def choose(logits: torch.Tensor, rng: np.random.Generator | None) -> np.ndarray:
-    """Moves [N]: argmax (rng None) or a sample by Gumbel-max with numpy noise; a masked move
-    (logit -inf) is never chosen."""
-    return gumbel_argmax(torch.log_softmax(logits, dim=1).numpy(), rng)
-
-
-@dataclass(frozen=True)
-class _Rows:
-    """Stands in for the tokens of an instance once the deadline has passed (rows only)."""
-
-    rows: int
-
-
-def tie_rank(state: SimState) -> np.ndarray:
-    """[B, U] how many UAVs of lower index in the same copy fly in the same cell, energy and
-    mode (0: none). Such UAVs see the same tokens, so one forward gives them the same move;
-    returning and landed UAVs are left at 0 (the simulator, not their move, decides)."""
-    b, u = state.pos.shape
-    rank = np.zeros((b, u), dtype=np.int64)
-    flying = state.mode == FLYING
-    for a in range(1, u):  # U is small; the copies are vectorised
-        same = ((state.pos[:, :a] == state.pos[:, a:a + 1])
-                & (state.energy[:, :a] == state.energy[:, a:a + 1]) & flying[:, :a])
-        rank[:, a] = np.where(flying[:, a], same.sum(1), 0)
-    return rank
-
-
-def break_ties(inst: Instance, state: SimState, moves: np.ndarray, net: DeviceAttention,
-               rng: np.random.Generator | None, candidates: int | None) -> np.ndarray:
-    """Moves [B, U] where UAVs that see the same tokens choose in turn: the UAV of tie rank r
-    is asked again with the teammates of rank < r seen at the cells their moves lead to, so a
-    pack that starts at one depot splits (sequential decoding; the network still picks every
-    move). The first of each pack, and every UAV without a twin, keep `moves`."""
-    rank = tie_rank(state)
-    top = int(rank.max())
-    for r in range(1, top + 1):
-        mates = np.where(rank < r, inst.tables.move_next[state.pos, moves], state.pos)
-        with torch.no_grad():
-            logits, _ = net.run(observe_tokens(inst, state, candidates, mates))
-        again = choose(logits, rng).reshape(moves.shape)
-        moves = np.where(rank == r, again, moves)
-    return moves
-
-
-def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAttention,
-         rng: np.random.Generator | None, buffers: list[TokenRollout] | None = None,
-         reward_scale: float = 1.0, deadline: float | None = None,
-         stats: dict[str, Any] | None = None, abort: bool = False,
-         candidates: int | None = None, sequential: bool = False
-         ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]] | None:
-    """Play every instance from its state to its horizon, all in one forward per slot; return
-    each one's plan (moves, schedule [B, T, U]) and weighted AoI [B] as simulated (the score
-    of the plan on the instance played, from its initial state). With `buffers`, record what
-    PPO needs. Once the slots left could not all be hovered by `deadline` (a
-    `time.perf_counter()` reading; a hovered slot costs what the schedule and simulator part of
-    a slot does: twice the least it took in the slots after the first, counted once two were
-    timed, so neither the first slot's one-off costs nor one slow slot cut the play) the
-    network is no longer asked: every UAV hovers for the remaining slots (still scheduled by
-    the rule), so a plan, hover tail included, comes back by the deadline;
-    `stats["stopped_at"]` is then the first slot the network did not decide (None when it
-    decided all). With `abort`, a play whose next slot would end past its
-    deadline (it takes about as long as the last one) returns None at once instead (a search
-    round that no longer fits is worth nothing; it has no tail).
-    `candidates`: each UAV reads its K nearest devices (`tokens.observe`; None: all).
-    `sequential` (not with `buffers`): twin UAVs choose in turn (`break_ties`)."""
-    if sequential and buffers is not None:
-        raise ValueError("sequential decoding records no rollout")
-    stopped_at = None
-    states = list(states)
-    plans = [(np.zeros((s.batch, i.horizon, i.n_uav), np.int64),
-              np.zeros((s.batch, i.horizon, i.n_uav), np.int64), np.zeros(s.batch))
-             for i, s in zip(insts, states, strict=True)]
-    horizon = max(i.horizon for i in insts)
-    hover_s = math.inf  # the least a slot's schedule and simulator steps took: a hover's cost
-    timed = 0  # slots after the first whose schedule and simulator steps were timed
-    slot_s = 0.0  # how long the last slot took: with `abort`, the next one is about as long
-    for t in range(horizon):
-        slot_begin = time.perf_counter()
-        live = [k for k, i in enumerate(insts) if t < i.horizon]
-        if abort:
-            tail = slot_s
-        else:
-            tail = 2.0 * hover_s * (horizon - t) if timed >= 2 else 0.0
-        late = stopped_at is not None or (deadline is not None and buffers is None
-                                          and time.perf_counter() + tail > deadline)
-        if late and abort:
-            return None
-        if late and stopped_at is None:
-            stopped_at = t
-        toks = [observe_tokens(insts[k], states[k], candidates) for k in live] if not late else [
-            _Rows(states[k].batch * insts[k].n_uav) for k in live]
-        if late:  # never with buffers: a hovered slot asks torch nothing
-            moves = np.zeros(sum(tok.rows for tok in toks), dtype=np.int64)  # hover
-        else:
-            with torch.no_grad():
-                logits, value = net.run(stack(toks))
-            moves = choose(logits, rng)
-            if buffers is not None:
-                logp = torch.log_softmax(logits, 1).gather(
-                    1, torch.as_tensor(moves)[:, None])[:, 0]
-        start = 0
-        sim_s = 0.0
-        for k, tok in zip(live, toks, strict=True):
-            inst, state = insts[k], states[k]
-            rows = slice(start, start + tok.rows)
-            start += tok.rows
-            m = moves[rows].reshape(state.batch, inst.n_uav)
-            if sequential and not late:
-                m = break_ties(inst, state, m, net, rng, candidates)
-            begin = time.perf_counter()
-            w = schedule_by_index(inst, state, weighted_age(inst, state))
-            nxt, info = step(inst, state, m, w)
-            sim_s += time.perf_counter() - begin
-            plans[k][0][:, t], plans[k][1][:, t] = m, w
-            plans[k][2][:] += info.weighted_age / inst.horizon
-            if buffers is not None:
-                buf = buffers[k]
-                buf.tokens.append(tok)
-                buf.action.append(moves[rows])
-                buf.logp.append(logp[rows].numpy())
-                buf.value.append(value[rows].numpy())
-                wsum = float(inst.tables.weights.sum()) or 1.0
-                buf.reward.append(-info.weighted_age / wsum / inst.aoi_max * reward_scale)
-            states[k] = nxt
-        if t > 0 and not late:
-            hover_s, timed = min(hover_s, sim_s), timed + 1
-        slot_s = time.perf_counter() - slot_begin
-    if stats is not None:
-        stats["stopped_at"] = stopped_at
-    return plans
-
-
 def rollout_gae(buf: TokenRollout, n_uav: int, gamma: float, lam: float
                 ) -> tuple[np.ndarray, np.ndarray]:
     """(advantages, returns) [T * B * U] of one instance's copies (`losses.gae`; the team
@@ -296,10 +152,7 @@ def update(net: DeviceAttention, opt: torch.optim.Optimizer, cfg: GeneralConfig,
                                 t["move_mask"][i])
             logp_all = torch.log_softmax(logits, dim=1)
             new = logp_all.gather(1, t["act"][i][:, None])[:, 0]
-            # Masked moves have log-probability -inf: zero them before the product, or their
-            # 0 * -inf poisons the gradient with NaN.
-            safe = torch.where(t["move_mask"][i], logp_all, torch.zeros_like(logp_all))
-            ent = -(safe.exp() * safe * t["move_mask"][i]).sum(1)
+            ent = masked_entropy(logp_all, t["move_mask"][i])
             loss, kl, v_mean = clipped_loss(new, t["logp"][i], t["adv"][i], value, t["ret"][i],
                                             ent, clip_coef=cfg.clip_coef,
                                             ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef)
@@ -307,15 +160,6 @@ def update(net: DeviceAttention, opt: torch.optim.Optimizer, cfg: GeneralConfig,
             updates += 1
             ent_mean = float(ent.detach().mean())
     return {"updates": updates, "approx_kl": kl, "entropy": ent_mean, "value_loss": v_mean}
-
-
-def greedy_scores(insts: Sequence[Instance], net: DeviceAttention) -> list[float]:
-    """Re-simulated weighted AoI of the greedy plan on each instance (one batched play)."""
-    from aoibench.problem import evaluate, make_plan
-
-    plans = play(insts, [initial_state(i, 1) for i in insts], net, None)
-    return [float(evaluate(i, make_plan(i, "ppo-general", m[0], w[0])).weighted_aoi)
-            for i, (m, w, _) in zip(insts, plans, strict=True)]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -372,33 +216,6 @@ def net_from(blob: dict[str, Any]) -> DeviceAttention:
 
 CURVE_FIELDS = ("iteration", "env_steps", "updates", "train_s", "val_weighted_aoi",
                 "val_ratio_to_greedy", "entropy", "approx_kl", "value_loss")
-
-
-def held_out_hashes(dist: Distribution, val_count: int) -> frozenset[str]:
-    """Content hashes of every validation and test instance of `dist` (each split's count; the
-    first `val_count` validation ones at least): what training must never see."""
-    out = set()
-    for split, least in (("validation", val_count), ("test", 0)):
-        count = max(dist.split_count(split) or 0, least)
-        out.update(content_hash(dist.instance(split, i)) for i in range(count))
-    return frozenset(out)
-
-
-def draw_train(dist: Distribution, st: dict[str, Any], held_out: frozenset[str],
-               drawn: list[str], count: int) -> list[Instance]:
-    """The next `count` instances of the train stream from `st["next_index"]` (advanced),
-    skipping any whose content hash is held out (validation or test); their hashes are
-    appended to `drawn`."""
-    insts: list[Instance] = []
-    while len(insts) < count:
-        inst = dist.instance("train", st["next_index"])
-        st["next_index"] += 1
-        h = content_hash(inst)
-        if h in held_out:  # never train on what validates or tests the policy
-            continue
-        drawn.append(h)
-        insts.append(inst)
-    return insts
 
 
 def train(dist: Distribution, out: Path, cfg: GeneralConfig | None = None, *, seed: int = 0,

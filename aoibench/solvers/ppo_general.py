@@ -105,7 +105,7 @@ class PpoGeneral(Solver):
     attention sees a neighbourhood of the size it learned on, not 500 tokens that dilute it,
     and a forward costs O(U K), not O(U D); and UAVs that share a cell, energy and mode (a pack
     leaving one depot) choose in turn, each seeing the teammates before it at the cells their
-    moves lead to (`ppo_general.break_ties`): with identical tokens one forward gives a pack
+    moves lead to (`aoibench.drl.decode.break_ties`): with identical tokens one forward gives a pack
     one move, and it would fly as one UAV to the horizon. The network picks every move.
 
     Options: `checkpoint` (a path; default the shipped one), `search`, `symmetries` (1 or 8),
@@ -196,7 +196,7 @@ class PpoGeneral(Solver):
         import torch
 
         torch.set_num_threads(1)
-        from aoibench.drl.ppo_general import play
+        from aoibench.drl.decode import play
         from aoibench.problem import initial_state, parse_instance, weighted_aoi_batch
         from aoibench.problem.anytime import AnytimeTrace  # noqa: F401 - the solve's imports
         from aoibench.problem.geometry import cover_geometry
@@ -226,7 +226,7 @@ class PpoGeneral(Solver):
         t0 = time.perf_counter()  # the cell's clock (warm_up ran before it, if at all)
         import torch
 
-        from aoibench.drl.ppo_general import play
+        from aoibench.drl.decode import play
         from aoibench.problem import initial_state, weighted_aoi_batch
         from aoibench.problem.anytime import AnytimeTrace
         from aoibench.problem.geometry import cover_geometry
