@@ -180,6 +180,47 @@ def test_a_pack_leaving_one_depot_splits_when_its_uavs_choose_in_turn() -> None:
     assert shared(True) < 0.5
 
 
+def test_sequential_decoding_in_training_equals_its_inference_form() -> None:
+    """Training rollouts decode as the solver does (one `decode.play`: twins choose in turn,
+    K nearest devices): on a fixed seed the rollout that records for PPO plays the moves the
+    inference play does, greedy and sampled, and the solver's greedy plan is that play's;
+    each recorded row is what the forward that chose its move saw (its log-probability)."""
+    from aoibench.drl.buffers import TokenRollout
+    from aoibench.drl.decode import play, tie_rank
+    from aoibench.drl.features import stack
+    from aoibench.problem import initial_state
+    from aoibench.solvers.ppo_general import _load
+
+    inst = parse_instance({"name": "pack", "grid": {"size": 9}, "horizon": 16, "directions": 9,
+                           "uav": {"count": 3}, "depots": [[4, 4]],
+                           "devices": {"count": 12, "seed": 3, "coverage_radius_m": 150}})
+    assert tie_rank(initial_state(inst, 1)).max() == 2  # a pack: the twins are asked again
+    net, _ = _load(str(SHIPPED.resolve()), SHIPPED.stat().st_mtime_ns)
+    for seed in (None, 5):  # greedy, then sampled with the same draws
+        def rng(s: int | None = seed) -> np.random.Generator | None:
+            return None if s is None else np.random.default_rng(s)
+
+        bufs = [TokenRollout()]
+        trained = play([inst], [initial_state(inst, 4)], net, rng(), bufs, candidates=8,
+                       sequential=True)
+        used = play([inst], [initial_state(inst, 4)], net, rng(), candidates=8,
+                    sequential=True)
+        for a, b in zip(trained[0], used[0], strict=True):
+            np.testing.assert_array_equal(a, b)
+        acts = np.stack(bufs[0].action)  # [T, B*U]
+        np.testing.assert_array_equal(acts.reshape(inst.horizon, 4, 3),
+                                      trained[0][0].transpose(1, 0, 2))
+        with torch.no_grad():
+            logits, _ = net.run(stack(bufs[0].tokens))
+        lp = torch.log_softmax(logits, 1).gather(1, torch.as_tensor(acts.reshape(-1))[:, None])
+        np.testing.assert_allclose(lp[:, 0].numpy(), np.concatenate(bufs[0].logp), atol=1e-5)
+    res = PpoGeneral(search="greedy", candidates=8).solve(inst, time_limit_s=30)
+    bufs = [TokenRollout()]
+    (moves, _, _), = play([inst], [initial_state(inst, 1)], net, None, bufs, candidates=8,
+                          sequential=True)
+    np.testing.assert_array_equal(np.asarray(res.plan.moves), moves[0])
+
+
 def test_test_split_never_drawn_for_training() -> None:
     blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
     drawn = set(blob["drawn"])

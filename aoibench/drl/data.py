@@ -1,5 +1,6 @@
 """The distribution PPO's training stream (`aoibench.drl.ppo_general`): which instances it
-draws from a distribution's train split, and which it must never see (validation and test)."""
+draws from a distribution's train split, which it must never see (validation and test), and
+how many devices a UAV reads (the same in training and in the `ppo-general` solver). No torch."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ from typing import Any
 
 from aoibench.problem import Instance
 from aoibench.problem.distribution import Distribution, content_hash
+
+CANDIDATES = 30  # devices a UAV reads when the distribution names no maximum
 
 
 def held_out_hashes(dist: Distribution, val_count: int) -> frozenset[str]:
@@ -33,3 +36,9 @@ def draw_train(dist: Distribution, st: dict[str, Any], held_out: frozenset[str],
         drawn.append(h)
         insts.append(inst)
     return insts
+
+
+def trained_candidates(spec: dict[str, Any]) -> int:
+    """Devices each UAV reads by default, in training and in the solver: the most a training
+    instance of the distribution `spec` (its `model_dump()`) has."""
+    return int(spec.get("devices", {}).get("max", CANDIDATES))

@@ -10,14 +10,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 import torch
 
 from aoibench.drl.buffers import TokenRollout
-from aoibench.drl.features import observe_tokens, stack
+from aoibench.drl.features import Tokens, observe_tokens, stack
 from aoibench.drl.nets import DeviceAttention
 from aoibench.drl.training import gumbel_argmax
 from aoibench.problem import FLYING, Instance, SimState, initial_state, step
@@ -52,20 +52,42 @@ def tie_rank(state: SimState) -> np.ndarray:
 
 
 def break_ties(inst: Instance, state: SimState, moves: np.ndarray, net: DeviceAttention,
-               rng: np.random.Generator | None, candidates: int | None) -> np.ndarray:
+               rng: np.random.Generator | None, candidates: int | None,
+               asked: list[tuple[np.ndarray, Tokens, torch.Tensor, torch.Tensor]] | None = None
+               ) -> np.ndarray:
     """Moves [B, U] where UAVs that see the same tokens choose in turn: the UAV of tie rank r
     is asked again with the teammates of rank < r seen at the cells their moves lead to, so a
     pack that starts at one depot splits (sequential decoding; the network still picks every
-    move). The first of each pack, and every UAV without a twin, keep `moves`."""
+    move). The first of each pack, and every UAV without a twin, keep `moves`. `asked` gets,
+    per rank, (its rows [B*U] bool, the tokens, logits and values they were asked with)."""
     rank = tie_rank(state)
     top = int(rank.max())
     for r in range(1, top + 1):
         mates = np.where(rank < r, inst.tables.move_next[state.pos, moves], state.pos)
+        tok = observe_tokens(inst, state, candidates, mates)
         with torch.no_grad():
-            logits, _ = net.run(observe_tokens(inst, state, candidates, mates))
+            logits, value = net.run(tok)
         again = choose(logits, rng).reshape(moves.shape)
         moves = np.where(rank == r, again, moves)
+        if asked is not None:
+            asked.append(((rank == r).reshape(-1), tok, logits, value))
     return moves
+
+
+def as_asked(tok: Tokens, logp: np.ndarray, value: np.ndarray, moves: np.ndarray,
+             asked: list[tuple[np.ndarray, Tokens, torch.Tensor, torch.Tensor]]
+             ) -> tuple[Tokens, np.ndarray, np.ndarray]:
+    """The tokens, log-probabilities of `moves` [N] and values of one instance's rows, each
+    row's from the forward that chose its move (`break_ties`' `asked`), so PPO's ratio and
+    critic see what the decision saw."""
+    for rows, again, logits, val in asked:
+        lp = torch.log_softmax(logits, 1).gather(1, torch.as_tensor(moves)[:, None])[:, 0]
+        logp = np.where(rows, lp.numpy(), logp)
+        value = np.where(rows, val.numpy(), value)
+        tok = Tokens(*(np.where(rows.reshape(-1, *[1] * (a.ndim - 1)), b, a)
+                       for a, b in ((getattr(tok, f.name), getattr(again, f.name))
+                                    for f in fields(Tokens))))
+    return tok, logp, value
 
 
 def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAttention,
@@ -87,10 +109,9 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
     decided all). With `abort`, a play whose next slot would end past its
     deadline (it takes about as long as the last one) returns None at once instead (a search
     round that no longer fits is worth nothing; it has no tail).
-    `candidates`: each UAV reads its K nearest devices (`tokens.observe`; None: all).
-    `sequential` (not with `buffers`): twin UAVs choose in turn (`break_ties`)."""
-    if sequential and buffers is not None:
-        raise ValueError("sequential decoding records no rollout")
+    `candidates`: each UAV reads its K nearest devices (`features.observe_tokens`; None: all).
+    `sequential`: twin UAVs choose in turn (`break_ties`); with `buffers` each row is recorded
+    as the forward that chose its move saw it (`as_asked`)."""
     stopped_at = None
     states = list(states)
     plans = [(np.zeros((s.batch, i.horizon, i.n_uav), np.int64),
@@ -131,8 +152,9 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
             rows = slice(start, start + tok.rows)
             start += tok.rows
             m = moves[rows].reshape(state.batch, inst.n_uav)
+            asked: list[tuple[np.ndarray, Tokens, torch.Tensor, torch.Tensor]] = []
             if sequential and not late:
-                m = break_ties(inst, state, m, net, rng, candidates)
+                m = break_ties(inst, state, m, net, rng, candidates, asked)
             begin = time.perf_counter()
             w = schedule_by_index(inst, state, weighted_age(inst, state))
             nxt, info = step(inst, state, m, w)
@@ -140,11 +162,13 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
             plans[k][0][:, t], plans[k][1][:, t] = m, w
             plans[k][2][:] += info.weighted_age / inst.horizon
             if buffers is not None:
-                buf = buffers[k]
-                buf.tokens.append(tok)
-                buf.action.append(moves[rows])
-                buf.logp.append(logp[rows].numpy())
-                buf.value.append(value[rows].numpy())
+                buf, flat = buffers[k], m.reshape(-1)
+                tok_k, lp_k, val_k = as_asked(tok, logp[rows].numpy(), value[rows].numpy(), flat,
+                                              asked)
+                buf.tokens.append(tok_k)
+                buf.action.append(flat)
+                buf.logp.append(lp_k)
+                buf.value.append(val_k)
                 wsum = float(inst.tables.weights.sum()) or 1.0
                 buf.reward.append(-info.weighted_age / wsum / inst.aoi_max * reward_scale)
             states[k] = nxt
@@ -156,10 +180,12 @@ def play(insts: Sequence[Instance], states: Sequence[SimState], net: DeviceAtten
     return plans
 
 
-def greedy_scores(insts: Sequence[Instance], net: DeviceAttention) -> list[float]:
+def greedy_scores(insts: Sequence[Instance], net: DeviceAttention, candidates: int | None = None,
+                  sequential: bool = False) -> list[float]:
     """Re-simulated weighted AoI of the greedy plan on each instance (one batched play)."""
     from aoibench.problem import evaluate, make_plan
 
-    plans = play(insts, [initial_state(i, 1) for i in insts], net, None)
+    plans = play(insts, [initial_state(i, 1) for i in insts], net, None, candidates=candidates,
+                 sequential=sequential)
     return [float(evaluate(i, make_plan(i, "ppo-general", m[0], w[0])).weighted_aoi)
             for i, (m, w, _) in zip(insts, plans, strict=True)]

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 from aoibench.drl.buffers import TokenRollout
-from aoibench.drl.data import draw_train, held_out_hashes
+from aoibench.drl.data import draw_train, held_out_hashes, trained_candidates
 from aoibench.drl.decode import greedy_scores, play
 from aoibench.drl.features import MOVES, stack
 from aoibench.drl.losses import clipped_loss, clipped_step, gae, masked_entropy
@@ -92,6 +92,8 @@ class GeneralConfig:
     """Seconds of training between validation evaluations."""
     save_every_s: float = 120.0
     """Seconds of training between checkpoints."""
+    sequential: bool = True
+    """Twin UAVs choose in turn in the training rollouts, as the solver decodes (`break_ties`)."""
     threads: int = 1
     """torch.set_num_threads while training."""
 
@@ -238,6 +240,8 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
            time_limit_s: float | None, on_progress: Callable[[dict[str, Any]], None] | None,
            reference: Callable[[Instance], float] | None) -> TrainResult[GeneralConfig]:
     run_id = {"config": cfg.identity(), "distribution": dist.spec.model_dump(), "seed": seed}
+    # The solver's decoding: each UAV reads the devices it would at inference.
+    k = trained_candidates(run_id["distribution"])
     val = [dist.instance("validation", i) for i in range(cfg.val_count)]
     net = build_attention(cfg.net, seed)
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, eps=1e-5)
@@ -259,7 +263,7 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
     elif reference is not None:
         ref = [float(reference(i)) for i in val]
     else:
-        ref = greedy_scores(val, net)
+        ref = greedy_scores(val, net, k, cfg.sequential)
     held_out = held_out_hashes(dist, cfg.val_count)
 
     def checkpoint() -> None:
@@ -272,7 +276,7 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
 
     def evaluate_now(info: dict[str, float]) -> None:
         net.eval()
-        scores = greedy_scores(val, net)
+        scores = greedy_scores(val, net, k, cfg.sequential)
         net.train()
         row = {"iteration": st["iteration"], "env_steps": st["env_steps"],
                "updates": st["updates"], "train_s": round(st["train_s"], 2),
@@ -303,7 +307,8 @@ def _train(dist: Distribution, out: Path, cfg: GeneralConfig, seed: int,
             break
         bufs = [TokenRollout() for _ in insts]
         states = [start_states(i, cfg.copies, cfg.random_starts, rng) for i in insts]
-        play(insts, states, net, rng, bufs, cfg.reward_scale)
+        play(insts, states, net, rng, bufs, cfg.reward_scale, candidates=k,
+             sequential=cfg.sequential)
         info = update(net, opt, cfg, insts, bufs, rng)
         st["iteration"] += 1
         st["env_steps"] += per_iter

@@ -16,7 +16,6 @@ SHIPPED = Path(__file__).resolve().parent.parent / "models" / "ppo-general.pt"
 DEFAULT_BUDGET_S = 10.0  # search time when the harness gives no limit
 SEARCHES = ("greedy", "symmetry", "sample")
 TOKEN_BUDGET = 120_000  # rows x devices per forward pass while sampling: bounds memory and time
-CANDIDATES = 30  # devices a UAV reads when the checkpoint names no training maximum
 
 
 #: Bytes per token (one UAV x one device it reads) of a forward pass: the float64 features and
@@ -149,8 +148,9 @@ class PpoGeneral(Solver):
         """Devices each UAV reads (0: all): the option, else the training maximum."""
         if "candidates" in self.options:
             return int(self.options["candidates"])
-        spec = blob.get("run", {}).get("distribution", {}).get("devices", {})
-        return int(spec.get("max", CANDIDATES))
+        from aoibench.drl.data import trained_candidates
+
+        return trained_candidates(blob.get("run", {}).get("distribution", {}))
 
     def checkpoint_path(self) -> Path:
         return Path(self.options.get("checkpoint") or SHIPPED)
@@ -165,6 +165,7 @@ class PpoGeneral(Solver):
         """`aoibench.solvers.drl_base.BASE_MB` (the interpreter with torch) plus
         `memory_bytes` of this search, in MB. Candidates: the option, else the most devices
         the shipped policy trained on (`CANDIDATES`); the width: the checkpoint's once read."""
+        from aoibench.drl.data import CANDIDATES
         from aoibench.solvers.drl_base import BASE_MB, MB
 
         search = self.options.get("search", "sample")
