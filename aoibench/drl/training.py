@@ -13,7 +13,7 @@ import csv
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Generic, TypeVar
 
@@ -52,6 +52,64 @@ class TrainResult(Generic[C]):
     path: Path | None = None
     """Where the trainer wrote its checkpoint (the distribution PPO's resumable file), if it
     did."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Configs: typed dataclasses built from keyword options
+
+
+def option_types(cls: type) -> dict[str, type | tuple[type, ...]]:
+    """The type of every field of a config dataclass (for `Solver.check_options`), read off
+    its annotations: `int`, `float`, `bool`, `str`, tuples (given as lists too), `| None`."""
+    base = {"int": int, "float": float, "bool": bool, "str": str}
+    out: dict[str, type | tuple[type, ...]] = {}
+    for f in fields(cls):
+        ann = str(f.type)
+        kinds: list[type] = [tuple, list] if ann.startswith("tuple") else \
+            [base[ann.split(" |")[0]]]
+        if "None" in ann:
+            kinds.append(type(None))
+        out[f.name] = tuple(kinds) if len(kinds) > 1 else kinds[0]
+    return out
+
+
+def config_from_options(cls: type[C], options: dict[str, Any], kind: str,
+                        presets: dict[str, dict[str, Any]] | None = None) -> C:
+    """A config dataclass from keyword options (with `presets`, `preset=NAME` first, which the
+    other options override); an unknown option or preset is an `InputError` naming the known
+    ones. Lists of widths become tuples."""
+    known = {f.name for f in fields(cls)}
+    opts = dict(options)
+    preset = opts.pop("preset", None) if presets is not None else None
+    bad = sorted(set(opts) - known)
+    if bad:
+        names = (["preset"] if presets is not None else []) + sorted(known)
+        raise InputError(f"unknown {kind} option(s) {', '.join(bad)}; known: "
+                         f"{', '.join(names)}", field=bad[0])
+    if preset is not None:
+        if preset not in (presets or {}):
+            raise InputError(f"unknown {kind} preset {preset!r}; known: "
+                             f"{', '.join(presets or {})}", field="preset")
+        opts = {**(presets or {})[preset], **opts}
+    if opts.get("hidden") is not None:
+        opts["hidden"] = tuple(int(h) for h in opts["hidden"])
+    return cls(**opts)
+
+
+def config_identity(cfg: Any, skip: Sequence[str]) -> dict[str, Any]:
+    """What a checkpoint must match: a config's fields less `skip` (where and how fast it runs,
+    or an input whose resolved sizes are kept), tuples as lists (as JSON reads them back)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()
+            if k not in skip}
+
+
+def check_choices(cfg: Any, choices: dict[str, Sequence[str]]) -> None:
+    """`InputError` (field: the option) for a string option outside its allowed values."""
+    for name, allowed in choices.items():
+        value = getattr(cfg, name)
+        if value not in allowed:
+            raise InputError(f"unknown {name} {value!r}; expected one of "
+                             f"{', '.join(allowed)}", field=name)
 
 
 def check_device(device: str) -> None:
@@ -125,6 +183,26 @@ def seeded_torch(seed: int) -> Iterator[None]:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         yield
+
+
+def net_policy(inst: Instance, net: Any, observe: Callable[[SimState], np.ndarray],
+               mask_of: Callable[[SimState], np.ndarray], pick: Callable[[Any, Any], np.ndarray],
+               learned_schedule: bool) -> Policy:
+    """The closed-loop policy of a network for `aoibench.problem.rollout`: `pick(obs, mask)`
+    (torch tensors on the net's device, no grad) gives the learned components [B, K]."""
+    import torch
+
+    from aoibench.drl.features import to_env_actions
+
+    dev = next(net.parameters()).device
+
+    def policy(state: SimState) -> tuple[np.ndarray, np.ndarray]:
+        with torch.no_grad():
+            comp = pick(torch.as_tensor(observe(state), device=dev),
+                        torch.as_tensor(mask_of(state), device=dev))
+        return to_env_actions(inst, state, comp, learned_schedule)
+
+    return policy
 
 
 def plan_of(inst: Instance, policy: Policy) -> tuple[np.ndarray, np.ndarray]:
@@ -230,13 +308,52 @@ class Evaluations:
     its plan; the best weights so far, the plan of every anytime point (`CurvePlans`) and how
     many evaluations the deadline cut are kept here."""
 
-    def __init__(self, inst: Instance, solver: str, keep_best: bool) -> None:
+    def __init__(self, inst: Instance, solver: str, keep_best: bool,
+                 t0: float | None = None) -> None:
         self.inst, self.solver, self.keep_best = inst, solver, keep_best
         self.plans = CurvePlans(keep_best)
         self.best: tuple[float, dict[str, Any] | None] = (float("inf"), None)
         """The best score so far and the weights that gave it."""
         self.cuts = 0
         """Evaluations whose rollout the deadline cut."""
+        self.started = time.perf_counter()
+        self.t0 = self.started if t0 is None else t0
+        """When the solve started (`solve_wall_s` counts from it)."""
+        self.curve: list[dict[str, Any]] = []
+        """The learning curve: one row per `record`."""
+        self.eval_s = 0.0
+        """How long the last `record` took: the next (the final) one is about as long."""
+
+    def record(self, net: Any, policy: Policy, deadline: float | None,
+               row: dict[str, Any]) -> dict[str, Any]:
+        """`score` the greedy policy and append the curve row: the algorithm's `row`, the
+        clocks, the score and the best so far."""
+        begin = time.perf_counter()
+        score = self.score(net, policy, deadline)
+        now = time.perf_counter()
+        row = {**row, "wall_s": round(now - self.started, 3),
+               "solve_wall_s": round(now - self.t0, 4), "greedy_weighted_aoi": score,
+               "best_weighted_aoi": self.best[0]}
+        self.curve.append(row)
+        self.eval_s = now - begin
+        return row
+
+    def finish(self, net: Any, counts: dict[str, Any], *, stopped_by: str, complete: bool,
+               seed: int, cuts: int = 0) -> tuple[dict[str, Any], dict[str, Any]]:
+        """(kept weights, stats) of a finished run, its last curve row the final evaluation:
+        the algorithm's `counts` (env_steps, updates, ...), rates, why it stopped, the deadline
+        cuts (`cuts` of its own plus the evaluations'), scores and the anytime trace."""
+        wall = time.perf_counter() - self.started
+        final = self.curve[-1]["greedy_weighted_aoi"]
+        stats = {
+            **counts, "wall_s": round(wall, 3), "stopped_by": stopped_by, "complete": complete,
+            "deadline_cuts": cuts + self.cuts,
+            "env_steps_per_s": round(counts["env_steps"] / max(wall, 1e-9), 1),
+            "updates_per_s": round(counts["updates"] / max(wall, 1e-9), 2),
+            "best_weighted_aoi": self.best[0], "final_weighted_aoi": final, "seed": seed,
+            **self.stats(self.curve),  # the kept plan's score against time, and its plans
+        }
+        return self.weights(net, final), stats
 
     def score(self, net: Any, policy: Policy, deadline: float | None) -> float:
         """The re-simulated score of `policy` (the greedy policy of `net`); `net`'s weights are
@@ -276,6 +393,34 @@ def write_curve(path: str | Path, curve: list[dict[str, Any]], fields: Sequence[
     w.writeheader()
     w.writerows(curve)
     atomic_write_text(p, buf.getvalue())
+
+
+# ---------------------------------------------------------------------------------------------
+# The per-instance PPO's rollout pacing
+
+#: An update pass over a sample costs about this many collection steps of it (forward and
+#: backward of the actor and critic against one no-grad forward, the features and the
+#: simulator; measured on 61x61 / 8 UAVs / 150 devices): it predicts an iteration's length.
+UPDATE_COST = 3.0
+MIN_CUT_STEPS = 8  # a rollout cut short at its deadline keeps at least this many slots
+
+
+def rollout_pace(t: int, steps: int, begin: float, deadline: float | None, epochs: int,
+                 least: int) -> str | None:
+    """Before slot `t` of a rollout of `steps` slots whose second slot began at `begin` (the
+    first one warms up): "cut" when the rollout and its update (`UPDATE_COST` per sample and
+    epoch) would end past `deadline` and not one slot more fits, "give up" when not even the
+    `least` slots worth an update would, else None (go on)."""
+    if deadline is None or t <= 1:
+        return None
+    now = time.perf_counter()
+    pace = (now - begin) / (t - 1)
+    learn = pace * epochs * UPDATE_COST  # per collected slot
+    if now + pace * (steps - t) + learn * steps <= deadline:  # the whole rollout fits
+        return None
+    if t < least:
+        return "give up" if now + pace * (least - t) + learn * least > deadline else None
+    return "cut" if now + pace + learn * (t + 1) > deadline else None
 
 
 # ---------------------------------------------------------------------------------------------

@@ -16,7 +16,6 @@ SHIPPED = Path(__file__).resolve().parent.parent / "models" / "ppo-general.pt"
 DEFAULT_BUDGET_S = 10.0  # search time when the harness gives no limit
 SEARCHES = ("greedy", "symmetry", "sample")
 TOKEN_BUDGET = 120_000  # rows x devices per forward pass while sampling: bounds memory and time
-CANDIDATES = 30  # devices a UAV reads when the checkpoint names no training maximum
 
 
 #: Bytes per token (one UAV x one device it reads) of a forward pass: the float64 features and
@@ -100,11 +99,12 @@ class PpoGeneral(Solver):
 
     Decoding at scale (an instance of the training ranges whose UAVs never share a cell,
     energy and mode is decoded as before): each UAV reads its `candidates` nearest devices
-    (`aoibench.drl.tokens`; default the most devices a training instance had), so the
+    (`aoibench.drl.features.observe_tokens`; default the most devices a training instance
+    had), so the
     attention sees a neighbourhood of the size it learned on, not 500 tokens that dilute it,
     and a forward costs O(U K), not O(U D); and UAVs that share a cell, energy and mode (a pack
     leaving one depot) choose in turn, each seeing the teammates before it at the cells their
-    moves lead to (`ppo_general.break_ties`): with identical tokens one forward gives a pack
+    moves lead to (`aoibench.drl.decode.break_ties`): with identical tokens one forward gives a pack
     one move, and it would fly as one UAV to the horizon. The network picks every move.
 
     Options: `checkpoint` (a path; default the shipped one), `search`, `symmetries` (1 or 8),
@@ -148,8 +148,9 @@ class PpoGeneral(Solver):
         """Devices each UAV reads (0: all): the option, else the training maximum."""
         if "candidates" in self.options:
             return int(self.options["candidates"])
-        spec = blob.get("run", {}).get("distribution", {}).get("devices", {})
-        return int(spec.get("max", CANDIDATES))
+        from aoibench.drl.data import trained_candidates
+
+        return trained_candidates(blob.get("run", {}).get("distribution", {}))
 
     def checkpoint_path(self) -> Path:
         return Path(self.options.get("checkpoint") or SHIPPED)
@@ -164,6 +165,7 @@ class PpoGeneral(Solver):
         """`aoibench.solvers.drl_base.BASE_MB` (the interpreter with torch) plus
         `memory_bytes` of this search, in MB. Candidates: the option, else the most devices
         the shipped policy trained on (`CANDIDATES`); the width: the checkpoint's once read."""
+        from aoibench.drl.data import CANDIDATES
         from aoibench.solvers.drl_base import BASE_MB, MB
 
         search = self.options.get("search", "sample")
@@ -195,7 +197,7 @@ class PpoGeneral(Solver):
         import torch
 
         torch.set_num_threads(1)
-        from aoibench.drl.ppo_general import play
+        from aoibench.drl.decode import play
         from aoibench.problem import initial_state, parse_instance, weighted_aoi_batch
         from aoibench.problem.anytime import AnytimeTrace  # noqa: F401 - the solve's imports
         from aoibench.problem.geometry import cover_geometry
@@ -225,7 +227,7 @@ class PpoGeneral(Solver):
         t0 = time.perf_counter()  # the cell's clock (warm_up ran before it, if at all)
         import torch
 
-        from aoibench.drl.ppo_general import play
+        from aoibench.drl.decode import play
         from aoibench.problem import initial_state, weighted_aoi_batch
         from aoibench.problem.anytime import AnytimeTrace
         from aoibench.problem.geometry import cover_geometry
