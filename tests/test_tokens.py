@@ -9,7 +9,8 @@ import hashlib
 import numpy as np
 
 from aoibench.drl.env import move_masks
-from aoibench.drl.tokens import LAYOUT_VERSION, Tokens, observe
+from aoibench.drl.features import LAYOUT_VERSION, Tokens
+from aoibench.drl.features import observe_tokens as observe
 from aoibench.problem import initial_state, parse_instance, step
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 
@@ -54,5 +55,5 @@ def test_golden_tokens_pin_what_the_features_mean() -> None:
     assert digest == PINNED[LAYOUT_VERSION], (
         f"the golden tokens changed ({digest}, pinned {PINNED[LAYOUT_VERSION]}): what a token "
         "means changed, and the shipped weights would read it silently. Bump "
-        "aoibench.drl.tokens.LAYOUT_VERSION (checkpoints of the old layout are then refused; "
+        "aoibench.drl.features.LAYOUT_VERSION (checkpoints of the old layout are then refused; "
         "retrain with `make train-general`) and pin the new digest here.")
