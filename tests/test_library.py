@@ -248,3 +248,16 @@ def test_improve_runs_on_ray_and_resumes(libdir, tmp_path):
     r = cli(*args)  # again, locally: every cell is cached, nothing better, no byte written
     assert r.returncode == 0 and "unchanged" in r.stdout, r.stderr
     assert (libdir / "mini.json").read_bytes() == before
+
+
+def test_improve_skip_runs_only_the_rest_and_refuses_a_bad_count(libdir, tmp_path):
+    args = ("library", "improve", "mini", "--solvers", "greedy-max-age", "--time-limit", "1",
+            "--bound", "off", "--jobs", "1", "--library-dir", libdir)
+    r = cli(*args, "--skip", "2", "--out", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    s = load_set("mini", libdir)
+    assert [e.best is not None for e in s.entries] == [False, False, True]
+    before = (libdir / "mini.json").read_bytes()
+    r = cli(*args, "--skip", "3", "--out", tmp_path / "run2")
+    assert r.returncode == 2 and "--skip" in r.stderr and "0..2" in r.stderr
+    assert (libdir / "mini.json").read_bytes() == before

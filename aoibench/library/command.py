@@ -144,6 +144,9 @@ def library_improve(
     subset: Annotated[int | None, typer.Option(
         help="run only the first N instances of the set (e.g. a fixed subset for long "
              "budgets); the others are kept as they are")] = None,
+    skip: Annotated[int, typer.Option(
+        help="leave out the first N instances (with --subset: of those after them), e.g. "
+             "the rest of a set whose first N had longer budgets")] = 0,
     library_dir: LibraryDir = None,
 ) -> None:
     """Run solvers on a set through the harness (every plan re-simulated) and keep what is
@@ -170,7 +173,11 @@ def library_improve(
                               bound=D.parse_bound(bound))
             if subset is not None and subset < 1:
                 raise cli.InputError(f"must be >= 1, got {subset}", field="--subset")
-            part = s if subset is None else s.with_entries(list(s.entries[:subset]))
+            if not 0 <= skip < len(s.entries):
+                raise cli.InputError(f"must be in 0..{len(s.entries) - 1}, got {skip}",
+                                     field="--skip")
+            rest = list(s.entries[skip:])
+            part = s.with_entries(rest if subset is None else rest[:subset])
             insts = load_sources(write_sources(part, out / "library" / set_name))
             run_campaign(insts, names, opts, out=out, console=cli.err)
             folders.append(out)
