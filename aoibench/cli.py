@@ -608,10 +608,11 @@ def bound_cmd(
     instance: Annotated[Path, typer.Argument(help="instance YAML")],
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     time_limit: Annotated[float, typer.Option(
-        "--time-limit", help="wall-time budget in seconds of the fleet bound (default: the "
-        "budget of `aoibench run`)")] = 20.0,  # = harness.lowerbound.RUN_BOUND.seconds
-) -> None:
-    """Print lower bounds on weighted_aoi (relaxation R, the fleet bound) and the best."""
+        "--time-limit", help="wall-time budget in seconds of the fleet bound, and of the pair "
+        "bound where one UAV flies (default: the budget of `aoibench run`)")] = 20.0,
+) -> None:  # 20.0 = harness.lowerbound.RUN_BOUND.seconds
+    """Print lower bounds on weighted_aoi (relaxation R, the fleet bound and, with one UAV,
+    the pair bound) and the best."""
     from aoibench.problem.bounds import lower_bound
 
     try:

@@ -89,7 +89,9 @@ def test_bound_command_prints_both_numbers(aoibench_cmd) -> None:
     assert data["weighted_aoi"] == pytest.approx(lower_bound(load_instance(path)).weighted_aoi)
     assert data["kadota_steady_state"] > 0 and data["method"]
     methods = {b["method"]: b for b in data["bounds"]}
-    assert set(methods) == {"relaxation-R", "fleet-lagrangian"}
+    one_uav = load_instance(path).n_uav == 1  # then the pair bound runs too
+    assert set(methods) == {"relaxation-R", "fleet-lagrangian"} | ({"pair-dp"} if one_uav
+                                                                   else set())
     assert data["best"]["weighted_aoi"] == max(b["weighted_aoi"] for b in data["bounds"])
 
 
@@ -208,7 +210,7 @@ def test_a_method_refused_for_size_names_the_method_and_the_limit(monkeypatch) -
     from aoibench.problem import bounds
 
     monkeypatch.setattr(bounds, "FLEET_MAX_ENTRIES", 10)
-    lb = lower_bound(load_instance(TINY[0]))
+    lb = lower_bound(load_instance(TINY[0]), pair_s=0)  # R and F alone
     fleet = next(b for b in lb.bounds if b.method == "fleet-lagrangian")
     assert fleet.weighted_aoi is None and "FLEET_MAX_ENTRIES = 10" in fleet.detail
     assert lb.method.startswith("relaxation-R")

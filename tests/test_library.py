@@ -218,7 +218,7 @@ def test_library_bound_keeps_the_higher_valid_bound(libdir):
 
     s = load_set("mini", libdir)
     s, _ = merge_cells(s, [cell_of(e.instance, "greedy-max-age") for e in s.entries], {})
-    got = compute_set_bounds(s, 1.0, 50, jobs=1, subset=2)
+    got = compute_set_bounds(s, 1.0, 50, jobs=1, subset=2, method="fleet")
     assert len(got) == 2
     for e in s.entries[:2]:
         b = got[e.hash]
@@ -232,6 +232,24 @@ def test_library_bound_keeps_the_higher_valid_bound(libdir):
     lower = {h: Bound(0.5 * b.weighted_aoi, "relaxation-R", 99.0) for h, b in got.items()}
     s3, changes = merge_cells(s2, [], lower)  # a lower bound never replaces a higher one
     assert changes == [] and [e.bound for e in s3.entries] == [e.bound for e in s2.entries]
+
+
+def test_library_bound_with_the_pair_method_keeps_the_best_of_both(libdir):
+    from aoibench.library.improve import compute_set_bounds
+    from aoibench.problem.pairbound import pair_bound
+
+    s = load_set("mini", libdir)  # three one-UAV tiny instances
+    pair = compute_set_bounds(s, 2.0, 50, jobs=1, method="pair")
+    fleet = compute_set_bounds(s, 2.0, 50, jobs=1, method="fleet")
+    both = compute_set_bounds(s, 2.0, 50, jobs=1)
+    for e in s.entries:
+        assert pair[e.hash].method == "pair-dp"
+        assert pair[e.hash].weighted_aoi == pytest.approx(
+            pair_bound(e.instance, 2.0).weighted_aoi, rel=1e-12)
+        assert both[e.hash].weighted_aoi == pytest.approx(
+            max(pair[e.hash].weighted_aoi, fleet[e.hash].weighted_aoi), rel=1e-9)
+    r = cli("library", "bound", "mini", "--method", "nope", "--library-dir", libdir)
+    assert r.returncode == 2 and "--method" in r.stderr
 
 
 @pytest.mark.slow  # a real local Ray

@@ -200,6 +200,9 @@ def library_improve(
                   f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
 
 
+BOUND_METHODS = ("all", "fleet", "pair")
+
+
 @library_app.command("bound")
 def library_bound(
     set_name: Annotated[str, typer.Argument(metavar="SET", help="library set name")],
@@ -209,11 +212,15 @@ def library_bound(
                      ] = 20000,
     jobs: Annotated[int, typer.Option(help="instances at once")] = 2,
     subset: Annotated[int | None, typer.Option(help="only the first N instances")] = None,
+    method: Annotated[str, typer.Option(
+        help="all: relaxation R and the fleet bound, and the pair bound where one UAV flies; "
+             "fleet: R and the fleet bound; pair: the pair bound, one-UAV instances only")
+    ] = "all",
     library_dir: LibraryDir = None,
 ) -> None:
-    """Compute each instance's lower bound (relaxation R and the fleet bound, each instance
-    on its own clock) and keep it where it is higher than the set's; a bound above a known
-    plan is refused. Nothing better: no byte written."""
+    """Compute each instance's lower bound (relaxation R and the fleet bound, and with one UAV
+    the pair bound, each instance on its own clock) and keep it where it is higher than the
+    set's; a bound above a known plan is refused. Nothing better: no byte written."""
     from aoibench.library.improve import compute_set_bounds, merge_cells
     from aoibench.library.store import load_set, update_set
 
@@ -222,8 +229,11 @@ def library_bound(
         if not time_limit > 0 or steps < 1 or jobs < 1:
             raise cli.InputError("--time-limit, --steps and --jobs must be positive",
                                  field="--time-limit")
+        if method not in BOUND_METHODS:
+            raise cli.InputError(f"must be one of {', '.join(BOUND_METHODS)}, not {method!r}",
+                                 field="--method")
         s = load_set(set_name, library_dir)
-        bounds = compute_set_bounds(s, time_limit, steps, jobs, subset)
+        bounds = compute_set_bounds(s, time_limit, steps, jobs, subset, method)
         changes, wrote = update_set(set_name, lambda x: merge_cells(x, [], bounds),
                                     library_dir)
     except Exception as exc:  # noqa: BLE001

@@ -82,7 +82,7 @@ class Bound:
     """A certified lower bound on weighted AoI and how it was obtained."""
 
     weighted_aoi: float
-    method: str  # fleet-lagrangian, relaxation-R, or "<solver> optimal" / "<solver> dual"
+    method: str  # fleet-lagrangian, relaxation-R, pair-dp, "<solver> optimal" / "... dual"
     budget_s: float | None = None
     detail: dict[str, Any] = field(default_factory=dict)  # e.g. subgradient steps taken
     version: str = ""

@@ -1,6 +1,8 @@
 """Lower bounds on the weighted AoI of P1 (`aoibench bound INSTANCE`).
 
-Two relaxations; `lower_bound` computes both and reports the larger (every value is valid).
+Two relaxations; `lower_bound` computes both and reports the larger (every value is valid);
+with one UAV it also computes the pair bound of `aoibench.problem.pairbound`, which keeps the
+travel between devices that F's Lagrangian averages away.
 
 Relaxation R (method "relaxation-R ..."). Drop the UAVs: every device is always covered and up
 to U deliveries can be made in each slot. With A_d(1) = 1, A_d(t+1) = 1 after a delivery in
@@ -513,7 +515,7 @@ def fleet_bound(inst: Instance, time_limit_s: float = 30.0, iters: int = FLEET_S
 class BoundValue:
     """One bound on weighted_aoi, how it was computed, and whether it was cut short."""
 
-    method: str  # "relaxation-R" or "fleet-lagrangian"
+    method: str  # "relaxation-R", "fleet-lagrangian" or "pair-dp"
     weighted_aoi: float | None  # None when the method was refused (see note)
     detail: str  # how it was computed, or why it was refused
     seconds: float
@@ -589,11 +591,14 @@ def relaxation_f(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
 
 
 def lower_bound(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
-                target: float | None = None, steps: int | None = None) -> LowerBound:
+                target: float | None = None, steps: int | None = None,
+                pair_s: float | None = None) -> LowerBound:
     """Every bound of the module docstring and the best of them (all are valid). The fleet
     bound starts from R's multipliers when R used its Lagrangian, so it is never below it.
     `steps` caps the subgradient steps of both Lagrangians (default LAGRANGE_ITERS for R and
-    FLEET_STEPS for F): a cheaper, weaker, equally valid bound (the harness's check uses it)."""
+    FLEET_STEPS for F): a cheaper, weaker, equally valid bound (the harness's check uses it).
+    With one UAV the pair bound (`aoibench.problem.pairbound`, its own docstring argues it)
+    runs too, on a clock of its own: `pair_s` seconds (default `time_limit_s`; 0: not run)."""
     theta = np.asarray(inst.weights, dtype=np.float64)
     kadota = kadota_bound(theta, inst.n_uav) if inst.n_devices else 0.0
     t0 = time.perf_counter()
@@ -601,7 +606,12 @@ def lower_bound(inst: Instance, time_limit_s: float = DEFAULT_BUDGET_S,
                                                                           LAGRANGE_ITERS))
     f = relaxation_f(inst, max(0.5, time_limit_s - (time.perf_counter() - t0)), target,
                      start=lam, steps=FLEET_STEPS if steps is None else steps)
-    bounds = (r, f)
+    bounds: tuple[BoundValue, ...] = (r, f)
+    pair_s = time_limit_s if pair_s is None else pair_s
+    if inst.n_uav == 1 and pair_s > 0:
+        from aoibench.problem.pairbound import pair_bound
+
+        bounds = (*bounds, pair_bound(inst, pair_s))
     best = max((b for b in bounds if b.weighted_aoi is not None),
                key=lambda b: b.weighted_aoi)
     return LowerBound(float(best.weighted_aoi), kadota, f"{best.method} ({best.detail})",

@@ -403,7 +403,9 @@ def problem_bound(inst: Instance, limit_s: float) -> tuple[float, str] | None:
 
     if limit_s < ROOT_BOUND_MIN_S:
         return None
-    lb = lower_bound(inst, time_limit_s=max(0.2, min(BOUND_MAX_S, BOUND_SHARE * limit_s)))
+    # the pair bound would take a second clock of the same length: not inside a solver limit
+    lb = lower_bound(inst, time_limit_s=max(0.2, min(BOUND_MAX_S, BOUND_SHARE * limit_s)),
+                     pair_s=0)
     return lb.weighted_aoi, lb.method
 
 
