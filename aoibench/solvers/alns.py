@@ -258,13 +258,9 @@ class Alns(Solver):
 
     def warm_up(self) -> None:
         """The start heuristics' warm-ups (`tour`'s OR-Tools routing modules)."""
-        from aoibench.solvers.registry import make_solver
+        from aoibench.solvers.common import warm_up_starts
 
-        for name in self.starts:
-            try:
-                make_solver(name).warm_up()
-            except Exception:  # noqa: BLE001 - the solve says what is wrong with a start
-                continue
+        warm_up_starts(self.starts)
 
     # ------------------------------------------------------------------ the search
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None

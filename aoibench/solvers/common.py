@@ -22,6 +22,18 @@ POLICY_SHARE = 0.7
 HOLD_SHARE = 0.85
 
 
+def warm_up_starts(names: tuple[str, ...]) -> None:
+    """The warm-ups of the planners a search starts from (through the registry); one that
+    fails to load is left to the solve, which reports it."""
+    from aoibench.solvers.registry import make_solver
+
+    for name in names:
+        try:
+            make_solver(name).warm_up()
+        except Exception:  # noqa: BLE001 - the solve says what is wrong with a start
+            continue
+
+
 def valid_moves(inst: Instance) -> np.ndarray:
     """[C, directions] True where move v from cell c stays inside the grid (hover always)."""
     return ~inst.tables.move_clipped[:, : inst.directions]

@@ -136,14 +136,10 @@ class Lns(Solver):
         from ortools.sat.python import cp_model
 
         import aoibench.solvers.cpsat  # noqa: F401 - `_solve_window` imports it
-        from aoibench.solvers.registry import make_solver
+        from aoibench.solvers.common import warm_up_starts
 
         cp_model.CpModel()
-        for name in self.starts:
-            try:
-                make_solver(name).warm_up()
-            except Exception:  # noqa: BLE001 - the solve says what is wrong with a start
-                continue
+        warm_up_starts(self.starts)
 
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
               ) -> SolveResult:
