@@ -86,7 +86,9 @@ def test_actor_critic_state_dict_keys_are_the_checkpoint_keys(head: str) -> None
 def test_dqn_and_ppo_train_for_the_same_share_of_the_limit(
         name: str, options: dict, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("AOIBENCH_CACHE", str(tmp_path / "cache"))
-    res = get_solver(name)(**options).solve(inst(), seed=0, time_limit_s=10.0)
+    solver = get_solver(name)(**options)
+    solver.warm_up()  # as the harness does before any clock: torch's import is not the cell's
+    res = solver.solve(inst(), seed=0, time_limit_s=10.0)
     assert res.meta["train_budget_s"] == 10.0
     assert res.meta["train_limit_s"] == pytest.approx(train_limit_s(10.0)) == 8.5
     assert res.meta["cached"] is False and res.meta["train_complete"] is True
