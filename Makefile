@@ -89,7 +89,8 @@ general-report: venv
 	$(BIN)/python benchmarks/general.py --out reports/general
 
 ## The reference library's leaderboard and set summary (reports/library/), from the runs that
-## `benchmarks/library.py improve --phase budget1|search|budget60` leave under runs/library/.
+## `benchmarks/library.py improve --phase budget1|search|budget60|alns1|alns10|alns60` leave
+## under runs/library/.
 LIB_RUNS := runs/library
 library-report: venv
 	mkdir -p reports/library
@@ -97,6 +98,8 @@ library-report: venv
 	$(BIN)/aoibench library > reports/library/sets.txt
 	$(BIN)/aoibench leaderboard $(LIB_RUNS)/budget1-uav-mixed-test \
 	  $(LIB_RUNS)/search-uav-mixed-test-subset $(LIB_RUNS)/budget60-uav-mixed-test-subset \
+	  $(LIB_RUNS)/alns1-uav-mixed-test $(LIB_RUNS)/alns10-uav-mixed-test-subset \
+	  $(LIB_RUNS)/alns60-uav-mixed-test-subset \
 	  --library uav-mixed-test --out reports/library/leaderboard-uav-mixed-test.md
 
 clean:
