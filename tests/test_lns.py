@@ -48,6 +48,7 @@ def test_lns_cell_stores_the_anytime_trace() -> None:
     ({"windows": 3}, "--option lns.windows"),
     ({"window": 0}, "--option lns.window"),
     ({"sub_time_s": -1.0}, "--option lns.sub_time_s"),
+    ({"starts": " , "}, "--option lns.starts"),
 ])
 def test_bad_options_are_input_errors(options, field) -> None:
     # the harness checks the options of the class before it builds the solver

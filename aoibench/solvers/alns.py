@@ -52,11 +52,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from aoibench.problem import FLYING, LANDED, Instance, Plan, SimState, evaluate, make_plan, step
+from aoibench.problem import FLYING, LANDED, Instance, SimState, make_plan, step
 from aoibench.problem.anytime import AnytimeTrace
 from aoibench.problem.geometry import cell_distance, cover_distance
 from aoibench.problem.simulator import initial_state
 from aoibench.solvers.base import Solver, SolveResult
+from aoibench.solvers.common import best_start
 
 STARTS = ("tour",)  # planners run through the registry; the greedy family runs batched here
 DEFAULT_TIME_LIMIT_S = 10.0
@@ -143,23 +144,6 @@ def _full(inst: Instance, moves: np.ndarray) -> _Incumbent:
     assert st is not None
     one = _States(st.pos[0], st.energy[0], st.mode[0], st.age[0], st.wsum[0])
     return _Incumbent(app[0], sch[0], one, float(tot[0]))
-
-
-def _start_plan(inst: Instance, starts: tuple[str, ...], budget_s: float
-                ) -> tuple[Plan, str, float] | None:
-    """The best of the planners `starts` by re-simulated score (as `lns._start_plan`); they
-    share `budget_s` seconds. None without starts."""
-    from aoibench.solvers.registry import make_solver
-
-    best: tuple[Plan, str, float] | None = None
-    t0 = time.perf_counter()
-    for k, name in enumerate(starts):
-        share = max(0.05, (budget_s - (time.perf_counter() - t0)) / (len(starts) - k))
-        plan = make_solver(name).solve(inst, seed=0, time_limit_s=share).plan
-        score = float(evaluate(inst, plan).weighted_aoi)
-        if best is None or score < best[2]:
-            best = (plan, name, score)
-    return best
 
 
 def greedy_starts(inst: Instance, copies: int, rng: np.random.Generator, end: float
@@ -274,7 +258,7 @@ class Alns(Solver):
         if self.start_copies or not self.starts:
             end = time.perf_counter() + budget * (0.6 if self.starts else 1.0)
             greedy = greedy_starts(inst, self.start_copies or 1, rng, end)
-        found = _start_plan(inst, self.starts, max(0.05, budget - trace.elapsed()))
+        found = best_start(inst, self.starts, max(0.05, budget - trace.elapsed()))
         cur: _Incumbent | None = None
         best_plan, start_name, best_total = None, "", math.inf
         if found is not None:

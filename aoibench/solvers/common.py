@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aoibench.problem import Instance, SimState, initial_state, make_plan, step
+from aoibench.problem import Instance, Plan, SimState, initial_state, make_plan, step
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 from aoibench.problem.simulator import Policy
 from aoibench.solvers.base import SolveResult
@@ -32,6 +32,26 @@ def warm_up_starts(names: tuple[str, ...]) -> None:
             make_solver(name).warm_up()
         except Exception:  # noqa: BLE001 - the solve says what is wrong with a start
             continue
+
+
+def best_start(inst: Instance, starts: tuple[str, ...], budget_s: float
+               ) -> tuple[Plan, str, float] | None:
+    """(plan, planner, weighted AoI) of the best of the planners `starts` by re-simulated
+    score (None without starts); they share `budget_s` seconds, each given what is left of it
+    split over the starts still to run (a planner out of time returns its plan finished by a
+    cheap rule, see `timed_rollout`)."""
+    from aoibench.problem import evaluate
+    from aoibench.solvers.registry import make_solver
+
+    best: tuple[Plan, str, float] | None = None
+    t0 = time.perf_counter()
+    for k, name in enumerate(starts):
+        share = max(0.05, (budget_s - (time.perf_counter() - t0)) / (len(starts) - k))
+        plan = make_solver(name).solve(inst, seed=0, time_limit_s=share).plan
+        score = float(evaluate(inst, plan).weighted_aoi)
+        if best is None or score < best[2]:
+            best = (plan, name, score)
+    return best
 
 
 def valid_moves(inst: Instance) -> np.ndarray:

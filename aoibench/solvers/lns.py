@@ -36,6 +36,7 @@ from aoibench.problem.anytime import AnytimeTrace
 from aoibench.problem.geometry import cell_distance
 from aoibench.problem.scoring import simulate_plan
 from aoibench.solvers.base import Solver, SolveResult
+from aoibench.solvers.common import best_start
 from aoibench.solvers.timeexpanded import Network, build_network
 
 STARTS = ("greedy-max-age", "max-weight", "whittle", "tour")
@@ -43,25 +44,6 @@ DEFAULT_TIME_LIMIT_S = 60.0
 START_SHARE = 0.3  # of the time limit, for the heuristic starts together
 WINDOW_ARCS = 40_000  # arc variables of one window's model at most (`max_window`)
 FLYING, LANDED = 0, 2  # simulator modes
-
-
-def _start_plan(inst: Instance, starts: tuple[str, ...], budget_s: float
-                ) -> tuple[Plan, str, float]:
-    """The best start by re-simulated score; the starts share `budget_s` seconds, each given
-    what is left of it split over the starts still to run (a planner out of time returns its
-    plan finished by a cheap rule, see `common.timed_rollout`)."""
-    from aoibench.solvers.registry import make_solver
-
-    best: tuple[Plan, str, float] | None = None
-    t0 = time.perf_counter()
-    for k, name in enumerate(starts):
-        share = max(0.05, (budget_s - (time.perf_counter() - t0)) / (len(starts) - k))
-        plan = make_solver(name).solve(inst, seed=0, time_limit_s=share).plan
-        score = float(evaluate(inst, plan).weighted_aoi)
-        if best is None or score < best[2]:
-            best = (plan, name, score)
-    assert best is not None
-    return best
 
 
 def _canonical(inst: Instance, plan: Plan) -> tuple[np.ndarray, np.ndarray]:
@@ -128,6 +110,8 @@ class Lns(Solver):
             raise InputError(f"must be > 0, not {sub_time_s}", field="--option lns.sub_time_s")
         self.window, self.sub_time_s = int(window), float(sub_time_s)
         self.starts = tuple(s.strip() for s in starts.split(",") if s.strip())
+        if not self.starts:
+            raise InputError("needs at least one start planner", field="--option lns.starts")
 
     def warm_up(self) -> None:
         """OR-Tools CP-SAT (about a second to import; the windows' engine) and the warm-ups of
@@ -146,7 +130,9 @@ class Lns(Solver):
         limit = DEFAULT_TIME_LIMIT_S if time_limit_s is None else float(time_limit_s)
         trace = AnytimeTrace(inst, self.name)
         rng = np.random.default_rng(seed)
-        plan, start_name, best = _start_plan(inst, self.starts, START_SHARE * limit)
+        found = best_start(inst, self.starts, START_SHARE * limit)
+        assert found is not None  # the options refuse an empty start list
+        plan, start_name, best = found
         trace.record_plan(plan.moves, plan.schedule, best)
         start_score = best
         moves, sched = _canonical(inst, plan)
