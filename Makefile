@@ -24,7 +24,7 @@ $(STAMP): pyproject.toml constraints.txt
 ## The main job: `aoibench run instances/*.yaml` with no flag — the curated set in instances/,
 ## every applicable solver family (DRL included) at the run defaults (30 s per cell, 1 seed,
 ## 2 cells at once), results and report in results/. Within 10 minutes on 2 cores from an
-## empty DQN cache (6.8 min measured with all 14 solvers from a clean clone; see docs/harness.md).
+## empty DQN cache (7.9 min measured with all 15 solvers, alns included; see docs/harness.md).
 demo: venv
 	$(BIN)/aoibench run instances/*.yaml
 	@echo "report: results/report/report.md"
