@@ -58,6 +58,15 @@ from aoibench.problem.geometry import cell_distance, cover_distance
 from aoibench.problem.simulator import initial_state
 from aoibench.solvers.base import Solver, SolveResult
 from aoibench.solvers.common import best_start
+from aoibench.solvers.greedy import (
+    cell_value,
+    choose_moves,
+    goal_distance,
+    grid_tables,
+    next_cells,
+    pick_targets,
+    post_slot_age,
+)
 
 STARTS = ("tour",)  # planners run through the registry; the greedy family runs batched here
 DEFAULT_TIME_LIMIT_S = 10.0
@@ -154,15 +163,6 @@ def greedy_starts(inst: Instance, copies: int, rng: np.random.Generator, end: fl
     GRASP); all schedule by the rule. (moves of the best copy, its weighted-age sum, which
     copy); past `end` (a perf_counter time) the copies hover to the horizon (the safety rule
     still applies), and the sum is that of the finished plans."""
-    from aoibench.solvers.greedy import (
-        cell_value,
-        choose_moves,
-        goal_distance,
-        grid_tables,
-        next_cells,
-        pick_targets,
-        post_slot_age,
-    )
 
     gt = grid_tables(inst)
     b = max(1, copies)
@@ -498,15 +498,6 @@ class _Context:
         `greedy-max-age` with lognormal noise on their priorities; the others keep their
         moves. The moves are the greedy's choices against the copy's own states."""
         from aoibench.problem.schedule import schedule_by_index
-        from aoibench.solvers.greedy import (
-            cell_value,
-            choose_moves,
-            goal_distance,
-            grid_tables,
-            next_cells,
-            pick_targets,
-            post_slot_age,
-        )
 
         inst = self.inst
         horizon, n_u = inst.horizon, inst.n_uav
