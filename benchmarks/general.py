@@ -217,9 +217,12 @@ def run_parts(a: argparse.Namespace, parts: set[str], files: dict[str, list[Path
             if not chosen:
                 continue
             target = run_dir(a.out, set_name, row)
+            options = dict(row.options)
+            if row.solver == "ppo-general" and a.checkpoint is not None:
+                options["checkpoint"] = shown_path(a.checkpoint)
             run = harness_command(chosen, target, [row.solver], time_limit=row.limit,
-                                  jobs=a.jobs, options={row.solver: row.options}
-                                  if row.options else None, force=row.solver in redo,
+                                  jobs=a.jobs, options={row.solver: options}
+                                  if options else None, force=row.solver in redo,
                                   bound=a.bound)
             if a.dry_run:
                 print(f"$ {run.shown}")
@@ -381,7 +384,8 @@ def md(df: pd.DataFrame) -> str:
 def regenerate_command(a: argparse.Namespace) -> str:
     """The command that regenerates this report (its configuration; `make general-report`
     when it is the default one)."""
-    flags = [("--out", shown_path(a.out), shown_path(ROOT / "reports" / "general"))]
+    flags = [("--out", shown_path(a.out), shown_path(ROOT / "reports" / "general")),
+             ("--checkpoint", a.checkpoint and shown_path(a.checkpoint), None)]
     for name, default in (("sets", ",".join(SETS)), ("test_count", 200), ("ood_count", 40),
                           ("hard_count", None), ("paper_count", None), ("subset", 40),
                           ("drl_subset", 40), ("jobs", 2)):
@@ -423,7 +427,7 @@ def write_report(a: argparse.Namespace, files: dict[str, list[Path]]) -> None:
         "without one (error, overtime, killed, n/a), `median s` the median `wall_s` of "
         "those that ran (not n/a); the ratio columns are over the instances with a plan.", "",
         load_line(loads, allowed if len(loads) else None), ""]
-    ck = training_note(out)
+    ck = training_note(out, a.checkpoint)
     if ck:
         lines += ["## The checkpoint", "", ck, "", "![validation curve](curve.png)", ""]
     for set_name in files:
@@ -465,16 +469,19 @@ def write_report(a: argparse.Namespace, files: dict[str, list[Path]]) -> None:
     print(f"report -> {out / 'README.md'}")
 
 
-def training_note(out: Path) -> str:
+def training_note(out: Path, checkpoint: Path | None = None) -> str:
+    """What the policy's checkpoint (`checkpoint`, default the shipped one) records of its
+    training, and its validation curve drawn to OUT/curve.png."""
     import torch
 
     from aoibench.drl.command import plot_curve
     from aoibench.problem.distribution import content_hash, load_distribution
     from aoibench.solvers.ppo_general import SHIPPED
 
-    if not SHIPPED.exists():
+    path = checkpoint or SHIPPED
+    if not path.exists():
         return ""
-    blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
+    blob = torch.load(path, map_location="cpu", weights_only=True)
     st = dict(blob["stats"])
     for k, v in (("env_steps_per_s", "env_steps"), ("updates_per_s", "updates")):
         st.setdefault(k, st[v] / max(st["train_s"], 1e-9))  # a checkpoint saved mid-run
@@ -483,13 +490,17 @@ def training_note(out: Path) -> str:
     hashes = {content_hash(test.instance("test", i)) for i in range(test.split_count("test"))}
     clash = len(hashes & set(blob["drawn"]))
     last = blob["curve"][-1]
-    return (f"`{SHIPPED.relative_to(ROOT)}`: {st['train_s'] / 60:.0f} min of training on one "
+    # A checkpoint from before `GeneralConfig.sequential` existed was trained simultaneously.
+    decoding = "sequential" if blob["run"]["config"].get("sequential") else "simultaneous"
+    return (f"`{shown_path(path)}`: {st['train_s'] / 60:.0f} min of training on one "
             f"core ({st['iteration']} rollouts, {st['env_steps']:,} environment steps, "
             f"{st['updates']:,} minibatch updates; {st.get('env_steps_per_s', 0):,.0f} env "
             f"steps/s, {st.get('updates_per_s', 0):.2f} updates/s; peak memory "
             f"{st.get('peak_rss_mb', float('nan')):,.0f} MB in its last segment), "
             f"{len(blob['drawn']):,} training instances drawn, {clash} of them in the test "
-            f"split. Validation split ({len(blob['reference'])} instances) at the end: weighted "
+            f"split; training rollouts with {decoding} decoding (UAVs in one state choosing "
+            f"{'in turn, as the solver plays' if decoding == 'sequential' else 'at once'}). "
+            f"Validation split ({len(blob['reference'])} instances) at the end: weighted "
             f"AoI ÷ greedy-max-age {last['val_ratio_to_greedy']:.3f}.")
 
 
@@ -511,6 +522,9 @@ def main() -> None:
     ap.add_argument("--drl-subset", type=int, default=40,
                     help="test instances of the per-instance `dqn` and `ppo`")
     ap.add_argument("--jobs", type=int, default=2, help="cells at once (aoibench run --jobs)")
+    ap.add_argument("--checkpoint", type=Path, default=None,
+                    help="the ppo-general rows' checkpoint (`--option ppo-general.checkpoint`; "
+                         "default the shipped one)")
     ap.add_argument("--bound", default="off",
                     help="the runs' --bound: off (default: the tables need none) or seconds")
     ap.add_argument("--fresh", action="store_true",
@@ -522,6 +536,10 @@ def main() -> None:
     add_allow_load(ap)
     args = ap.parse_args()
     args.out = args.out.resolve()
+    if args.checkpoint is not None:
+        args.checkpoint = args.checkpoint.resolve()
+        if not args.checkpoint.is_file():
+            ap.error(f"--checkpoint {args.checkpoint}: no such file")
     parts = {p.strip() for p in args.parts.split(",") if p.strip()}
     args.sets = [s.strip() for s in args.sets.split(",") if s.strip()]
     for what, got, known in (("part", parts, PARTS), ("set", set(args.sets), SETS)):

@@ -75,3 +75,27 @@ def test_the_summary_shows_each_rows_budget_timeout_share_and_median_wall():
     assert t.loc["ppo-general 1 s", "cells"] == 4 and t.loc["ppo-general 1 s", "no plan"] == 1
     assert t.loc["ppo-general 1 s", "instances"] == 3
     assert t.loc["ppo-general 1 s", "load (median)"] == 0.6
+
+
+def test_a_checkpoint_flag_reaches_the_ppo_general_rows_only(tmp_path):
+    """`--checkpoint` measures another policy file (a retrained candidate) with the same rows:
+    every ppo-general run gets it as its option, no other solver's run does, and a missing
+    file is refused before anything runs."""
+    out = tmp_path / "general"
+    ck = tmp_path / "candidate.pt"
+    ck.write_bytes(b"weights")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    base = [sys.executable, str(ROOT / "benchmarks" / "general.py"), "--dry-run", "--out",
+            str(out), "--sets", "test", "--test-count", "2", "--subset", "1",
+            "--parts", "classical,general"]
+    proc = subprocess.run([*base, "--checkpoint", str(ck)], capture_output=True, text=True,
+                          env=env, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    runs = [line[2:] for line in proc.stdout.splitlines() if " run " in line]
+    general_runs = [r for r in runs if "--solvers ppo-general " in r]
+    assert len(general_runs) == 4 and len(runs) == 9
+    assert all(f"--option ppo-general.checkpoint={ck}" in r for r in general_runs)
+    assert not any(".checkpoint=" in r for r in runs if r not in general_runs)
+    missing = subprocess.run([*base, "--checkpoint", str(tmp_path / "none.pt")],
+                             capture_output=True, text=True, env=env, timeout=120)
+    assert missing.returncode == 2 and "none.pt: no such file" in missing.stderr
