@@ -48,8 +48,12 @@ def test_shipped_distributions_load_and_draw_in_range() -> None:
 def test_split_is_a_fixed_sequence_and_splits_differ() -> None:
     dist = parse_distribution(BASE, source="base")
     a = [content_hash(dist.instance("test", i)) for i in range(4)]
-    assert a == [content_hash(dist.instance("test", i)) for i in range(4)]
-    assert content_hash(dist.instance("test", 2)) == a[2]  # independent of order
+    assert len(set(a)) == 4  # four different instances, not one drawn four times
+    # A fresh parse drawing in another order gives the same instances: instance i depends on
+    # the split's seed and i only, not on what was drawn before it.
+    fresh = parse_distribution(BASE, source="base")
+    assert [content_hash(fresh.instance("test", i)) for i in (3, 1, 2, 0)] == [a[3], a[1], a[2],
+                                                                               a[0]]
     train = {content_hash(dist.instance("train", i)) for i in range(200)}
     assert not train & set(a)
 
