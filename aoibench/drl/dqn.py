@@ -37,6 +37,7 @@ from aoibench.drl.env import join_actions
 from aoibench.drl.memory import MB
 from aoibench.drl.training import (
     Evaluations,
+    LearnedActions,
     Policy,
     TrainResult,
     check_choices,
@@ -70,7 +71,7 @@ JOINT_MAX_ACTIONS = 4096  # "auto" uses a joint head up to this many joint actio
 
 
 @dataclass(frozen=True)
-class DqnConfig:
+class DqnConfig(LearnedActions):
     """Every knob of the DQN. `None` fields resolve per instance (see `resolve`)."""
 
     total_steps: int | None = None
@@ -136,13 +137,10 @@ class DqnConfig:
     threads: int = 1
     """torch.set_num_threads for training (1 is fastest for these small nets on 2 cores)."""
 
-    def action_sizes(self, inst: Instance) -> list[int]:
-        """Sizes of the learned components ((move, sched) or move, per UAV)."""
-        return features.action_sizes(inst, self.schedule == "learned")
-
-    def obs_dim(self, inst: Instance) -> int:
-        """Length of one copy's observation (`features.obs_dim` of `obs`)."""
-        return features.obs_dim(inst, self.obs)
+    @property
+    def observation(self) -> str:
+        """The `features.observer` kind (`obs`)."""
+        return self.obs
 
     def _check_choices(self) -> None:
         check_choices(self, {"head": HEADS, "obs": OBS, "schedule": SCHEDULES})

@@ -52,6 +52,7 @@ from aoibench.drl.training import (
     MIN_CUT_STEPS,
     UPDATE_COST,
     Evaluations,
+    LearnedActions,
     Policy,
     TrainResult,
     check_choices,
@@ -77,7 +78,7 @@ MIN_STEPS = 16  # a memory-shortened rollout keeps at least this many slots per 
 
 
 @dataclass(frozen=True)
-class PpoConfig:
+class PpoConfig(LearnedActions):
     """Every knob of the PPO. `None` fields resolve per instance (see `resolve`)."""
 
     schedule: str = "rule"
@@ -137,14 +138,6 @@ class PpoConfig:
         if self.features == "env":
             return "flat"
         return "field" if self.head == "field" else "geometry"
-
-    def action_sizes(self, inst: Instance) -> list[int]:
-        """Sizes of the categoricals: per UAV [directions] (rule) or [directions, D+1]."""
-        return features.action_sizes(inst, self.schedule == "learned")
-
-    def obs_dim(self, inst: Instance) -> int:
-        """Length of one copy's observation."""
-        return features.obs_dim(inst, self.observation)
 
     def check(self) -> None:
         """InputError (field: the option's name) for a value out of its range."""

@@ -19,6 +19,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
+from aoibench.drl import features
 from aoibench.problem import (
     InputError,
     Instance,
@@ -32,6 +33,23 @@ from aoibench.problem import (
 from aoibench.problem.schedule import schedule_by_index, weighted_age
 
 C = TypeVar("C")
+
+
+class LearnedActions:
+    """What a per-instance config (DQN, PPO) derives from its `schedule` and its observation
+    kind (`observation`, a `features.observer` kind): the action layout and the length of one
+    copy's observation."""
+
+    schedule: str
+    observation: str
+
+    def action_sizes(self, inst: Instance) -> list[int]:
+        """Sizes of the learned components: per UAV [directions] (rule) or [directions, D+1]."""
+        return features.action_sizes(inst, self.schedule == "learned")
+
+    def obs_dim(self, inst: Instance) -> int:
+        """Length of one copy's observation (`features.obs_dim` of its kind)."""
+        return features.obs_dim(inst, self.observation)
 
 #: A closed-loop policy for `aoibench.problem.rollout`: state -> (moves [B, U], sched [B, U]).
 Policy = Callable[[SimState], tuple[np.ndarray, np.ndarray]]
