@@ -285,7 +285,12 @@ Reproduce (each appends to its CSV; delete the CSVs first for a clean table):
 Families of the ablation: paper = `instances/paper/fig3-9dir-u2-d5.yaml` (the paper's radius,
 2 UAVs), sparse1 = `instances/paper/fig6-5dir-u1-d8-r0350.yaml` (1 UAV, R = 350 m), hard =
 `instances/hard/hard-11x11-u2-d10-r150-5dir.yaml` (2 UAVs, R = 150 m). Instances named `-s101`
-are copies of a hard instance with `devices.seed: 101` (generated under /tmp for the study).
+are copies of a hard instance with `devices.seed: 101` (generated under /tmp for the study);
+`benchmarks/instances/hard-11x11-u2-d10-r150-5dir-s303.yaml` is the sparse 2-UAV instance of our
+own that the issue's per-instance target is measured on (`devices.seed: 303`, kept in the tree):
+
+    python benchmarks/dqn.py targets --budget 600 \
+        benchmarks/instances/hard-11x11-u2-d10-r150-5dir-s303.yaml
 """
 
 HEADER = ("| instance | variant | budget s | DQN | best classical | DQN / best | random walk | "
