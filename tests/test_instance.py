@@ -52,8 +52,10 @@ def test_tables_are_read_only(make_instance):
 def test_paper_instances_load():
     from pathlib import Path
 
-    files = sorted(Path(__file__).parents[1].glob("instances/*/*.yaml"))
+    root = Path(__file__).parents[1]
+    files = sorted(root.glob("instances/*/*.yaml"))
     assert len(files) >= 30
+    files += sorted(root.glob("benchmarks/instances/*.yaml"))  # the benchmarks' own instances
     for f in files:
         inst = load_instance(f)
         assert inst.name == f.stem, f"{f}: name should equal the file stem"
