@@ -65,6 +65,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -381,11 +382,13 @@ def md(df: pd.DataFrame) -> str:
     return df.astype(object).fillna("–").to_markdown(index=False) if len(df) else "(no rows)"
 
 
-def regenerate_command(a: argparse.Namespace) -> str:
-    """The command that regenerates this report (its configuration; `make general-report`
-    when it is the default one)."""
+def regenerate_command(a: argparse.Namespace, parts: Sequence[str] = PARTS) -> str:
+    """The command that regenerates this report (its configuration and the `parts` whose rows
+    it holds; `make general-report` when it is the default one)."""
+    shown_parts = ",".join(p for p in PARTS if p in parts or p == "report")
     flags = [("--out", shown_path(a.out), shown_path(ROOT / "reports" / "general")),
-             ("--checkpoint", a.checkpoint and shown_path(a.checkpoint), None)]
+             ("--checkpoint", a.checkpoint and shown_path(a.checkpoint), None),
+             ("--parts", shown_parts, ",".join(PARTS))]
     for name, default in (("sets", ",".join(SETS)), ("test_count", 200), ("ood_count", 40),
                           ("hard_count", None), ("paper_count", None), ("subset", 40),
                           ("drl_subset", 40), ("jobs", 2)):
@@ -409,11 +412,12 @@ def write_report(a: argparse.Namespace, files: dict[str, list[Path]]) -> None:
     took = sum(inv.get("seconds", 0) for rec in records for inv in rec.get("invocations", [])
                if inv.get("ran"))
     loads = pd.concat([df["load_start"], df["load_end"]]).dropna()
+    held = {BY_LABEL[lab].part for lab in df["label"].unique()}  # the parts with rows here
     jobs = sorted({int(m.group(1)) for rec in records
                    for m in [re.search(r"--jobs (\d+)", rec.get("command", ""))] if m})
     lines = [
         "# The generalising policy on instances it never trained on", "",
-        f"Regenerate: {regenerate_command(a)}. Every row below is a cell of `aoibench run` "
+        f"Regenerate: {regenerate_command(a, held)}. Every row below is a cell of `aoibench run` "
         f"(the commands are listed at the end): each cell in its own forked process, "
         f"{' or '.join(map(str, jobs)) or 'two'} at once (`--jobs`), each solver on one "
         f"thread, every plan re-simulated and checked by the harness; the runs took "

@@ -99,3 +99,17 @@ def test_a_checkpoint_flag_reaches_the_ppo_general_rows_only(tmp_path):
     missing = subprocess.run([*base, "--checkpoint", str(tmp_path / "none.pt")],
                              capture_output=True, text=True, env=env, timeout=120)
     assert missing.returncode == 2 and "none.pt: no such file" in missing.stderr
+
+
+def test_the_regenerate_line_names_the_checkpoint_and_the_parts_the_report_holds():
+    import argparse
+
+    a = argparse.Namespace(out=ROOT / "reports" / "general", checkpoint=None,
+                           sets=list(general.SETS), test_count=200, ood_count=40,
+                           hard_count=None, paper_count=None, subset=40, drl_subset=40, jobs=2)
+    assert general.regenerate_command(a).endswith("(`make general-report`)")
+    a.out, a.sets = ROOT / "reports" / "cand", ["test", "ood"]
+    a.checkpoint = ROOT / "aoibench" / "models" / "cand.pt"
+    line = general.regenerate_command(a, {"classical", "general"})
+    assert line == ("`.venv/bin/python benchmarks/general.py --out reports/cand --checkpoint "
+                    "aoibench/models/cand.pt --parts classical,general,report --sets test,ood`")
