@@ -126,6 +126,8 @@ def improve(args: argparse.Namespace) -> None:
         out = RUNS / f"{args.phase}-{set_name}"
         cmd = [BIN, "library", "improve", target, "--solvers", solvers, "--time-limit",
                limits, "--bound", bound, "--out", out, "--jobs", str(args.jobs), *extra]
+        if args.seeds > 1:  # more seeds: each a cell of its own, kept where it is better
+            cmd += ["--seeds", str(args.seeds)]
         run(cmd)
 
 
@@ -163,6 +165,8 @@ def main() -> None:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--subset", type=int, default=SUBSET,
                    help=f"instances of the fixed subset (default {SUBSET})")
+    p.add_argument("--seeds", type=int, default=1,
+                   help="seeds per (instance, solver), as `aoibench library improve --seeds`")
     p = sub.add_parser("bound")
     p.add_argument("--seconds", type=float, default=30.0)
     p.add_argument("--method", default="all", choices=("all", "fleet", "pair"),
