@@ -287,10 +287,8 @@ Families of the ablation: paper = `instances/paper/fig3-9dir-u2-d5.yaml` (the pa
 `instances/hard/hard-11x11-u2-d10-r150-5dir.yaml` (2 UAVs, R = 150 m). Instances named `-s101`
 are copies of a hard instance with `devices.seed: 101` (generated under /tmp for the study);
 `benchmarks/instances/hard-11x11-u2-d10-r150-5dir-s303.yaml` is the sparse 2-UAV instance of our
-own that the issue's per-instance target is measured on (`devices.seed: 303`, kept in the tree):
-
-    python benchmarks/dqn.py targets --budget 600 \
-        benchmarks/instances/hard-11x11-u2-d10-r150-5dir-s303.yaml
+own that the per-instance target is measured on (`devices.seed: 303`, kept in the tree; its row
+comes from `python benchmarks/dqn.py targets --budget 600` with that file).
 """
 
 HEADER = ("| instance | variant | budget s | DQN | best classical | DQN / best | random walk | "
