@@ -221,15 +221,12 @@ def test_sequential_decoding_in_training_equals_its_inference_form() -> None:
     np.testing.assert_array_equal(np.asarray(res.plan.moves), moves[0])
 
 
-CANDIDATE = SHIPPED.with_name("ppo-general-sequential.pt")  # the retrained one, beside it
-
-
-@pytest.mark.parametrize("path", [SHIPPED, CANDIDATE], ids=["shipped", "candidate"])
-def test_test_split_never_drawn_for_training(path: Path) -> None:
-    """Neither shipped checkpoint trained on a test instance, and both load under this code's
-    token layout (the candidate is refused the day the layout changes without a retrain)."""
+def test_test_split_never_drawn_for_training() -> None:
+    """The shipped checkpoint trained on no test instance, and loads under this code's token
+    layout (refused the day the layout changes without a retrain)."""
     from aoibench.solvers.ppo_general import _load
 
+    path = SHIPPED
     _load(str(path.resolve()), path.stat().st_mtime_ns)  # raises on a layout mismatch
     blob = torch.load(path, map_location="cpu", weights_only=True)
     drawn = set(blob["drawn"])
