@@ -84,7 +84,8 @@ train-general: venv
 
 ## reports/general/: the shipped policy on the uav-mixed test split, instances/hard, instances/paper
 ## and the out-of-distribution split, against the classical planners: one `aoibench run` per set
-## and row label (runs in reports/general/runs/, git-ignored; resumable), about an hour at --jobs 2.
+## and row label (runs in reports/general/runs/, git-ignored; resumable), 10 s rows on the first 20
+## test instances and the per-instance DRL on the first 10: 15 min at --jobs 2.
 general-report: venv
 	$(BIN)/python benchmarks/general.py --out reports/general
 

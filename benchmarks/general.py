@@ -49,7 +49,7 @@ OUT/runs/SET/LABEL.json beside the run's folder, with the command; the results'
 above 1.5 the script refuses to run unless `--allow-load` is given, and the report then says
 so.
 
-    .venv/bin/python benchmarks/general.py                       # everything (about an hour)
+    .venv/bin/python benchmarks/general.py                       # everything (15 min)
     .venv/bin/python benchmarks/general.py --parts classical,per-instance --allow-load
     .venv/bin/python benchmarks/general.py --parts report        # tables from the runs only
     .venv/bin/python benchmarks/general.py --test-count 3 --subset 1 --drl-subset 1 \\
@@ -93,6 +93,9 @@ from common import (  # noqa: E402
 CLASSICAL = ("greedy-max-age", "max-weight", "whittle", "tour")
 PARTS = ("classical", "general", "lns", "per-instance", "report")
 SETS = ("test", "hard", "paper", "ood")
+#: Test instances of the 10 s rows and of the per-instance DRL (the first ones of the split): the
+#: default report's sizes, 15 min in all at --jobs 2.
+SUBSET, DRL_SUBSET = 20, 10
 TITLES = {"test": "uav-mixed test split (never trained on)", "hard": "instances/hard",
           "paper": "instances/paper", "ood": "out of distribution: uav-ood test split"}
 GRID_BANDS = ((11, 13), (15, 17), (19, 21))
@@ -390,8 +393,8 @@ def regenerate_command(a: argparse.Namespace, parts: Sequence[str] = PARTS) -> s
              ("--checkpoint", a.checkpoint and shown_path(a.checkpoint), None),
              ("--parts", shown_parts, ",".join(PARTS))]
     for name, default in (("sets", ",".join(SETS)), ("test_count", 200), ("ood_count", 40),
-                          ("hard_count", None), ("paper_count", None), ("subset", 40),
-                          ("drl_subset", 40), ("jobs", 2)):
+                          ("hard_count", None), ("paper_count", None), ("subset", SUBSET),
+                          ("drl_subset", DRL_SUBSET), ("jobs", 2)):
         v = getattr(a, name)
         v = ",".join(v) if name == "sets" else v
         flags.append((f"--{name.replace('_', '-')}", v, default))
@@ -521,9 +524,9 @@ def main() -> None:
                     help="the first N of instances/hard (default: all)")
     ap.add_argument("--paper-count", type=int, default=None,
                     help="the first N of instances/paper (default: all)")
-    ap.add_argument("--subset", type=int, default=40,
+    ap.add_argument("--subset", type=int, default=SUBSET,
                     help="test instances of `ppo-general 10 s` and `lns`")
-    ap.add_argument("--drl-subset", type=int, default=40,
+    ap.add_argument("--drl-subset", type=int, default=DRL_SUBSET,
                     help="test instances of the per-instance `dqn` and `ppo`")
     ap.add_argument("--jobs", type=int, default=2, help="cells at once (aoibench run --jobs)")
     ap.add_argument("--checkpoint", type=Path, default=None,

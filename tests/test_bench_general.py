@@ -106,7 +106,8 @@ def test_the_regenerate_line_names_the_checkpoint_and_the_parts_the_report_holds
 
     a = argparse.Namespace(out=ROOT / "reports" / "general", checkpoint=None,
                            sets=list(general.SETS), test_count=200, ood_count=40,
-                           hard_count=None, paper_count=None, subset=40, drl_subset=40, jobs=2)
+                           hard_count=None, paper_count=None, subset=general.SUBSET,
+                           drl_subset=general.DRL_SUBSET, jobs=2)
     assert general.regenerate_command(a).endswith("(`make general-report`)")
     a.out, a.sets = ROOT / "reports" / "cand", ["test", "ood"]
     a.checkpoint = ROOT / "aoibench" / "models" / "cand.pt"
