@@ -100,7 +100,7 @@ library-report: venv
 	$(BIN)/aoibench leaderboard $(LIB_RUNS)/budget1-uav-mixed-test \
 	  $(LIB_RUNS)/search-uav-mixed-test-subset $(LIB_RUNS)/budget60-uav-mixed-test-subset \
 	  $(LIB_RUNS)/alns1-uav-mixed-test $(LIB_RUNS)/alns10-uav-mixed-test-subset \
-	  $(LIB_RUNS)/alns60-uav-mixed-test-subset \
+	  $(LIB_RUNS)/alns60-uav-mixed-test-subset $(LIB_RUNS)/long-uav-mixed-test-subset \
 	  --library uav-mixed-test --out reports/library/leaderboard-uav-mixed-test.md
 
 clean:
