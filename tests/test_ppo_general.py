@@ -226,9 +226,8 @@ def test_test_split_never_drawn_for_training() -> None:
     layout (refused the day the layout changes without a retrain)."""
     from aoibench.solvers.ppo_general import _load
 
-    path = SHIPPED
-    _load(str(path.resolve()), path.stat().st_mtime_ns)  # raises on a layout mismatch
-    blob = torch.load(path, map_location="cpu", weights_only=True)
+    _load(str(SHIPPED.resolve()), SHIPPED.stat().st_mtime_ns)  # raises on a layout mismatch
+    blob = torch.load(SHIPPED, map_location="cpu", weights_only=True)
     drawn = set(blob["drawn"])
     dist = load_distribution(blob["distribution"])
     test = {content_hash(dist.instance("test", i)) for i in range(dist.split_count("test"))}
