@@ -610,9 +610,14 @@ def bound_cmd(
     time_limit: Annotated[float, typer.Option(
         "--time-limit", help="wall-time budget in seconds of the fleet bound, and of the pair "
         "bound where one UAV flies (default: the budget of `aoibench run`)")] = 20.0,
+    window: Annotated[bool, typer.Option(
+        "--window", help="also the window bound (the fleet bound with cuts that keep travel, "
+        "aoibench.problem.windowbound) on a clock of the same length")] = False,
 ) -> None:  # 20.0 = harness.lowerbound.RUN_BOUND.seconds
     """Print lower bounds on weighted_aoi (relaxation R, the fleet bound and, with one UAV,
-    the pair bound) and the best."""
+    the pair bound; with --window the window bound) and the best."""
+    from dataclasses import replace
+
     from aoibench.problem.bounds import lower_bound
 
     try:
@@ -620,6 +625,14 @@ def bound_cmd(
             raise InputError(f"must be > 0, not {time_limit}", field="--time-limit")
         inst = load_instance(instance)
         lb = lower_bound(inst, time_limit_s=time_limit)
+        if window:
+            from aoibench.problem.windowbound import window_bound
+
+            wb = window_bound(inst, time_limit_s=time_limit)
+            lb = replace(lb, bounds=(*lb.bounds, wb))
+            if wb.weighted_aoi is not None and wb.weighted_aoi > lb.weighted_aoi:
+                lb = replace(lb, weighted_aoi=wb.weighted_aoi, exact=False,
+                             method=f"{wb.method} ({wb.detail})")
     except Exception as exc:  # noqa: BLE001
         _fail(exc)
     cut = [b.method for b in lb.bounds if b.budget_hit]

@@ -252,6 +252,22 @@ def test_library_bound_with_the_pair_method_keeps_the_best_of_both(libdir):
     assert r.returncode == 2 and "--method" in r.stderr
 
 
+def test_library_bound_with_the_window_method_records_it_and_stays_below_the_plans(libdir):
+    from aoibench.library.improve import WINDOW_VERSION, compute_set_bounds
+
+    s = load_set("mini", libdir)
+    s, _ = merge_cells(s, [cell_of(e.instance, "greedy-max-age") for e in s.entries], {})
+    got = compute_set_bounds(s, 1.0, 50, jobs=1, method="window")
+    assert set(got) == {e.hash for e in s.entries}
+    for e in s.entries:
+        b = got[e.hash]
+        assert b.method == "fleet-window" and b.version == WINDOW_VERSION
+        assert "window cuts" in b.detail["window"] and b.budget_s == 1.0
+        assert 0 < b.weighted_aoi <= e.best.weighted_aoi
+    s2, _ = merge_cells(s, [], got)  # checked on save: a bound above its plan is refused
+    assert all(e.bound.weighted_aoi >= got[e.hash].weighted_aoi for e in s2.entries)
+
+
 @pytest.mark.slow  # a real local Ray
 def test_improve_runs_on_ray_and_resumes(libdir, tmp_path):
     pytest.importorskip("ray")

@@ -200,7 +200,7 @@ def library_improve(
                   f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
 
 
-BOUND_METHODS = ("all", "fleet", "pair")
+BOUND_METHODS = ("all", "fleet", "pair", "window")
 
 
 @library_app.command("bound")
@@ -214,7 +214,8 @@ def library_bound(
     subset: Annotated[int | None, typer.Option(help="only the first N instances")] = None,
     method: Annotated[str, typer.Option(
         help="all: relaxation R and the fleet bound, and the pair bound where one UAV flies; "
-             "fleet: R and the fleet bound; pair: the pair bound, one-UAV instances only")
+             "fleet: R and the fleet bound; pair: the pair bound, one-UAV instances only; "
+             "window: the fleet bound with window cuts that keep travel, any fleet")
     ] = "all",
     library_dir: LibraryDir = None,
 ) -> None:

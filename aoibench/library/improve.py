@@ -197,28 +197,35 @@ def read_folder(out: Path, s: LibrarySet) -> tuple[list[tuple[dict[str, Any], fl
 
 #: The version a pair bound records (`aoibench.problem.pairbound`).
 PAIR_VERSION = "pair-dp/1"
+#: The version a window bound records (`aoibench.problem.windowbound`).
+WINDOW_VERSION = "fleet-window/1"
 
 
-def _bound_job(args: tuple[dict[str, Any], float, int, str]
+def _bound_job(args: tuple[dict[str, Any], float, int, str, float | None]
                ) -> tuple[str, dict[str, Any] | None, dict[str, Any] | None]:
-    """One instance's bounds in a worker process: relaxation R, then the fleet bound with the
-    rest of its own clock (never shared with other instances); with one UAV also the pair
-    bound on a clock of the same length (`aoibench.problem.pairbound`)."""
+    """One instance's bounds in a worker process, on its own clock (never shared with other
+    instances): relaxation R and the fleet bound ("fleet"); with one UAV also the pair bound
+    on a clock of the same length ("all"; "pair" alone); or the window bound ("window",
+    `aoibench.problem.windowbound`, steered by the best-known score when there is one)."""
     from dataclasses import asdict
 
     from aoibench.harness.lowerbound import BoundBudget, compute_bound
     from aoibench.problem import parse_instance
 
-    doc, seconds, iters, method = args
+    doc, seconds, iters, method, target = args
     inst = parse_instance(doc, source="<library>", default_name=str(doc.get("name")))
+    if method == "window":
+        from aoibench.problem.windowbound import window_bound
+
+        return inst.hash, None, asdict(window_bound(inst, seconds, target=target))
     fleet = None if method == "pair" else compute_bound(inst, BoundBudget(seconds, iters)
                                                         ).to_json()
-    pair = None
+    extra = None
     if inst.n_uav == 1 and method != "fleet":
         from aoibench.problem.pairbound import pair_bound
 
-        pair = asdict(pair_bound(inst, seconds))
-    return inst.hash, fleet, pair
+        extra = asdict(pair_bound(inst, seconds))
+    return inst.hash, fleet, extra
 
 
 def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
@@ -226,7 +233,7 @@ def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
     """The bound of every instance of `s` (the first `subset`), each with its own clock of
     `seconds` and cap of `iters` subgradient steps, `jobs` at a time (`method`: "all", R and
     the fleet bound and, with one UAV, the better of those and the pair bound; "fleet"; "pair":
-    the pair bound of the one-UAV instances only): candidates for
+    the pair bound of the one-UAV instances only; "window": the window bound): candidates for
     `merge_cells`. A run's bound phase steps small instances together under one clock, which a
     loaded machine can starve (relaxation R of the batch eats the budget); this does not."""
     import multiprocessing
@@ -236,20 +243,23 @@ def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
     entries = list(s.entries if subset is None else s.entries[:subset])
     if method == "pair":  # the pair bound needs one UAV: the others have nothing to compute
         entries = [e for e in entries if e.instance.n_uav == 1]
-    work = [(e.instance.to_dict(), seconds, iters, method) for e in entries]
+    work = [(e.instance.to_dict(), seconds, iters, method,
+             None if e.best is None else e.best.weighted_aoi) for e in entries]
     with multiprocessing.get_context("spawn").Pool(max(1, jobs)) as pool:
         done = pool.map(_bound_job, work, chunksize=1)
     out: dict[str, Bound] = {}
-    for h, d, pair in done:
+    for h, d, extra in done:
         if d is not None:
             b = StoredBound.from_json(d)
             out[h] = Bound(b.weighted_aoi, b.method, b.budget.seconds,
                            {"fleet_steps": b.fleet_steps, "fleet_cut": b.fleet_cut,
                             "relaxation_r": b.relaxation_r, "iters": b.budget.iters,
                             "seconds": b.seconds}, b.version)
-        if pair is not None and pair["weighted_aoi"] is not None and (
-                h not in out or pair["weighted_aoi"] > out[h].weighted_aoi):
-            out[h] = Bound(float(pair["weighted_aoi"]), "pair-dp", seconds,
-                           {"pair": pair["detail"], "seconds": pair["seconds"],
-                            "cut": pair["budget_hit"]}, PAIR_VERSION)
+        if extra is not None and extra["weighted_aoi"] is not None and (
+                h not in out or extra["weighted_aoi"] > out[h].weighted_aoi):
+            window = extra["method"] == "fleet-window"
+            out[h] = Bound(float(extra["weighted_aoi"]), extra["method"], seconds,
+                           {"window" if window else "pair": extra["detail"],
+                            "seconds": extra["seconds"], "cut": extra["budget_hit"]},
+                           WINDOW_VERSION if window else PAIR_VERSION)
     return out
