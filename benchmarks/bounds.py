@@ -8,6 +8,12 @@ and prints the best plan, best plan / best bound (the certified gap) and the wal
     .venv/bin/python benchmarks/bounds.py --variants 2 --json    # + 2 device seeds per file
     .venv/bin/python benchmarks/bounds.py FILES... --solvers tour,lns --solver-time-limit 120
     .venv/bin/python benchmarks/bounds.py --scale [--scale-solvers greedy-max-age]
+    .venv/bin/python benchmarks/bounds.py --exact [FILES...]     # bound / proven optimum
+
+`--exact`: on instances dp proves (default instances/tiny), every bound (relaxation R, the
+fleet bound, the pair bound with one UAV, the window bound) divided by dp's optimum, per
+instance and on mean: how tight each is where the optimum is known. A quality figure: the
+bounds are computed to their stopping rules well inside `--bound-time-limit` there.
 
 `--scale`: the bounds at scale, on 51 x 51 / U8 / D100 / T300 within 60 s and 101 x 101 / U16 /
 D500 / T600 within 300 s (default radio, battery and depots): wall time, relaxation R, the
@@ -143,6 +149,32 @@ def scale(solvers: str | None, as_json: bool) -> None:
         print(json.dumps(rows, indent=1))
 
 
+def exact_ratios(files: list[Path], bound_limit: float) -> None:
+    from aoibench.problem.windowbound import window_bound
+    from aoibench.solvers.dp import DynamicProgramming
+
+    per: dict[str, list[float]] = {}
+    for f in files:
+        inst = load_instance(f)
+        opt = DynamicProgramming().solve(inst).meta["objective"]
+        lb = lower_bound(inst, time_limit_s=bound_limit)
+        bounds = [*lb.bounds, window_bound(inst, time_limit_s=bound_limit)]
+        cells = []
+        for b in bounds:
+            if b.weighted_aoi is None:
+                continue
+            assert b.weighted_aoi <= opt + 1e-9, (f.name, b)  # a bound above the optimum: a bug
+            ratio = b.weighted_aoi / opt if opt > 0 else 1.0
+            per.setdefault(b.method, []).append(ratio)
+            cells.append(f"{b.method} {ratio:.3f}")
+        best = max(b.weighted_aoi for b in bounds if b.weighted_aoi is not None)
+        per.setdefault("best", []).append(best / opt if opt > 0 else 1.0)
+        print(f"{inst.name:34s} opt {opt:8.3f}  " + "  ".join(cells), flush=True)
+    for method, ratios in per.items():
+        print(f"mean bound / optimum, {method}: {statistics.fmean(ratios):.3f} "
+              f"(min {min(ratios):.3f}, {len(ratios)} instances)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="*", type=Path)
@@ -152,6 +184,7 @@ def main() -> None:
     ap.add_argument("--variants", type=int, default=0, help="extra device seeds per file")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--scale", action="store_true", help="the bounds at scale (see above)")
+    ap.add_argument("--exact", action="store_true", help="bounds / dp's optimum (see above)")
     ap.add_argument("--scale-solvers", default=None,
                     help="planners whose plans check the scale bounds ('' for none; default "
                          "greedy-max-age and random-walk at 51 x 51, random-walk at 101 x 101)")
@@ -162,6 +195,10 @@ def main() -> None:
         scale(args.scale_solvers, args.json)
         print(load_line([start, os.getloadavg()[0]], args.allow_load),
               file=sys.stderr if args.json else sys.stdout)
+        return
+    if args.exact:
+        exact_ratios(args.files or sorted((ROOT / "instances" / "tiny").glob("*.yaml")),
+                     min(args.bound_time_limit, 10.0))
         return
     files = args.files or sorted((ROOT / "instances" / "hard").glob("*.yaml"))
     files = files + variants(files, args.variants)

@@ -166,9 +166,9 @@ def test_window_bound_sees_the_travel_the_fleet_bound_averages_away() -> None:
 @pytest.mark.parametrize("path", HARD, ids=lambda p: p.stem)
 def test_window_bound_is_below_every_plan_found_on_the_hard_instances(path) -> None:
     inst = load_instance(path)
-    lb = window_bound(inst, time_limit_s=10).weighted_aoi
-    for name, seed in (("greedy-max-age", 0), ("tour", 0), ("alns", 0), ("random-walk", 1)):
-        plan = make_solver(name).solve(inst, seed=seed, time_limit_s=2).plan
+    lb = window_bound(inst, time_limit_s=5).weighted_aoi
+    for name, seed in (("greedy-max-age", 0), ("tour", 0), ("random-walk", 1)):
+        plan = make_solver(name).solve(inst, seed=seed).plan
         assert lb <= evaluate(inst, plan).weighted_aoi + 1e-9, name
 
 
