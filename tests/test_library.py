@@ -266,6 +266,13 @@ def test_library_bound_with_the_window_method_records_it_and_stays_below_the_pla
         assert 0 < b.weighted_aoi <= e.best.weighted_aoi
     s2, _ = merge_cells(s, [], got)  # checked on save: a bound above its plan is refused
     assert all(e.bound.weighted_aoi >= got[e.hash].weighted_aoi for e in s2.entries)
+    # --min-gap: only where best-known / bound is above the ratio
+    gaps = {e.hash: e.best.weighted_aoi / e.bound.weighted_aoi for e in s2.entries}
+    cut = sorted(gaps.values())[len(gaps) // 2]
+    some = compute_set_bounds(s2, 0.5, 50, jobs=1, method="window", min_gap=cut)
+    assert set(some) == {h for h, g in gaps.items() if g > cut}
+    r = cli("library", "bound", "mini", "--min-gap", "0.5", "--library-dir", libdir)
+    assert r.returncode == 2 and "--min-gap" in r.stderr
 
 
 @pytest.mark.slow  # a real local Ray

@@ -212,6 +212,9 @@ def library_bound(
                      ] = 20000,
     jobs: Annotated[int, typer.Option(help="instances at once")] = 2,
     subset: Annotated[int | None, typer.Option(help="only the first N instances")] = None,
+    min_gap: Annotated[float | None, typer.Option(
+        "--min-gap", help="only the instances whose best-known / bound is above this ratio "
+        "(e.g. 1.1: spend the clock where the certified gap is)")] = None,
     method: Annotated[str, typer.Option(
         help="all: relaxation R and the fleet bound, and the pair bound where one UAV flies; "
              "fleet: R and the fleet bound; pair: the pair bound, one-UAV instances only; "
@@ -230,11 +233,14 @@ def library_bound(
         if not time_limit > 0 or steps < 1 or jobs < 1:
             raise cli.InputError("--time-limit, --steps and --jobs must be positive",
                                  field="--time-limit")
+        if min_gap is not None and not min_gap >= 1:
+            raise cli.InputError(f"must be >= 1 (a ratio best-known / bound), not {min_gap}",
+                                 field="--min-gap")
         if method not in BOUND_METHODS:
             raise cli.InputError(f"must be one of {', '.join(BOUND_METHODS)}, not {method!r}",
                                  field="--method")
         s = load_set(set_name, library_dir)
-        bounds = compute_set_bounds(s, time_limit, steps, jobs, subset, method)
+        bounds = compute_set_bounds(s, time_limit, steps, jobs, subset, method, min_gap)
         changes, wrote = update_set(set_name, lambda x: merge_cells(x, [], bounds),
                                     library_dir)
     except Exception as exc:  # noqa: BLE001

@@ -198,7 +198,7 @@ def read_folder(out: Path, s: LibrarySet) -> tuple[list[tuple[dict[str, Any], fl
 #: The version a pair bound records (`aoibench.problem.pairbound`).
 PAIR_VERSION = "pair-dp/1"
 #: The version a window bound records (`aoibench.problem.windowbound`).
-WINDOW_VERSION = "fleet-window/1"
+WINDOW_VERSION = "fleet-window/2"  # /1: the joint ascent had F's step rule
 
 
 def _bound_job(args: tuple[dict[str, Any], float, int, str, float | None]
@@ -229,11 +229,13 @@ def _bound_job(args: tuple[dict[str, Any], float, int, str, float | None]
 
 
 def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
-                       subset: int | None = None, method: str = "all") -> dict[str, Bound]:
+                       subset: int | None = None, method: str = "all",
+                       min_gap: float | None = None) -> dict[str, Bound]:
     """The bound of every instance of `s` (the first `subset`), each with its own clock of
     `seconds` and cap of `iters` subgradient steps, `jobs` at a time (`method`: "all", R and
     the fleet bound and, with one UAV, the better of those and the pair bound; "fleet"; "pair":
-    the pair bound of the one-UAV instances only; "window": the window bound): candidates for
+    the pair bound of the one-UAV instances only; "window": the window bound; `min_gap`: only
+    the instances whose best-known / bound is above it, where bound time pays): candidates for
     `merge_cells`. A run's bound phase steps small instances together under one clock, which a
     loaded machine can starve (relaxation R of the batch eats the budget); this does not."""
     import multiprocessing
@@ -243,6 +245,9 @@ def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
     entries = list(s.entries if subset is None else s.entries[:subset])
     if method == "pair":  # the pair bound needs one UAV: the others have nothing to compute
         entries = [e for e in entries if e.instance.n_uav == 1]
+    if min_gap is not None:
+        entries = [e for e in entries if e.best is None or e.bound is None
+                   or e.best.weighted_aoi > min_gap * e.bound.weighted_aoi]
     work = [(e.instance.to_dict(), seconds, iters, method,
              None if e.best is None else e.best.weighted_aoi) for e in entries]
     with multiprocessing.get_context("spawn").Pool(max(1, jobs)) as pool:

@@ -77,6 +77,9 @@ CREDIT_MAX_ENTRIES = 30_000_000
 #: Share of the budget the fleet ascent gets before the cuts join.
 FLEET_SHARE = 1 / 3
 WINDOW_STEPS = 20_000  # the joint ascent's cap on subgradient steps
+#: The joint ascent's step rule: shrink the step by 0.85 after 40 steps without progress, stop
+#: when the best value rose by under 1e-5 over 300 steps (F's: 10, 0.7, STALL_STEPS).
+JOINT_STEP_RULE = (40, 0.85, 300)
 
 
 @dataclass(frozen=True)
@@ -250,7 +253,8 @@ def ascent(inst: Instance, fd: FleetData, cuts: Cuts | None, mu: np.ndarray,
     """max over the (mu, nu) tried of L(mu, nu) (sum scale), from `mu` and nu = 0, by
     projected subgradient steps. Without cuts it is F's ascent, step for step the arithmetic
     of `bounds.fleet_bound` (Polyak steps towards the best of 5 % above the best value, a
-    feasible point's value and `target`; the same stopping rules). It is restated here, not
+    feasible point's value and `target`; the same stopping rules); with them the step shrinks
+    more slowly (JOINT_STEP_RULE). It is restated here, not
     shared, because `bounds` is in the code fingerprint of solvers whose stored cells would
     go stale. The paths' deliveries are a feasible point of F plus the cuts too (real walks
     satisfy every cut), so the same "solved" test holds with the cuts."""
@@ -265,6 +269,8 @@ def ascent(inst: Instance, fd: FleetData, cuts: Cuts | None, mu: np.ndarray,
         live = _window_mask(cuts, horizon)
         cap = cuts.cap.astype(np.float64)[:, None]
     best, best_lam, beta, stall, upper = -math.inf, lam, 1.0, 0, math.inf
+    # F's step rule; with the cuts, a slower one (many more multipliers to settle)
+    patience, decay, stall_n = (10, 0.7, STALL_STEPS) if cuts is None else JOINT_STEP_RULE
     history: list[float] = []
     last = time.perf_counter()
     done = 0
@@ -288,8 +294,8 @@ def ascent(inst: Instance, fd: FleetData, cuts: Cuts | None, mu: np.ndarray,
             best, best_lam, stall = value, lam, 0
         else:
             stall += 1
-            if stall >= 10:
-                beta, stall = beta * 0.7, 0
+            if stall >= patience:
+                beta, stall = beta * decay, 0
         now = time.perf_counter()
         step_s, last = now - last, now
         if now - t0 + 1.5 * step_s > time_limit_s:  # the next step may end past the budget
@@ -297,7 +303,7 @@ def ascent(inst: Instance, fd: FleetData, cuts: Cuts | None, mu: np.ndarray,
         history.append(best)
         if best >= upper - 1e-9 * max(1.0, abs(upper)):
             break  # solved: its value is reached by a feasible point
-        if done > STALL_STEPS and best - history[-STALL_STEPS] <= 1e-5 * max(1.0, abs(best)):
+        if done > stall_n and best - history[-stall_n] <= 1e-5 * max(1.0, abs(best)):
             break  # stalled: further steps would change the bound by under 1e-5
         sub = x - z
         sub = np.where((lam <= 0) & (sub < 0), 0.0, sub)
