@@ -271,6 +271,7 @@ def test_library_bound_with_the_window_method_records_it_and_stays_below_the_pla
     cut = sorted(gaps.values())[len(gaps) // 2]
     some = compute_set_bounds(s2, 0.5, 50, jobs=1, method="window", min_gap=cut)
     assert set(some) == {h for h, g in gaps.items() if g > cut}
+    assert 0 < len(some) < len(gaps)  # the ratio selects: not all, not none
     r = cli("library", "bound", "mini", "--min-gap", "0.5", "--library-dir", libdir)
     assert r.returncode == 2 and "--min-gap" in r.stderr
 

@@ -208,8 +208,8 @@ def library_bound(
     set_name: Annotated[str, typer.Argument(metavar="SET", help="library set name")],
     time_limit: Annotated[float, typer.Option(
         "--time-limit", help="wall seconds of each instance's bound (its own clock)")] = 60.0,
-    steps: Annotated[int, typer.Option(help="cap of the fleet bound's subgradient steps")
-                     ] = 20000,
+    steps: Annotated[int, typer.Option(help="cap of the fleet bound's subgradient steps "
+                                            "(the window method has its own caps)")] = 20000,
     jobs: Annotated[int, typer.Option(help="instances at once")] = 2,
     subset: Annotated[int | None, typer.Option(help="only the first N instances")] = None,
     min_gap: Annotated[float | None, typer.Option(
