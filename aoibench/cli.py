@@ -613,9 +613,14 @@ def bound_cmd(
     window: Annotated[bool, typer.Option(
         "--window", help="also the window bound (the fleet bound with cuts that keep travel, "
         "aoibench.problem.windowbound) on a clock of the same length")] = False,
+    coupled: Annotated[bool, typer.Option(
+        "--coupled", help="also the coupled pair bound (one UAV: the pair bound with the "
+        "pairs' walks tied together, aoibench.problem.coupledbound) on a clock of the same "
+        "length")] = False,
 ) -> None:  # 20.0 = harness.lowerbound.RUN_BOUND.seconds
     """Print lower bounds on weighted_aoi (relaxation R, the fleet bound and, with one UAV,
-    the pair bound; with --window the window bound) and the best."""
+    the pair bound; with --window the window bound, with --coupled the coupled pair bound)
+    and the best."""
     from dataclasses import replace
 
     from aoibench.problem.bounds import lower_bound
@@ -625,10 +630,16 @@ def bound_cmd(
             raise InputError(f"must be > 0, not {time_limit}", field="--time-limit")
         inst = load_instance(instance)
         lb = lower_bound(inst, time_limit_s=time_limit)
+        extra = []
         if window:
             from aoibench.problem.windowbound import window_bound
 
-            wb = window_bound(inst, time_limit_s=time_limit)
+            extra.append(window_bound(inst, time_limit_s=time_limit))
+        if coupled:
+            from aoibench.problem.coupledbound import coupled_bound
+
+            extra.append(coupled_bound(inst, time_limit_s=time_limit))
+        for wb in extra:
             lb = replace(lb, bounds=(*lb.bounds, wb))
             if wb.weighted_aoi is not None and wb.weighted_aoi > lb.weighted_aoi:
                 lb = replace(lb, weighted_aoi=wb.weighted_aoi, exact=False,

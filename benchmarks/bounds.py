@@ -11,9 +11,10 @@ and prints the best plan, best plan / best bound (the certified gap) and the wal
     .venv/bin/python benchmarks/bounds.py --exact [FILES...]     # bound / proven optimum
 
 `--exact`: on instances dp proves (default instances/tiny), every bound (relaxation R, the
-fleet bound, the pair bound with one UAV, the window bound) divided by dp's optimum, per
-instance and on mean: how tight each is where the optimum is known. A quality figure: the
-bounds are computed to their stopping rules well inside `--bound-time-limit` there.
+fleet bound, the pair bound and the coupled pair bound with one UAV, the window bound) divided
+by dp's optimum, per instance and on mean: how tight each is where the optimum is known. A
+quality figure: the bounds are computed to their stopping rules well inside
+`--bound-time-limit` there.
 
 `--scale`: the bounds at scale, on 51 x 51 / U8 / D100 / T300 within 60 s and 101 x 101 / U16 /
 D500 / T600 within 300 s (default radio, battery and depots): wall time, relaxation R, the
@@ -150,6 +151,7 @@ def scale(solvers: str | None, as_json: bool) -> None:
 
 
 def exact_ratios(files: list[Path], bound_limit: float) -> None:
+    from aoibench.problem.coupledbound import coupled_bound
     from aoibench.problem.windowbound import window_bound
     from aoibench.solvers.dp import DynamicProgramming
 
@@ -159,6 +161,8 @@ def exact_ratios(files: list[Path], bound_limit: float) -> None:
         opt = DynamicProgramming().solve(inst).meta["objective"]
         lb = lower_bound(inst, time_limit_s=bound_limit)
         bounds = [*lb.bounds, window_bound(inst, time_limit_s=bound_limit)]
+        if inst.n_uav == 1:
+            bounds.append(coupled_bound(inst, time_limit_s=bound_limit))
         cells = []
         for b in bounds:
             if b.weighted_aoi is None:

@@ -303,3 +303,20 @@ def test_improve_skip_runs_only_the_rest_and_refuses_a_bad_count(libdir, tmp_pat
     r = cli(*args, "--skip", "3", "--out", tmp_path / "run2")
     assert r.returncode == 2 and "--skip" in r.stderr and "0..2" in r.stderr
     assert (libdir / "mini.json").read_bytes() == before
+
+
+def test_library_bound_with_the_coupled_method_takes_one_uav_and_stays_below_the_plans(libdir):
+    from aoibench.library.improve import COUPLED_VERSION, compute_set_bounds
+
+    s = load_set("mini", libdir)  # three one-UAV tiny instances
+    s, _ = merge_cells(s, [cell_of(e.instance, "greedy-max-age") for e in s.entries], {})
+    got = compute_set_bounds(s, 0.5, 50, jobs=1, method="coupled")
+    assert set(got) == {e.hash for e in s.entries if e.instance.n_uav == 1} != set()
+    for e in s.entries:
+        b = got[e.hash]
+        assert b.method == "pair-coupled" and b.version == COUPLED_VERSION
+        assert "groups" in b.detail["coupled"] and b.budget_s == 0.5
+        assert 0 < b.weighted_aoi <= e.best.weighted_aoi
+    r = cli("library", "bound", "mini", "--method", "coupled", "--time-limit", "0.5",
+            "--library-dir", libdir)
+    assert r.returncode == 0, r.stderr

@@ -200,7 +200,7 @@ def library_improve(
                   f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
 
 
-BOUND_METHODS = ("all", "fleet", "pair", "window")
+BOUND_METHODS = ("all", "fleet", "pair", "window", "coupled")
 
 
 @library_app.command("bound")
@@ -209,7 +209,8 @@ def library_bound(
     time_limit: Annotated[float, typer.Option(
         "--time-limit", help="wall seconds of each instance's bound (its own clock)")] = 60.0,
     steps: Annotated[int, typer.Option(help="cap of the fleet bound's subgradient steps "
-                                            "(the window method has its own caps)")] = 20000,
+                                            "(the window and coupled methods have their own "
+                                            "caps)")] = 20000,
     jobs: Annotated[int, typer.Option(help="instances at once")] = 2,
     subset: Annotated[int | None, typer.Option(help="only the first N instances")] = None,
     min_gap: Annotated[float | None, typer.Option(
@@ -218,14 +219,16 @@ def library_bound(
     method: Annotated[str, typer.Option(
         help="all: relaxation R and the fleet bound, and the pair bound where one UAV flies; "
              "fleet: R and the fleet bound; pair: the pair bound, one-UAV instances only; "
-             "window: the fleet bound with window cuts that keep travel, any fleet")
+             "window: the fleet bound with window cuts that keep travel, any fleet; "
+             "coupled: the pair bound with the pairs' walks tied together, one-UAV instances "
+             "only")
     ] = "all",
     library_dir: LibraryDir = None,
 ) -> None:
     """Compute each instance's lower bound (relaxation R and the fleet bound, and with one UAV
     the pair bound, each instance on its own clock) and keep it where it is higher than the
     set's; a bound above a known plan is refused. Nothing better: no byte written."""
-    from aoibench.library.improve import compute_set_bounds, merge_cells
+    from aoibench.library.improve import certify, compute_set_bounds, merge_cells
     from aoibench.library.store import load_set, update_set
 
     cli = _cli()
@@ -241,12 +244,39 @@ def library_bound(
                                  field="--method")
         s = load_set(set_name, library_dir)
         bounds = compute_set_bounds(s, time_limit, steps, jobs, subset, method, min_gap)
-        changes, wrote = update_set(set_name, lambda x: merge_cells(x, [], bounds),
-                                    library_dir)
+
+        def merge_and_certify(x):
+            x, found = merge_cells(x, [], bounds)
+            x, more = certify(x)
+            return x, found + more
+
+        changes, wrote = update_set(set_name, merge_and_certify, library_dir)
     except Exception as exc:  # noqa: BLE001
         cli._fail(exc)
     _print_changes(cli, changes)
     cli.out.print(f"{set_name}: {len(changes)} bounds raised; "
+                  f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
+
+
+@library_app.command("certify")
+def library_certify(
+    set_name: Annotated[str, typer.Argument(metavar="SET", help="library set name")],
+    library_dir: LibraryDir = None,
+) -> None:
+    """Round every bound of the set up to the score lattice (with integer weights T times
+    every score is an integer, so ceil(T bound) / T is a bound too) and mark proven optimal
+    the instances whose rounded bound reaches the best-known plan (a proof:
+    aoibench.problem.lattice). Already certified: no byte written."""
+    from aoibench.library.improve import certify
+    from aoibench.library.store import update_set
+
+    cli = _cli()
+    try:
+        changes, wrote = update_set(set_name, certify, library_dir)
+    except Exception as exc:  # noqa: BLE001
+        cli._fail(exc)
+    _print_changes(cli, changes)
+    cli.out.print(f"{set_name}: {len(changes)} bounds rounded up or proven; "
                   f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
 
 

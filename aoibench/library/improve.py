@@ -13,6 +13,10 @@
   exact solver's proven dual bound (`meta.bound` of milp / cpsat, HiGHS's and CP-SAT's own
   proof) or a proven optimum; a candidate above the best-known plan is refused, as a bug.
 
+`certify` (run by `library bound` and `library certify`) rounds every bound up to the score
+lattice and marks `proven_optimal` where the rounded bound reaches the best-known plan
+(`aoibench.problem.lattice` proves both).
+
 So a merge never worsens a plan or a bound, and a merge that finds nothing better returns the
 set unchanged (`save_set` then writes no byte). `improve` runs the set through the harness
 (`run_campaign`: resumable, `--executor ray` as `run`) and merges its folder.
@@ -153,6 +157,38 @@ def merge_cells(s: LibrarySet, cells: list[tuple[dict[str, Any], float]],
     return s.with_entries(entries), changes
 
 
+def certify(s: LibrarySet) -> tuple[LibrarySet, list[Change]]:
+    """`s` with every bound rounded up to the score lattice (`aoibench.problem.lattice`: with
+    integer weights T times every score is an integer, so ceil(T bound) / T is a bound too),
+    and `proven_optimal` where that reaches the best-known plan: no plan scores below the
+    bound and that plan scores it. The raw value stays in the bound's detail ("lattice"). A
+    set already certified is returned unchanged."""
+    from aoibench.problem.lattice import closes, round_up
+
+    changes: list[Change] = []
+    entries = []
+    for e in s.entries:
+        if e.bound is None or e.proven_optimal:
+            entries.append(e)
+            continue
+        raw, bound, proven = e.bound.weighted_aoi, e.bound, False
+        if e.best is not None and closes(e.instance, raw, e.best.weighted_aoi):
+            proven = True
+            bound = replace(bound, weighted_aoi=e.best.weighted_aoi, detail={
+                **bound.detail, "lattice": f"rounded up from {raw!r}: reaches the best-known "
+                "plan, so it is optimal"})
+            changes.append(Change(e.name, "proven", None, e.best.weighted_aoi,
+                                  f"{bound.method} rounded up"))
+        else:
+            up = round_up(e.instance, raw)
+            if up > raw * (1 + 1e-12) + 1e-12:
+                bound = replace(bound, weighted_aoi=up,
+                                detail={**bound.detail, "lattice": f"rounded up from {raw!r}"})
+                changes.append(Change(e.name, "bound", raw, up, f"{bound.method} rounded up"))
+        entries.append(replace(e, bound=bound, proven_optimal=proven))
+    return s.with_entries(entries), changes
+
+
 def read_folder(out: Path, s: LibrarySet) -> tuple[list[tuple[dict[str, Any], float]],
                                                    dict[str, Bound]]:
     """The checked cells with a plan of a results folder that belong to `s`, and the best
@@ -199,6 +235,11 @@ def read_folder(out: Path, s: LibrarySet) -> tuple[list[tuple[dict[str, Any], fl
 PAIR_VERSION = "pair-dp/1"
 #: The version a window bound records (`aoibench.problem.windowbound`).
 WINDOW_VERSION = "fleet-window/2"  # /1: the joint ascent had F's step rule
+#: The version a coupled pair bound records (`aoibench.problem.coupledbound`).
+COUPLED_VERSION = "pair-coupled/1"
+#: What each extra bound's method records: the key of its detail and its version.
+EXTRA_BOUNDS = {"pair-dp": ("pair", PAIR_VERSION), "fleet-window": ("window", WINDOW_VERSION),
+                "pair-coupled": ("coupled", COUPLED_VERSION)}
 
 
 def _bound_job(args: tuple[dict[str, Any], float, int, str, float | None]
@@ -206,7 +247,8 @@ def _bound_job(args: tuple[dict[str, Any], float, int, str, float | None]
     """One instance's bounds in a worker process, on its own clock (never shared with other
     instances): relaxation R and the fleet bound ("fleet"); with one UAV also the pair bound
     on a clock of the same length ("all"; "pair" alone); or the window bound ("window",
-    `aoibench.problem.windowbound`, steered by the best-known score when there is one)."""
+    `aoibench.problem.windowbound`) or the coupled pair bound ("coupled", one UAV,
+    `aoibench.problem.coupledbound`), steered by the best-known score when there is one."""
     from dataclasses import asdict
 
     from aoibench.harness.lowerbound import BoundBudget, compute_bound
@@ -218,6 +260,10 @@ def _bound_job(args: tuple[dict[str, Any], float, int, str, float | None]
         from aoibench.problem.windowbound import window_bound
 
         return inst.hash, None, asdict(window_bound(inst, seconds, target=target))
+    if method == "coupled":
+        from aoibench.problem.coupledbound import coupled_bound
+
+        return inst.hash, None, asdict(coupled_bound(inst, seconds, target=target))
     fleet = None if method == "pair" else compute_bound(inst, BoundBudget(seconds, iters)
                                                         ).to_json()
     extra = None
@@ -234,7 +280,8 @@ def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
     """The bound of every instance of `s` (the first `subset`), each with its own clock of
     `seconds` and cap of `iters` subgradient steps, `jobs` at a time (`method`: "all", R and
     the fleet bound and, with one UAV, the better of those and the pair bound; "fleet"; "pair":
-    the pair bound of the one-UAV instances only; "window": the window bound; `min_gap`: only
+    the pair bound of the one-UAV instances only; "window": the window bound; "coupled": the
+    coupled pair bound of the one-UAV instances only; `min_gap`: only
     the instances whose best-known / bound is above it, where bound time pays): candidates for
     `merge_cells`. A run's bound phase steps small instances together under one clock, which a
     loaded machine can starve (relaxation R of the batch eats the budget); this does not."""
@@ -243,7 +290,7 @@ def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
     from aoibench.harness.lowerbound import StoredBound
 
     entries = list(s.entries if subset is None else s.entries[:subset])
-    if method == "pair":  # the pair bound needs one UAV: the others have nothing to compute
+    if method in ("pair", "coupled"):  # these need one UAV: the others have nothing to do
         entries = [e for e in entries if e.instance.n_uav == 1]
     if min_gap is not None:
         entries = [e for e in entries if e.best is None or e.bound is None
@@ -262,9 +309,8 @@ def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
                             "seconds": b.seconds}, b.version)
         if extra is not None and extra["weighted_aoi"] is not None and (
                 h not in out or extra["weighted_aoi"] > out[h].weighted_aoi):
-            window = extra["method"] == "fleet-window"
+            key, version = EXTRA_BOUNDS[extra["method"]]
             out[h] = Bound(float(extra["weighted_aoi"]), extra["method"], seconds,
-                           {"window" if window else "pair": extra["detail"],
-                            "seconds": extra["seconds"], "cut": extra["budget_hit"]},
-                           WINDOW_VERSION if window else PAIR_VERSION)
+                           {key: extra["detail"], "seconds": extra["seconds"],
+                            "cut": extra["budget_hit"]}, version)
     return out
