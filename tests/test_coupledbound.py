@@ -1,7 +1,8 @@
 """The coupled pair bound (`aoibench.problem.coupledbound`): never above the DP's proven optima
 (tiny one-UAV instances and generated ones), exactly the pair bound before its first step and
-never below it after, tighter where devices lie far apart, its walks real walks, its fast
-neighbour minimum the gathers' own, refusals, its clock, the CLI and the library method."""
+never below it after, tighter where devices lie far apart, its slot prices binding where every
+cell covers every device, its walks real walks, its fast neighbour minimum the gathers' own,
+refusals, its clock, the CLI and the library method."""
 
 from __future__ import annotations
 
@@ -64,6 +65,16 @@ def test_it_starts_at_the_pair_bound_and_climbs_where_devices_lie_far_apart() ->
     assert more.weighted_aoi > 1.05 * pair.weighted_aoi  # 34.2 against 30.3 at 10 s
 
 
+def test_slot_prices_keep_the_one_delivery_a_slot() -> None:
+    # every cell covers every device: the pairs alone deliver to two groups in one slot
+    inst = _generated(3, 10, 1, 3, 1, 1000.0, 200, 5)
+    opt = DynamicProgramming().solve(inst).meta["objective"]
+    cells = coupled_bound(inst, 60, steps=80, slot_prices=False).weighted_aoi
+    both = coupled_bound(inst, 60, steps=80).weighted_aoi
+    assert cells == pytest.approx(pair_bound(inst, 30).weighted_aoi, rel=1e-12)  # 8.6
+    assert 1.1 * cells < both <= opt + 1e-9  # 10.05 against the optimum's 10.9
+
+
 def test_the_groups_cover_every_device_once() -> None:
     inst = _generated(7, 30, 1, 5, 2, 100.0, 400, 9)
     groups, valued = choose_groups(inst, fleet_data(inst), 30)
@@ -81,7 +92,7 @@ def test_traced_walks_are_walks_and_the_master_trace_meets_its_value() -> None:
     rng = np.random.default_rng(0)
     members = np.array([[0, 1], [2, 3]])
     price = rng.normal(0, 2, (2, inst.n_cells, inst.horizon + 1))
-    _values, occ = walk_dp(inst, fd, members, np.ones((2, 2)), price)
+    _values, occ, _dlv = walk_dp(inst, fd, members, np.ones((2, 2)), price)
     master = -price.sum(axis=0)
     value, occ0 = master_dp(fd, inst.horizon, master)
     assert value <= 0 and value == pytest.approx(float((master * occ0).sum()), abs=1e-9)

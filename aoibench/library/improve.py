@@ -236,7 +236,7 @@ PAIR_VERSION = "pair-dp/1"
 #: The version a window bound records (`aoibench.problem.windowbound`).
 WINDOW_VERSION = "fleet-window/2"  # /1: the joint ascent had F's step rule
 #: The version a coupled pair bound records (`aoibench.problem.coupledbound`).
-COUPLED_VERSION = "pair-coupled/1"
+COUPLED_VERSION = "pair-coupled/2"  # /1: prices on the cells only, none on the slots
 #: What each extra bound's method records: the key of its detail and its version.
 EXTRA_BOUNDS = {"pair-dp": ("pair", PAIR_VERSION), "fleet-window": ("window", WINDOW_VERSION),
                 "pair-coupled": ("coupled", COUPLED_VERSION)}

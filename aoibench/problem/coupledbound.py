@@ -1,44 +1,55 @@
 """The coupled pair bound (method "pair-coupled"): one UAV, groups of devices solved exactly,
-their walks tied together by Lagrangian prices on where the UAV is.
+their walks tied together by Lagrangian prices on where the UAV is and on its one delivery a
+slot.
 
 Why. The pair bound (`aoibench.problem.pairbound`) solves every group G of one or two devices
 exactly, but each group gets its own UAV: on the combination it returns, the walk that serves
 {a, b} and the walk that serves {c, e} are different walks, so the travel between the groups
-is free. Where cover sets are small and far apart (R <= 250 m) the best plans stay 1.3-1.5x
-above it and above the window bound. Here the groups' walks must agree on where the UAV is.
+is free, and so is delivering to both groups in the same slot. Where cover sets are small and
+far apart (R <= 250 m) the best plans stay 1.3-1.5x above it and above the window bound.
+Here the groups' walks must agree on where the UAV is, and share its deliveries.
 
 Setting (U = 1), as the pair bound's: W is the set of walks its DP ranges over (allowed moves,
 F's masks arrival[c] <= t <= last_active[c], landing at any slot, after which the UAV is
 nowhere and delivers nothing), and every plan of P1 has an image w(p) in W with the same ages
 (`pairbound`'s docstring argues it). For a walk w let o(w)[c, t] = 1 when w stands on cell c
-in slot t before landing, else 0, and for a group G let cost_G(w) = min over the delivery
-choices along w (one device of G per slot, from a covering cell, t <= last_deliver[c],
-t <= T - 1) of sum_{d in G} theta_d S_d.
+in slot t before landing, else 0. A delivery choice D along w delivers at most one device of
+G per slot, from a covering cell, in slots t <= last_deliver[c] and t <= T - 1; cost_G(w, D)
+is sum_{d in G} theta_d S_d under it, and delta_D(t) = 1 when D delivers in slot t.
 
 Validity. Take groups G with weights y_G >= 0 and sum_{G containing d} y_G <= 1 for every d,
-and any prices lambda_G[c, t] (free sign). For the optimal plan p with image w = w(p):
+prices lambda_G[c, t] (free sign) and slot prices pi_t >= 0. For the optimal plan p, its image
+w = w(p) and D_G its deliveries to the devices of G: the UAV delivers at most one device a
+slot, so sum_G y_G delta_{D_G}(t) <= sum_d [d delivered in t] sum_{G containing d} y_G <= 1,
+and
 
-    T opt(P1) >= sum_G y_G cost_G(w)
-               = sum_G [y_G cost_G(w) + lambda_G . o(w)] - (sum_G lambda_G) . o(w)
-              >= sum_G min_{w' in W} [y_G cost_G(w') + lambda_G . o(w')]
-                 + min_{w' in W} [-(sum_G lambda_G) . o(w')]                 = L(lambda)
+    T opt(P1) >= sum_G y_G cost_G(w, D_G)
+              >= sum_G y_G cost_G(w, D_G) + sum_t pi_t (sum_G y_G delta_{D_G}(t) - 1)
+               = sum_G [y_G cost_G(w, D_G) + lambda_G . o(w) + sum_t pi_t y_G delta_{D_G}(t)]
+                 - (sum_G lambda_G) . o(w) - sum_t pi_t
+              >= sum_G min_{w' in W, D'} [y_G cost_G(w', D') + lambda_G . o(w')
+                                          + sum_t pi_t y_G delta_{D'}(t)]
+                 + min_{w' in W} [-(sum_G lambda_G) . o(w')] - sum_t pi_t    = L(lambda, pi)
 
 (the first line as the pair bound's: theta_d S_d >= 0 and the weights cover each device at
-most once; the second adds and subtracts the same number; each min is over a set holding w).
-So every L(lambda) is a lower bound on T opt(P1): the ascent may stop anywhere and return the
-best value it saw. At lambda = 0 the last term is 0 and L is the pair bound of the same groups
-and weights, so the coupled bound is never below it. Its dual is the LP in which every group
-keeps a convex combination of its own walks, all with the same occupancy: the combination
-can no longer be "at {a, b} for one group and at {c, e} for another" in the same slot.
+most once; the second adds a term <= 0; the third adds and subtracts the same number; each
+min is over a set holding (w, D_G) or w). So every L(lambda, pi) is a lower bound on
+T opt(P1): the ascent may stop anywhere and return the best value it saw. At lambda = 0,
+pi = 0 the last two terms are 0 and L is the pair bound of the same groups and weights, so
+the coupled bound is never below it. Its dual is the LP in which every group keeps a convex
+combination of its own walks, all with the same occupancy and at most one delivery a slot
+between them: the combination can no longer be "at {a, b} for one group and at {c, e} for
+another" in the same slot, nor deliver to both.
 
 Computation. Each group's min is the pair bound's backward DP over (cell, the ages of G) with
-the price lambda_G[c, t] added to every active state on c in slot t; the last term is a
-shortest walk over (cell, slot). The groups are the pair bound's: every pair's PB in order of
-promise for a share of the clock, then the fractional matching LP over the pairs done and the
-singles; each device's uncovered weight becomes a single. The prices take subgradient steps
-o(w_G) - o(w_0) (the occupancies of one optimal walk of each group, traced through float32
-copies of the DP's tables: a trace that is a hair off optimal only bends a step; the values
-are the float64 DP's), Polyak steps towards a target (a plan's score when given).
+the price lambda_G[c, t] added to every active state on c in slot t and y_G pi_t to every
+delivery in slot t; the master term is a shortest walk over (cell, slot). The groups are the
+pair bound's: every pair's PB in order of promise for a share of the clock, then the
+fractional matching LP over the pairs done and the singles; each device's uncovered weight
+becomes a single. The prices take projected subgradient steps (o(w_G) - o(w_0) for lambda_G,
+sum_G y_G delta_G(t) - 1 for pi_t, from one optimal choice of each group traced through
+float32 copies of the DP's tables: a trace that is a hair off optimal only bends a step; the
+values are the float64 DP's), Polyak steps towards a target (a plan's score when given).
 """
 
 from __future__ import annotations
@@ -65,10 +76,13 @@ PAIR_CHUNK = 8
 
 
 def walk_dp(inst: Instance, fd: FleetData, members: np.ndarray, theta_g: np.ndarray,
-            price: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            price: np.ndarray, slot_price: np.ndarray | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For each group (row of `members`, [P, k] device indices, k = 1 or 2, weights `theta_g`
-    [P, k] already times y_G) min over walks of cost_G + price[g] . o (price [P, C, T+1]):
-    the values [P] (sum scale) and the occupancy [P, C, T+1] of one optimal walk each."""
+    [P, k] already times y_G) min over walks and deliveries of cost_G + price[g] . o +
+    sum of slot_price[g, t] over its delivery slots t (price [P, C, T+1], slot_price [P, T+1],
+    default 0): the values [P] (sum scale), and the occupancy [P, C, T+1] and delivery slots
+    [P, T+1] (0/1) of one optimal choice each."""
     horizon, amax = inst.horizon, inst.aoi_max
     p, k = members.shape
     a = min(amax, horizon)
@@ -90,6 +104,9 @@ def walk_dp(inst: Instance, fd: FleetData, members: np.ndarray, theta_g: np.ndar
     cost = per_age(ages)
     mv = fd.move_next
     shifts = _grid_shifts(mv, inst.n)
+    if slot_price is None:
+        slot_price = np.zeros((p, horizon + 1))
+    pay = slot_price.reshape((p, horizon + 1) + (1,) * (k + 1))  # [P, T+1, 1, 1..]
     value = np.zeros((p, nc) + (a,) * k)
     tables: list[np.ndarray | None] = [None] * (horizon + 2)
     tables[horizon + 1] = value.astype(np.float32)
@@ -107,7 +124,7 @@ def walk_dp(inst: Instance, fd: FleetData, members: np.ndarray, theta_g: np.ndar
                 got = got[(slice(None),) * (2 + i) + (slice(0, 1),)] if i == j else np.take(
                     got, inc, axis=2 + i)
             ok = (can[None, :] & cover[:, :, j]).reshape((p, nc) + (1,) * k)
-            np.minimum(best, np.where(ok, got, np.inf), out=best)  # got is thin: cheap
+            np.minimum(best, np.where(ok, got + pay[:, t], np.inf), out=best)  # thin: cheap
         best += cost
         best += price[:, :, t][(slice(None), slice(None)) + tail]
         np.minimum(best, landed, out=best)
@@ -116,9 +133,11 @@ def walk_dp(inst: Instance, fd: FleetData, members: np.ndarray, theta_g: np.ndar
     start = int(fd.starts[0])
     values = value[(slice(None), start) + (0,) * k].copy()
     occ = np.zeros((p, nc, horizon + 1))
+    dlv = np.zeros((p, horizon + 1))
     for g in range(p):
-        _trace(g, start, k, inc, fd, tables, rest, theta_g[g], cover[g], horizon, occ[g])
-    return values, occ
+        _trace(g, start, k, inc, fd, tables, rest, theta_g[g], cover[g], slot_price[g],
+               horizon, occ[g], dlv[g])
+    return values, occ, dlv
 
 
 def _grid_shifts(mv: np.ndarray, n: int) -> list[tuple[int, int]] | None:
@@ -163,8 +182,10 @@ def _best_next(value: np.ndarray, mv: np.ndarray, shifts: list[tuple[int, int]] 
 
 def _trace(g: int, start: int, k: int, inc: np.ndarray, fd: FleetData,
            tables: list[np.ndarray | None], rest: np.ndarray, theta: np.ndarray,
-           cover: np.ndarray, horizon: int, occ: np.ndarray) -> None:
-    """Fill `occ` [C, T+1] with one (near-)optimal walk of group g, forward from the start."""
+           cover: np.ndarray, pay: np.ndarray, horizon: int, occ: np.ndarray,
+           dlv: np.ndarray) -> None:
+    """Fill `occ` [C, T+1] and `dlv` [T+1] with one (near-)optimal walk of group g and its
+    delivery slots, forward from the start."""
     c, ag = start, (0,) * k
     mv = fd.move_next
     for t in range(1, horizon + 1):
@@ -176,12 +197,14 @@ def _trace(g: int, start: int, k: int, inc: np.ndarray, fd: FleetData,
             return  # landing is (as good as) optimal
         occ[c, t] = 1.0
         grown = tuple(int(inc[x]) for x in ag)
-        options = [grown]
+        options = [(grown, 0.0, 0)]  # (ages after the slot, what the slot pays, delivered)
         if t <= fd.last_deliver[c] and t <= horizon - 1:
-            options += [grown[:j] + (0,) + grown[j + 1:] for j in range(k) if cover[c, j]]
+            options += [(grown[:j] + (0,) + grown[j + 1:], float(pay[t]), 1) for j in range(k)
+                        if cover[c, j]]
         nxt = tables[t + 1]
-        _, c, ag = min((float(nxt[(g, int(c2)) + o]), int(c2), o)  # type: ignore[index]
-                       for c2 in mv[c] for o in options)
+        _, c, ag, dlv[t] = min(
+            (float(nxt[(g, int(c2)) + o]) + extra, int(c2), o, got)  # type: ignore[index]
+            for c2 in mv[c] for o, extra, got in options)
 
 
 def master_dp(fd: FleetData, horizon: int, price: np.ndarray) -> tuple[float, np.ndarray]:
@@ -254,11 +277,13 @@ def coupled_size(inst: Instance) -> int:
 
 
 def coupled_bound(inst: Instance, time_limit_s: float = DEFAULT_COUPLED_S,
-                  target: float | None = None, steps: int = 100_000) -> BoundValue:
+                  target: float | None = None, steps: int = 100_000,
+                  slot_prices: bool = True) -> BoundValue:
     """The coupled pair bound of the module docstring on the weighted-AoI scale (divided by
     T) within `time_limit_s` (at most `steps` subgradient steps; `target`, a plan's
-    weighted_aoi, only steers the step sizes), or refused (weighted_aoi None, the reason in
-    detail) for U != 1 or a pair's DP above PAIR_MAX_STATES."""
+    weighted_aoi, only steers the step sizes; `slot_prices` False leaves out the prices on
+    the one delivery a slot), or refused (weighted_aoi None, the reason in detail) for U != 1
+    or a pair's DP above PAIR_MAX_STATES."""
     t0 = time.perf_counter()
     method = "pair-coupled"
     if inst.n_uav != 1:
@@ -279,25 +304,29 @@ def coupled_bound(inst: Instance, time_limit_s: float = DEFAULT_COUPLED_S,
             mem = np.array([groups[i][0] for i in rows], dtype=np.int64)
             y = np.array([groups[i][1] for i in rows])
             stacks.append((mem, theta[mem] * y[:, None], np.array(rows)))
+    weight = np.array([y for _g, y in groups])  # y_G
     a = min(inst.aoi_max, horizon)
     price = np.zeros((len(groups), nc, horizon + 1))
+    pi = np.zeros(horizon + 1)  # the slot prices (>= 0)
     goal = None if target is None else target * horizon
     best, beta, stall, done, cut = -math.inf, 1.0, 0, 0, False
     patience, decay = STEP_RULE
     last = time.perf_counter()
     for done in range(1, steps + 1):  # noqa: B007 - the count is reported
         occ = np.zeros_like(price)
+        dlv = np.zeros((len(groups), horizon + 1))
         total = 0.0
         for mem, th, rows in stacks:
             per = (horizon + 1) * nc * a ** mem.shape[1] * 4  # one group's float32 tables
             chunk = max(1, TRACE_BYTES // per)
             for s in range(0, len(rows), chunk):
-                v, o = walk_dp(inst, fd, mem[s: s + chunk], th[s: s + chunk],
-                               price[rows[s: s + chunk]])
+                part = rows[s: s + chunk]
+                v, o, x = walk_dp(inst, fd, mem[s: s + chunk], th[s: s + chunk], price[part],
+                                  weight[part, None] * pi[None, :])
                 total += float(v.sum())
-                occ[rows[s: s + chunk]] = o
+                occ[part], dlv[part] = o, x
         m, occ0 = master_dp(fd, horizon, -price.sum(axis=0))
-        value = total + m
+        value = total + m - float(pi.sum())
         if best == -math.inf or value > best + 1e-9 * max(1.0, abs(best)):
             best, stall = value, 0
         else:
@@ -306,15 +335,21 @@ def coupled_bound(inst: Instance, time_limit_s: float = DEFAULT_COUPLED_S,
                 beta, stall = beta * decay, 0
         sub = occ - occ0[None]
         norm = float((sub * sub).sum())
+        sub_pi = np.zeros_like(pi)
+        if slot_prices:  # one delivery a slot: sum_G y_G [G delivers in t] <= 1
+            sub_pi = weight @ dlv - 1.0
+            sub_pi = np.where((pi <= 0) & (sub_pi < 0), 0.0, sub_pi)
+            norm += float((sub_pi * sub_pi).sum())
         now = time.perf_counter()
         step_s, last = now - last, now
         if norm == 0 or beta < 1e-4:
-            break  # every group's walk is the master's: the decomposition is solved
+            break  # every walk is the master's, no slot over-full: the decomposition is solved
         if now - t0 + 1.5 * step_s > time_limit_s:
             cut = True
             break
         aim = best * 1.05 + 1.0 if goal is None or goal <= best else goal
         price += beta * (aim - value) / norm * sub
+        pi = np.maximum(0.0, pi + beta * (aim - value) / norm * sub_pi)
     detail = (f"{len(groups)} groups ({sum(len(g) == 2 for g, _ in groups)} pairs of "
               f"{valued} valued), {done} steps"
               + (f", stopped at its budget of {time_limit_s:.3g} s" if cut else ""))
