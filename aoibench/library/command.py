@@ -227,7 +227,8 @@ def library_bound(
 ) -> None:
     """Compute each instance's lower bound (relaxation R and the fleet bound, and with one UAV
     the pair bound, each instance on its own clock) and keep it where it is higher than the
-    set's; a bound above a known plan is refused. Nothing better: no byte written."""
+    set's; a bound above a known plan is refused. Then the set is certified (`library
+    certify`). Nothing better: no byte written."""
     from aoibench.library.improve import certify, compute_set_bounds, merge_cells
     from aoibench.library.store import load_set, update_set
 
