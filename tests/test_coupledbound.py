@@ -145,7 +145,7 @@ def test_bound_command_adds_the_coupled_bound(tmp_path, aoibench_cmd) -> None:
         "devices": {"count": 4, "seed": 3, "coverage_radius_m": 0.0},
         "energy": {"battery_j": 20000.0, "quanta": 400}}, "far")
     out = subprocess.run([*aoibench_cmd, "bound", str(path), "--json", "--coupled",
-                          "--time-limit", "1.5"], capture_output=True, text=True, check=True)
+                          "--time-limit", "0.5"], capture_output=True, text=True, check=True)
     data = json.loads(out.stdout)
     methods = {b["method"]: b["weighted_aoi"] for b in data["bounds"]}
     assert {"pair-dp", "pair-coupled"} <= set(methods)

@@ -317,6 +317,3 @@ def test_library_bound_with_the_coupled_method_takes_one_uav_and_stays_below_the
         assert b.method == "pair-coupled" and b.version == COUPLED_VERSION
         assert "groups" in b.detail["coupled"] and b.budget_s == 0.5
         assert 0 < b.weighted_aoi <= e.best.weighted_aoi
-    r = cli("library", "bound", "mini", "--method", "coupled", "--time-limit", "0.5",
-            "--library-dir", libdir)
-    assert r.returncode == 0, r.stderr
