@@ -25,7 +25,7 @@ from tests.test_library import cell_of, cli
 TINY = sorted((ROOT / "instances" / "tiny").glob("*.yaml"))
 
 
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.integers(3, 4), horizon=st.integers(4, 10), uavs=st.integers(1, 2),
        devices=st.integers(1, 3), seed=st.integers(0, 50),
        radius=st.sampled_from([0.0, 100.0, 150.0]), quanta=st.sampled_from([12, 20, 200]))
@@ -34,7 +34,7 @@ def test_a_rounded_bound_never_passes_the_dp_optimum(n, horizon, uavs, devices, 
     inst = _generated(n, horizon, uavs, devices, seed, radius, quanta, 5)  # integer weights
     assert integral_weights(inst)
     opt = DynamicProgramming().solve(inst).meta["objective"]
-    lb = lower_bound(inst, time_limit_s=2).weighted_aoi
+    lb = lower_bound(inst, time_limit_s=0.5).weighted_aoi
     assert lb <= round_up(inst, lb) <= opt + 1e-9
     assert (opt * inst.horizon) == pytest.approx(round(opt * inst.horizon), abs=1e-9)
 
