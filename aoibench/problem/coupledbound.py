@@ -264,7 +264,6 @@ def choose_groups(inst: Instance, fd: FleetData, time_limit_s: float
     w = w / max(1.0, float((rows @ w).max(initial=0.0)))
     w[w < 1e-9] = 0.0
     w[:d] += np.clip(1.0 - rows @ w, 0.0, None)  # what the matching leaves goes to singles
-    w[:d] = np.minimum(w[:d], 1.0)
     groups = [((j,), float(w[j])) for j in range(d) if w[j] > 0]
     groups += [(done[i], float(w[d + i])) for i in range(len(done)) if w[d + i] > 0]
     return groups, len(done)
@@ -342,8 +341,10 @@ def coupled_bound(inst: Instance, time_limit_s: float = DEFAULT_COUPLED_S,
             norm += float((sub_pi * sub_pi).sum())
         now = time.perf_counter()
         step_s, last = now - last, now
-        if norm == 0 or beta < 1e-4:
-            break  # every walk is the master's, no slot over-full: the decomposition is solved
+        if norm == 0:
+            break  # every walk is the master's, no slot over-full: the dual is solved
+        if beta < 1e-4:
+            break  # stalled: the steps have shrunk to nothing
         if now - t0 + 1.5 * step_s > time_limit_s:
             cut = True
             break
