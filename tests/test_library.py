@@ -317,3 +317,32 @@ def test_library_bound_with_the_coupled_method_takes_one_uav_and_stays_below_the
         assert b.method == "pair-coupled" and b.version == COUPLED_VERSION
         assert "groups" in b.detail["coupled"] and b.budget_s == 0.5
         assert 0 < b.weighted_aoi <= e.best.weighted_aoi
+
+
+def test_improve_min_gap_runs_only_where_the_gap_is_above_it(libdir, tmp_path):
+    from aoibench.library.improve import compute_set_bounds
+
+    s = load_set("mini", libdir)
+    s, _ = merge_cells(s, [cell_of(e.instance, "random-walk") for e in s.entries],
+                       compute_set_bounds(s, 0.5, 50, jobs=1, method="fleet"))
+    save_set(s, libdir)
+    ratio = {e.name: e.best.weighted_aoi / e.bound.weighted_aoi for e in s.entries}
+    lo, hi = sorted(set(ratio.values()))[:2]  # a cut between the two smallest ratios
+    cut = (lo + hi) / 2
+    args = ("library", "improve", "mini", "--solvers", "greedy-max-age", "--time-limit", "1",
+            "--bound", "off", "--jobs", "1", "--library-dir", libdir)
+    r = cli(*args, "--min-gap", cut, "--out", tmp_path / "run")
+    assert r.returncode == 0, r.stderr
+    ran = {p.stem for p in (tmp_path / "run" / "library" / "mini").glob("*.yaml")}
+    assert ran == {n for n, g in ratio.items() if g > cut} and 0 < len(ran) < len(ratio)
+    after = {e.name: e.best for e in load_set("mini", libdir).entries}
+    for e in s.entries:  # below the cut: not run, so not touched
+        if e.name not in ran:
+            assert after[e.name].key == e.best.key
+    before = (libdir / "mini.json").read_bytes()
+    r = cli(*args, "--min-gap", max(ratio.values()) + 1, "--out", tmp_path / "run2")
+    assert r.returncode == 0 and "no instance above" in r.stderr
+    assert (libdir / "mini.json").read_bytes() == before
+    r = cli(*args, "--min-gap", "0.5", "--out", tmp_path / "run3")
+    assert r.returncode == 2 and "--min-gap" in r.stderr
+    assert (libdir / "mini.json").read_bytes() == before

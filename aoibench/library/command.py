@@ -147,6 +147,10 @@ def library_improve(
     skip: Annotated[int, typer.Option(
         help="leave out the first N instances (with --subset: of those after them), e.g. "
              "the rest of a set whose first N had longer budgets")] = 0,
+    min_gap: Annotated[float | None, typer.Option(
+        "--min-gap", help="only the instances whose best-known / bound is above this ratio, "
+        "after --skip and --subset (e.g. 1.3: spend the clock where the certified gap is)")
+    ] = None,
     library_dir: LibraryDir = None,
 ) -> None:
     """Run solvers on a set through the harness (every plan re-simulated) and keep what is
@@ -157,7 +161,7 @@ def library_improve(
     from aoibench.harness.cells import load_sources
     from aoibench.harness.options import parse_options
     from aoibench.harness.runner import RunOptions, run_campaign
-    from aoibench.library.improve import merge_cells, read_folder, write_sources
+    from aoibench.library.improve import above_gap, merge_cells, read_folder, write_sources
     from aoibench.library.store import load_set, update_set
 
     cli = _cli()
@@ -176,12 +180,18 @@ def library_improve(
             if not 0 <= skip < len(s.entries):
                 raise cli.InputError(f"must be in 0..{len(s.entries) - 1}, got {skip}",
                                      field="--skip")
+            if min_gap is not None and not min_gap >= 1:
+                raise cli.InputError(f"must be >= 1 (a ratio best-known / bound), not "
+                                     f"{min_gap}", field="--min-gap")
             rest = list(s.entries[skip:])
-            part = s.with_entries(rest if subset is None else rest[:subset])
-            insts = load_sources(write_sources(part, out / "library" / set_name))
-            run_campaign(insts, names, opts, out=out, console=cli.err)
-            folders.append(out)
-        if not folders:
+            part = s.with_entries(above_gap(rest if subset is None else rest[:subset], min_gap))
+            if part.entries:
+                insts = load_sources(write_sources(part, out / "library" / set_name))
+                run_campaign(insts, names, opts, out=out, console=cli.err)
+                folders.append(out)
+            else:  # every gap is already closed below the ratio: nothing to run
+                cli.err.print(f"{set_name}: no instance above --min-gap {min_gap}")
+        if not folders and not solvers:
             raise cli.InputError("nothing to do: give --solvers or --from", field="--solvers")
         read = [read_folder(folder, s) for folder in folders]
 

@@ -274,6 +274,15 @@ def _bound_job(args: tuple[dict[str, Any], float, int, str, float | None]
     return inst.hash, fleet, extra
 
 
+def above_gap(entries: list[Entry], min_gap: float | None) -> list[Entry]:
+    """The entries whose best-known / bound is above `min_gap` (all of them for None; an entry
+    without a plan or a bound counts as above): where more solver or bound time pays."""
+    if min_gap is None:
+        return list(entries)
+    return [e for e in entries if e.best is None or e.bound is None
+            or e.best.weighted_aoi > min_gap * e.bound.weighted_aoi]
+
+
 def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
                        subset: int | None = None, method: str = "all",
                        min_gap: float | None = None) -> dict[str, Bound]:
@@ -292,9 +301,7 @@ def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
     entries = list(s.entries if subset is None else s.entries[:subset])
     if method in ("pair", "coupled"):  # these need one UAV: the others have nothing to do
         entries = [e for e in entries if e.instance.n_uav == 1]
-    if min_gap is not None:
-        entries = [e for e in entries if e.best is None or e.bound is None
-                   or e.best.weighted_aoi > min_gap * e.bound.weighted_aoi]
+    entries = above_gap(entries, min_gap)
     work = [(e.instance.to_dict(), seconds, iters, method,
              None if e.best is None else e.best.weighted_aoi) for e in entries]
     with multiprocessing.get_context("spawn").Pool(max(1, jobs)) as pool:
