@@ -1,5 +1,7 @@
 """How far is the fleet bound's subgradient from the exact Lagrangian dual of relaxation F?
 
+(and, with `--cuts`, the window bound's from the dual of F plus its window cuts)
+
 `aoibench.problem.bounds.fleet_bound` maximises L_F(mu) by projected subgradient steps. The
 maximum itself, max_mu L_F(mu), is the value of F's Dantzig-Wolfe master LP: one convexity row
 per device over its delivery-set columns (cost theta_d F-cost(S)), one row per start group
@@ -17,6 +19,10 @@ multipliers so far) for `--cg-seconds`. It prints, per instance:
   exactly: what is left is the relaxation's, not the ascent's.
 
     .venv/bin/python benchmarks/bound_dual.py --set uav-mixed-test --worst 6 --cg-seconds 60
+    .venv/bin/python benchmarks/bound_dual.py --cuts --worst 8 --cg-seconds 120  # F + cuts
+
+With `--cuts` the same bracket is computed for relaxation F plus the window bound's cuts
+(`window_interval`): is what is left of the window bound's gap its ascent's or its cuts'?
 
 A quality figure, not a timing: it may run on a loaded machine (the master's progress in
 `--cg-seconds` is then smaller and the interval wider, never wrong).
@@ -202,6 +208,178 @@ def dual_interval(inst, cg_seconds: float) -> dict[str, float]:
             "cg_s": round(time.perf_counter() - t0, 1)}
 
 
+def window_interval(entry, cg_seconds: float, fleet_seconds: float) -> dict[str, float]:
+    """The same bracket for relaxation F plus the window cuts (`aoibench.problem.windowbound`):
+    the master gains a row per cut (Q, W), sum_{d in Q} y_{d,W} <= U m(Q, w), where y_{d,W}
+    is 1 for a delivery set with a delivery in W; the rows are separated from the master's
+    primal (at most `CUT_ROWS` a round), and the pricing is the window bound's two
+    subproblems (`_window_dp` with the rows' duals as credits, the UAV paths). Columns come
+    from F's ascent (`fleet_seconds`, the window bound's first phase, from 0), the pricing and
+    the entry's best-known plan (a plan is a point of F with every cut satisfied). The master
+    value is >= the LP optimum of F plus every cut only when the last round separated no cut
+    (`complete`); the best L seen is a valid bound whatever happens."""
+    import highspy
+
+    from aoibench.problem.simulator import simulate_batch
+    from aoibench.problem.windowbound import _credits, _window_dp, ascent, make_cuts
+
+    inst = entry.instance
+    horizon = inst.horizon
+    fd = fleet_data(inst)
+    theta = np.asarray(inst.weights, dtype=np.float64)
+    nd, ng, u = len(theta), len(fd.starts), inst.n_uav
+    seg = _segment_cost(horizon, inst.aoi_max)
+    ok = fd.device_ok
+    dd, tt = np.nonzero(ok)
+    link = np.full((nd, horizon), -1, dtype=np.int64)
+    link[dd, tt] = np.arange(len(dd))
+    nl = len(dd)
+    counts = fd.start_count.astype(np.float64)
+    cuts = make_cuts(inst)
+    rhs = u * cuts.cap.astype(np.float64)
+
+    def lagrangian(mu, nu):
+        credit = _credits(cuts, nu, nd, horizon)
+        g0, x = _window_dp(theta, np.where(ok, mu, np.inf), seg, credit, horizon)
+        paths = group_paths(fd, mu)
+        value = (float((g0 + credit[:, 0, horizon]).sum()) - float((rhs[:, None] * nu).sum())
+                 - float(counts @ [v for v, _ in paths]))
+        return value, x, paths
+
+    f = ascent(inst, fd, None, np.zeros((nd, horizon)), fleet_seconds, FLEET_STEPS)
+    inf = highspy.kHighsInf
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("threads", 1)
+    lower = np.concatenate([np.full(nl, -inf), np.ones(nd), np.full(ng, -inf)])
+    upper_r = np.concatenate([np.zeros(nl), np.ones(nd), counts])
+    none_i, none_f = np.array([], np.int32), np.array([], np.float64)
+    h.addRows(len(lower), lower, upper_r, 0, none_i, none_i, none_f)
+    seen: set = set()
+    dev_col, dev_of, dev_cs = [], [], []  # the delivery-set columns: index, device, prefix sums
+    row_k, row_a, row_i = [], [], []  # the cut rows in the master: cut, window start, row
+    ncol = [0]
+
+    def add_pattern(d, slots) -> bool:
+        slots = np.sort(np.asarray(slots, np.int64))
+        if (d, tuple(slots)) in seen:
+            return False
+        seen.add((d, tuple(slots)))
+        cs = np.zeros(horizon + 1, np.int64)
+        np.add.at(cs, slots + 1, 1)
+        cs = np.cumsum(cs)  # cs[t]: deliveries in slots < t
+        rows = [link[d, slots], [nl + d]]
+        if row_k:
+            k, a = np.asarray(row_k), np.asarray(row_a)
+            hit = cuts.member[k, d] & (cs[a + cuts.width[k]] - cs[a] > 0)
+            rows.append(np.asarray(row_i)[hit])
+        rows = np.concatenate(rows).astype(np.int32)
+        cost = theta[d] * float(seg[np.diff(np.concatenate([[0], slots, [horizon]]))].sum())
+        h.addCol(cost, 0.0, inf, len(rows), rows, np.ones(len(rows)))
+        dev_col.append(ncol[0])
+        dev_of.append(d)
+        dev_cs.append(cs)
+        ncol[0] += 1
+        return True
+
+    def add_route(g, got) -> bool:
+        if (-1 - g, tuple(got)) in seen:
+            return False
+        seen.add((-1 - g, tuple(got)))
+        rows = np.array([link[d, t] for d, t in got] + [nl + nd + g], np.int32)
+        h.addCol(0.0, 0.0, inf, len(rows), rows, np.array([-1.0] * len(got) + [1.0]))
+        ncol[0] += 1
+        return True
+
+    def add_priced(x, paths) -> int:
+        n = sum(add_pattern(d, np.flatnonzero(x[d])) for d in range(nd))
+        return n + sum(add_route(g, got) for g, (_, got) in enumerate(paths))
+
+    for d in range(nd):
+        add_pattern(d, [])  # never delivered: the master is always feasible
+    if entry.best is not None:  # the best-known plan's deliveries and paths
+        tr = simulate_batch(inst, entry.best.moves[None], entry.best.schedule[None])
+        start = np.asarray(inst.tables.start_cell)
+        for v in range(u):
+            w, off = tr.schedule[0][:, v], tr.out_of_coverage[0][:, v]
+            got = [(int(w[t - 1]) - 1, t) for t in range(1, horizon)
+                   if w[t - 1] > 0 and not off[t - 1] and ok[w[t - 1] - 1, t]]
+            add_route(int(np.flatnonzero(fd.starts == start[v])[0]), got)
+        for d in range(nd):
+            add_pattern(d, [t for t in range(1, horizon) if tr.delivered[0][t - 1, d] and ok[d, t]])
+    centre = (f.mult, np.zeros((cuts.size, horizon + 1)))
+    best, x, paths = lagrangian(*centre)
+    add_priced(x, paths)
+    t0, master, rounds, complete = time.perf_counter(), math.nan, 0, False
+    while time.perf_counter() - t0 < cg_seconds:
+        rounds += 1
+        h.run()
+        master = h.getInfo().objective_function_value
+        sol = h.getSolution()
+        dual, value = np.asarray(sol.row_dual), np.asarray(sol.col_value)
+        mu_m = np.zeros((nd, horizon))
+        mu_m[dd, tt] = np.maximum(0.0, -dual[:nl])
+        nu_m = np.zeros((cuts.size, horizon + 1))
+        if row_k:
+            nu_m[np.asarray(row_k), np.asarray(row_a)] = np.maximum(0.0, -dual[row_i])
+        new_rows = separate(cuts, rhs, horizon, nd, np.asarray(dev_of),
+                            np.stack(dev_cs), value[np.asarray(dev_col)],
+                            set(zip(row_k, row_a, strict=True)))
+        for k, a in new_rows:
+            w = cuts.width[k]
+            cs = np.stack(dev_cs)
+            hit = cuts.member[k, np.asarray(dev_of)] & (cs[:, a + w] - cs[:, a] > 0)
+            idx = np.asarray(dev_col)[hit].astype(np.int32)
+            row_i.append(h.getNumRow())
+            row_k.append(k)
+            row_a.append(a)
+            h.addRow(-inf, float(rhs[k]), len(idx), idx, np.ones(len(idx)))
+        added = 0
+        for w in (0.7, 0.0):  # smoothed duals first (Wentges), the master's own if that adds none
+            mu_p, nu_p = (w * centre[0] + (1 - w) * mu_m, w * centre[1] + (1 - w) * nu_m)
+            val, x, paths = lagrangian(mu_p, nu_p)
+            if val > best:
+                best, centre = val, (mu_p, nu_p)
+            added = add_priced(x, paths)
+            if added:
+                break
+        if not added and not new_rows:
+            complete = True
+            break  # nothing prices out, no cut is violated: the master is the LP optimum
+        if not new_rows and master - best <= 1e-6 * abs(master):
+            complete = True
+            break
+    return {"subgradient": f.value / horizon, "dual_lb": best / horizon,
+            "master": master / horizon, "rounds": rounds, "complete": complete,
+            "cut_rows": len(row_k), "cg_s": round(time.perf_counter() - t0, 1)}
+
+
+#: Most cut rows one round of `window_interval` adds (the most violated first).
+CUT_ROWS = 300
+
+
+def separate(cuts, rhs, horizon: int, nd: int, dev_of: np.ndarray, cs: np.ndarray,
+             weight: np.ndarray, have: set) -> list[tuple[int, int]]:
+    """The cut rows (k, a) the master's primal violates, not yet in the master, most violated
+    first: y_{d,W} of the primal is the weight of d's delivery sets with a delivery in W."""
+    keep = weight > 1e-9
+    cs, dev_of, weight = cs[keep], dev_of[keep], weight[keep]
+    found = []
+    for w in np.unique(cuts.width):
+        ks = np.flatnonzero(cuts.width == w)
+        a = np.arange(1, horizon - w + 1)
+        if a.size == 0:
+            continue
+        y = np.zeros((nd, a.size))
+        np.add.at(y, dev_of, (cs[:, a + w] - cs[:, a] > 0) * weight[:, None])
+        over = cuts.member[ks].astype(np.float64) @ y - rhs[ks][:, None]
+        for i, j in zip(*np.nonzero(over > 1e-6), strict=True):
+            if (int(ks[i]), int(a[j])) not in have:
+                found.append((float(over[i, j]), int(ks[i]), int(a[j])))
+    found.sort(reverse=True)
+    return [(k, a) for _, k, a in found[:CUT_ROWS]]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--set", default="uav-mixed-test")
@@ -209,6 +387,10 @@ def main() -> None:
     ap.add_argument("--near-median", type=int, default=0,
                     help="instead, this many entries around the set's median certified gap")
     ap.add_argument("--cg-seconds", type=float, default=60.0)
+    ap.add_argument("--cuts", action="store_true",
+                    help="bracket the dual of F plus the window cuts instead of F's")
+    ap.add_argument("--fleet-seconds", type=float, default=10.0,
+                    help="with --cuts: F's ascent before the column generation")
     add_allow_load(ap)
     args = ap.parse_args()
     start_guard(args)
@@ -220,6 +402,17 @@ def main() -> None:
         entries = entries[max(0, mid - args.near_median // 2):][: args.near_median]
     else:
         entries = entries[: args.worst]
+    if args.cuts:
+        print("instance | best-known | library bound | F's ascent | dual of F + cuts in | "
+              "best-known / master")
+        for e in entries:
+            r = window_interval(e, args.cg_seconds, args.fleet_seconds)
+            print(f"{e.name} | {e.best.weighted_aoi:.2f} | {e.bound.weighted_aoi:.2f} "
+                  f"({e.bound.method}) | {r['subgradient']:.2f} | [{r['dual_lb']:.2f}, "
+                  f"{r['master']:.2f}] ({r['rounds']} rounds, {r['cut_rows']} cut rows, "
+                  f"{r['cg_s']} s, {'complete' if r['complete'] else 'cut by its clock'}) | "
+                  f"{e.best.weighted_aoi / r['master']:.3f}", flush=True)
+        return
     print("instance | best-known | library bound | subgradient | exact dual in | "
           "best-known / master")
     for e in entries:
