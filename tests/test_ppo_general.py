@@ -304,8 +304,10 @@ def test_short_training_improves_on_its_untrained_score(tmp_path: Path) -> None:
             "radius_m": {"min": 150, "max": 250}, "horizon": {"min": 30, "max": 40},
             "splits": {**TINY["splits"], "validation": {"seed": 2, "count": 6}}}
     dist = parse_distribution(spec, source="small")
-    cfg = GeneralConfig(instances=4, copies=8, val_count=6, eval_every_s=1e9)
-    res = train(dist, tmp_path / "m.pt", cfg, seed=0, time_limit_s=20)
+    # a budget of transitions, not seconds: a loaded machine gets the same updates, slower
+    cfg = GeneralConfig(instances=4, copies=8, val_count=6, eval_every_s=1e9, total_steps=50_000)
+    res = train(dist, tmp_path / "m.pt", cfg, seed=0, time_limit_s=600)
+    assert res.stats["stopped_by"] == "steps"
     first, last = res.curve[0]["val_weighted_aoi"], res.curve[-1]["val_weighted_aoi"]
     assert last < 0.9 * first, (first, last)
     assert np.isfinite(res.stats["env_steps_per_s"])
