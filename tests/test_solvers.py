@@ -15,7 +15,9 @@ SMALL = {
 }
 # Budgets that keep the whole check fast for the solvers that learn.
 OPTIONS: dict[str, dict] = {"dqn": {"total_steps": 2000}, "dqn-demo": {"total_steps": 2000},
-                           "ppo": {"total_steps": 1920}, "ppo-general": {"search": "symmetry"}}
+                           "ppo": {"total_steps": 1920}, "ppo-general": {"search": "symmetry"},
+                           # an iteration cap, not its whole 20 s (tests/test_alns.py runs that)
+                           "alns": {"max_iters": 100}}
 
 
 # These run check_solver (or, lns, a harder check) in their own fast-tier tests (test_milp.py,
