@@ -19,7 +19,9 @@ multipliers so far) for `--cg-seconds`. It prints, per instance:
   exactly: what is left is the relaxation's, not the ascent's.
 
     .venv/bin/python benchmarks/bound_dual.py --set uav-mixed-test --worst 6 --cg-seconds 60
-    .venv/bin/python benchmarks/bound_dual.py --cuts --worst 8 --cg-seconds 120  # F + cuts
+    .venv/bin/python benchmarks/bound_dual.py --cuts --worst 6 --cg-seconds 90  # F + cuts
+    .venv/bin/python benchmarks/bound_dual.py --cuts --instances uav-mixed-test-000111 \
+        --cg-seconds 300
 
 With `--cuts` the same bracket is computed for relaxation F plus the window bound's cuts
 (`window_interval`): is what is left of the window bound's gap its ascent's or its cuts'?
@@ -386,6 +388,7 @@ def main() -> None:
     ap.add_argument("--worst", type=int, default=6, help="the entries of largest certified gap")
     ap.add_argument("--near-median", type=int, default=0,
                     help="instead, this many entries around the set's median certified gap")
+    ap.add_argument("--instances", help="instead, these entries (comma-separated names)")
     ap.add_argument("--cg-seconds", type=float, default=60.0)
     ap.add_argument("--cuts", action="store_true",
                     help="bracket the dual of F plus the window cuts instead of F's")
@@ -397,7 +400,13 @@ def main() -> None:
     s = load_set(args.set)
     entries = sorted((e for e in s.entries if e.best is not None and e.bound is not None),
                      key=lambda e: -e.certified_gap)
-    if args.near_median:
+    if args.instances:
+        names = args.instances.split(",")
+        entries = [e for e in entries if e.name in names]
+        missing = set(names) - {e.name for e in entries}
+        if missing:
+            ap.error(f"--instances: not in {args.set}: {', '.join(sorted(missing))}")
+    elif args.near_median:
         mid = len(entries) // 2
         entries = entries[max(0, mid - args.near_median // 2):][: args.near_median]
     else:
