@@ -95,18 +95,41 @@ def group_paths(fd: FleetData, lam: np.ndarray) -> list[tuple[float, list[tuple[
     return out
 
 
+def link_rows(ok: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (device, slot) pairs F allows, and link[d, t]: the master row of each (-1: none)."""
+    dd, tt = np.nonzero(ok)
+    link = np.full(ok.shape, -1, dtype=np.int64)
+    link[dd, tt] = np.arange(len(dd))
+    return dd, tt, link
+
+
+def new_master(nl: int, nd: int, counts: np.ndarray):
+    """F's master before any column: nl linking rows "delivered <= collected" (<= 0), one
+    convexity row per device (= 1), one row per start group (<= its UAV count)."""
+    import highspy
+
+    inf = highspy.kHighsInf
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("threads", 1)
+    ng = len(counts)
+    lower = np.concatenate([np.full(nl, -inf), np.ones(nd), np.full(ng, -inf)])
+    upper = np.concatenate([np.zeros(nl), np.ones(nd), counts])
+    none_i, none_f = np.array([], np.int32), np.array([], np.float64)
+    h.addRows(len(lower), lower, upper, 0, none_i, none_i, none_f)
+    return h
+
+
 def dual_interval(inst, cg_seconds: float) -> dict[str, float]:
     import highspy
 
     horizon, amax = inst.horizon, inst.aoi_max
     fd = fleet_data(inst)
     theta = np.asarray(inst.weights, dtype=np.float64)
-    nd, ng = len(theta), len(fd.starts)
+    nd = len(theta)
     seg = _segment_cost(horizon, amax)
     ok = fd.device_ok
-    dd, tt = np.nonzero(ok)
-    link = np.full((nd, horizon), -1, dtype=np.int64)
-    link[dd, tt] = np.arange(len(dd))
+    dd, tt, link = link_rows(ok)
     nl = len(dd)
     counts = fd.start_count.astype(np.float64)
 
@@ -151,13 +174,7 @@ def dual_interval(inst, cg_seconds: float) -> dict[str, float]:
 
     # phase 2: the master LP over those columns, and column generation on it
     inf = highspy.kHighsInf
-    h = highspy.Highs()
-    h.setOptionValue("output_flag", False)
-    h.setOptionValue("threads", 1)
-    lower = np.concatenate([np.full(nl, -inf), np.ones(nd), np.full(ng, -inf)])
-    upper_r = np.concatenate([np.zeros(nl), np.ones(nd), counts])
-    none_i, none_f = np.array([], np.int32), np.array([], np.float64)
-    h.addRows(len(lower), lower, upper_r, 0, none_i, none_i, none_f)
+    h = new_master(nl, nd, counts)
 
     def set_cost(slots) -> float:
         s = np.concatenate([[0], np.sort(np.asarray(slots, np.int64)), [horizon]])
@@ -229,12 +246,10 @@ def window_interval(entry, cg_seconds: float, fleet_seconds: float) -> dict[str,
     horizon = inst.horizon
     fd = fleet_data(inst)
     theta = np.asarray(inst.weights, dtype=np.float64)
-    nd, ng, u = len(theta), len(fd.starts), inst.n_uav
+    nd, u = len(theta), inst.n_uav
     seg = _segment_cost(horizon, inst.aoi_max)
     ok = fd.device_ok
-    dd, tt = np.nonzero(ok)
-    link = np.full((nd, horizon), -1, dtype=np.int64)
-    link[dd, tt] = np.arange(len(dd))
+    dd, tt, link = link_rows(ok)
     nl = len(dd)
     counts = fd.start_count.astype(np.float64)
     cuts = make_cuts(inst)
@@ -250,13 +265,7 @@ def window_interval(entry, cg_seconds: float, fleet_seconds: float) -> dict[str,
 
     f = ascent(inst, fd, None, np.zeros((nd, horizon)), fleet_seconds, FLEET_STEPS)
     inf = highspy.kHighsInf
-    h = highspy.Highs()
-    h.setOptionValue("output_flag", False)
-    h.setOptionValue("threads", 1)
-    lower = np.concatenate([np.full(nl, -inf), np.ones(nd), np.full(ng, -inf)])
-    upper_r = np.concatenate([np.zeros(nl), np.ones(nd), counts])
-    none_i, none_f = np.array([], np.int32), np.array([], np.float64)
-    h.addRows(len(lower), lower, upper_r, 0, none_i, none_i, none_f)
+    h = new_master(nl, nd, counts)
     seen: set = set()
     dev_col, dev_of, dev_cs = [], [], []  # the delivery-set columns: index, device, prefix sums
     row_k, row_a, row_i = [], [], []  # the cut rows in the master: cut, window start, row

@@ -16,7 +16,7 @@ from tests.conftest import ROOT
 from tests.test_bounds import _generated
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bound_dual import window_interval  # noqa: E402
+from bound_dual import dual_interval, window_interval  # noqa: E402
 
 # (grid, horizon, UAVs, devices, seed, radius, battery, directions)
 CASES = [(4, 10, 1, 3, 3, 0.0, 200, 5), (5, 10, 1, 3, 1, 0.0, 200, 5)]
@@ -36,3 +36,14 @@ def test_window_bracket_holds_the_optimum_and_closes(case):
     assert r["master"] <= opt + 1e-9  # the optimal plan is one of the master's points
     assert r["complete"]  # small: the master is solved and every cut separated
     assert r["dual_lb"] == pytest.approx(r["master"], rel=1e-5)
+
+
+def test_fleet_bracket_holds_the_optimum():
+    inst = _generated(*CASES[0])
+    opt = evaluate(inst, DynamicProgramming().solve(inst).plan).weighted_aoi
+    r = dual_interval(inst, cg_seconds=5.0)
+    assert r["subgradient"] <= r["dual_lb"] + 1e-9 <= opt + 2e-9
+    assert r["dual_lb"] <= r["master"] + 1e-6  # the master's LP is >= every L_F
+    # F alone is weaker than F plus the cuts here: the cuts are what bind
+    w = window_interval(Entry(inst), cg_seconds=5.0, fleet_seconds=0.5)
+    assert w["dual_lb"] > r["master"] + 1e-6

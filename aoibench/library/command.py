@@ -33,6 +33,13 @@ def _print_changes(cli, changes) -> None:
                       soft_wrap=True)
 
 
+def _check_min_gap(cli, min_gap: float | None) -> None:
+    """--min-gap is a ratio best-known / bound: at least 1."""
+    if min_gap is not None and not min_gap >= 1:
+        raise cli.InputError(f"must be >= 1 (a ratio best-known / bound), not {min_gap}",
+                             field="--min-gap")
+
+
 @library_app.callback()
 def library_list(
     ctx: typer.Context,
@@ -180,9 +187,7 @@ def library_improve(
             if not 0 <= skip < len(s.entries):
                 raise cli.InputError(f"must be in 0..{len(s.entries) - 1}, got {skip}",
                                      field="--skip")
-            if min_gap is not None and not min_gap >= 1:
-                raise cli.InputError(f"must be >= 1 (a ratio best-known / bound), not "
-                                     f"{min_gap}", field="--min-gap")
+            _check_min_gap(cli, min_gap)
             rest = list(s.entries[skip:])
             part = s.with_entries(above_gap(rest if subset is None else rest[:subset], min_gap))
             if part.entries:
@@ -247,9 +252,7 @@ def library_bound(
         if not time_limit > 0 or steps < 1 or jobs < 1:
             raise cli.InputError("--time-limit, --steps and --jobs must be positive",
                                  field="--time-limit")
-        if min_gap is not None and not min_gap >= 1:
-            raise cli.InputError(f"must be >= 1 (a ratio best-known / bound), not {min_gap}",
-                                 field="--min-gap")
+        _check_min_gap(cli, min_gap)
         if method not in BOUND_METHODS:
             raise cli.InputError(f"must be one of {', '.join(BOUND_METHODS)}, not {method!r}",
                                  field="--method")
