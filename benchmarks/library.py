@@ -68,9 +68,6 @@ SETS = {
 #: The first 40 of the uav-mixed test split: the fixed subset of the long budgets.
 SUBSET = 40
 
-#: Where the `worst` phase runs: best-known / bound above the issue's target (1.30 on the
-#: uav-mixed test split), or on paper every instance not yet proven optimal.
-WORST_GAP = {"uav-mixed-test": 1.3, "paper": 1.0001}
 #: alns's starts: the tour and `ppo-general`'s plan (the `worst` and `hybrid30` phases).
 HYBRID = ["--option", "alns.starts=tour,ppo-general"]
 
@@ -91,11 +88,12 @@ PHASES = {
                for s in ("uav-mixed-test-subset", "paper", "hard", "uav-ood")],
     "alns60": [("uav-mixed-test-subset", "alns", "60", "off")],
     "alns30": [("uav-mixed-test-rest", "alns", "30", "off")],  # the 160 after the subset
-    # where the certified gap is still large (WORST_GAP): alns started from the policy's plan
-    # as well as the tour's (a hybrid, for best-known plans only; the leaderboard's `alns`
-    # rows start from the tour alone), on paper beside lns and ppo-general at 120 s
-    "worst": [("paper-worst", "alns,lns,ppo-general", "120", "off", HYBRID),
-              ("uav-mixed-test-worst", "alns", "60", "off", HYBRID)],
+    # where the certified gap is still large: alns started from the policy's plan as well as
+    # the tour's (a hybrid, for best-known plans only; the leaderboard's `alns` rows start
+    # from the tour alone), on paper's unproven instances beside lns and ppo-general at 120 s,
+    # on uav-mixed-test above the issue's target of 1.30 at 60 s
+    "worst": [("paper", "alns,lns,ppo-general", "120", "off", [*HYBRID, "--min-gap", "1.0001"]),
+              ("uav-mixed-test", "alns", "60", "off", [*HYBRID, "--min-gap", "1.3"])],
     # the same alns at 30 s wherever uav-mixed-test's best-known / bound is above 1.1
     "hybrid30": [("uav-mixed-test", "alns", "30", "off", [*HYBRID, "--min-gap", "1.1"])],
 }
@@ -150,9 +148,6 @@ def improve(args: argparse.Namespace) -> None:
         elif set_name.endswith("-rest"):  # the instances after the fixed subset
             target = set_name.removesuffix("-rest")
             extra += ["--skip", str(args.subset)]
-        elif set_name.endswith("-worst"):  # the instances still far from their bounds
-            target = set_name.removesuffix("-worst")
-            extra += ["--min-gap", str(WORST_GAP[target])]
         if args.only and target not in args.only.split(","):
             continue
         out = RUNS / f"{args.phase}-{set_name}"
