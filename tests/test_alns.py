@@ -118,3 +118,19 @@ def test_alns_stops_within_the_harness_rule_on_a_big_grid() -> None:
     wall = time.perf_counter() - t0
     assert wall <= allowed_wall_s(2.0), f"alns took {wall:.2f} s on a 2 s limit"
     assert evaluate(inst, res.plan).weighted_aoi <= res.meta["start_weighted_aoi"] + 1e-9
+
+
+def test_alns_ends_with_the_exact_schedule_of_its_paths() -> None:
+    inst = parse_instance(SMALL)
+    on = Alns(max_iters=30).solve(inst, seed=2, time_limit_s=10.0)
+    off = Alns(max_iters=30, exact_share=0).solve(inst, seed=2, time_limit_s=10.0)
+    # its schedule is never worse than the rule's on the same paths
+    from aoibench.problem import initial_state
+
+    rule, _, _, _ = play(inst, initial_state(inst, 1), on.plan.moves[None])
+    assert evaluate(inst, on.plan).weighted_aoi <= rule[0] / inst.horizon + 1e-9
+    assert on.meta["exact_schedule"].startswith("optimal") and off.meta["exact_schedule"] == "off"
+    short = Alns(max_iters=5).solve(inst, seed=2, time_limit_s=1.0)
+    assert short.meta["exact_schedule"].startswith("not tried")  # 0.1 s: under EXACT_MIN_S
+    with pytest.raises(InputError):
+        Alns(exact_share=1.0)

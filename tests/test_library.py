@@ -346,3 +346,42 @@ def test_improve_min_gap_runs_only_where_the_gap_is_above_it(libdir, tmp_path):
     r = cli(*args, "--min-gap", "0.5", "--out", tmp_path / "run3")
     assert r.returncode == 2 and "--min-gap" in r.stderr
     assert (libdir / "mini.json").read_bytes() == before
+
+
+def test_polish_takes_the_exact_schedule_of_the_paths_and_only_where_it_is_better(libdir):
+    s = load_set("mini", libdir)
+    cells = []
+    for e in s.entries:  # a plan that schedules nobody: the polish has something to find
+        cell, _ = cell_of(e.instance, "random-walk")
+        cell["plan"]["schedule"] = np.zeros_like(cell["plan"]["schedule"]).tolist()
+        plan = make_plan(e.instance, "random-walk", cell["plan"]["moves"],
+                         cell["plan"]["schedule"])
+        cells.append((cell, evaluate(e.instance, plan).weighted_aoi))
+    s, _ = merge_cells(s, cells, {})
+    save_set(s, libdir)
+    r = cli("library", "polish", "mini", "--time-limit", "5", "--jobs", "1",
+            "--library-dir", libdir)
+    assert r.returncode == 0, r.stderr
+    from aoibench.solvers.exactschedule import relay_free
+
+    after = {e.name: e for e in load_set("mini", libdir).entries}
+    free = [e for e in s.entries if relay_free(e.instance)]
+    assert 0 < len(free) < len(s.entries)  # tiny-3x3-u1-d2-9dir-relay: relay costs quanta
+    for e in s.entries:
+        new = after[e.name].best
+        if e not in free:  # its paths depend on its schedule: refused, left as it was
+            assert new.key == e.best.key and np.array_equal(new.schedule, e.best.schedule)
+            continue
+        assert new.weighted_aoi < e.best.weighted_aoi  # nobody scheduled: any schedule helps
+        assert np.array_equal(new.moves, e.best.moves)  # the paths are the plan's
+        assert new.solver == "random-walk+exact-schedule" and new.key == e.best.key
+        assert new.options["exact_schedule"]["status"] == "optimal"
+        for tag, p in after[e.name].by_budget.items():  # each budget's best: as it found it
+            assert np.array_equal(p.schedule, e.by_budget[tag].schedule)
+    before = (libdir / "mini.json").read_bytes()
+    r = cli("library", "polish", "mini", "--library-dir", libdir)
+    assert r.returncode == 0 and "unchanged (no byte written)" in r.stdout
+    assert (libdir / "mini.json").read_bytes() == before
+    r = cli("library", "polish", "mini", "--time-limit", "0", "--library-dir", libdir)
+    assert r.returncode == 2 and "--time-limit" in r.stderr
+    assert (libdir / "mini.json").read_bytes() == before

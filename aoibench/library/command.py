@@ -272,6 +272,42 @@ def library_bound(
                   f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
 
 
+@library_app.command("polish")
+def library_polish(
+    set_name: Annotated[str, typer.Argument(metavar="SET", help="library set name")],
+    time_limit: Annotated[float, typer.Option(
+        "--time-limit", help="wall seconds of each instance's MILP (its own clock)")] = 20.0,
+    jobs: Annotated[int, typer.Option(help="instances at once")] = 2,
+    subset: Annotated[int | None, typer.Option(help="only the first N instances")] = None,
+    min_gap: Annotated[float | None, typer.Option(
+        "--min-gap", help="only the instances whose best-known / bound is above this ratio")
+    ] = None,
+    library_dir: LibraryDir = None,
+) -> None:
+    """Re-optimise the schedule of every best-known plan with its paths fixed: the exact
+    schedule of those paths, a MILP on HiGHS (aoibench.solvers.exactschedule), warm-started
+    from the plan's own. A plan is replaced only where the new schedule re-simulates better;
+    its provenance becomes SOLVER+exact-schedule. Nothing better: no byte written."""
+    from aoibench.library.improve import exact_schedules, merge_schedules
+    from aoibench.library.store import load_set, update_set
+
+    cli = _cli()
+    try:
+        if not time_limit > 0 or jobs < 1 or (subset is not None and subset < 1):
+            raise cli.InputError("--time-limit, --jobs and --subset must be positive",
+                                 field="--time-limit")
+        _check_min_gap(cli, min_gap)
+        found = exact_schedules(load_set(set_name, library_dir), time_limit, jobs, subset,
+                                min_gap)
+        changes, wrote = update_set(set_name, lambda x: merge_schedules(x, found, time_limit),
+                                    library_dir)
+    except Exception as exc:  # noqa: BLE001
+        cli._fail(exc)
+    _print_changes(cli, changes)
+    cli.out.print(f"{set_name}: {len(changes)} plans improved; "
+                  f"{'written' if wrote else 'unchanged (no byte written)'}", highlight=False)
+
+
 @library_app.command("certify")
 def library_certify(
     set_name: Annotated[str, typer.Argument(metavar="SET", help="library set name")],

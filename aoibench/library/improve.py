@@ -321,3 +321,74 @@ def compute_set_bounds(s: LibrarySet, seconds: float, iters: int, jobs: int,
                            {key: extra["detail"], "seconds": extra["seconds"],
                             "cut": extra["budget_hit"]}, version)
     return out
+
+
+#: The provenance suffix of a best-known plan whose schedule `polish` re-optimised.
+EXACT_SCHEDULE = "+exact-schedule"
+
+
+def _polish_job(args: tuple[dict[str, Any], list, list, float]
+                ) -> tuple[str, list | None, dict[str, Any]]:
+    """One best-known plan's exact schedule for its paths, in a worker process (its own clock;
+    `aoibench.solvers.exactschedule`): (hash, schedule or None, what the MILP said)."""
+    from aoibench.problem import parse_instance
+    from aoibench.solvers.exactschedule import NotExact, exact_schedule
+
+    doc, moves, schedule, seconds = args
+    inst = parse_instance(doc, source="<library>", default_name=str(doc.get("name")))
+    try:
+        r = exact_schedule(inst, np.asarray(moves), np.asarray(schedule), time_limit_s=seconds)
+    except NotExact as exc:
+        return inst.hash, None, {"refused": str(exc)}
+    return inst.hash, r.schedule.tolist(), {"status": r.status(), "seconds": round(r.seconds, 3),
+                                            "objective": r.objective, "dual_bound": r.dual_bound}
+
+
+def exact_schedules(s: LibrarySet, seconds: float, jobs: int, subset: int | None = None,
+                    min_gap: float | None = None
+                    ) -> dict[str, tuple[np.ndarray, np.ndarray, dict[str, Any]]]:
+    """Per instance hash, the best-known plan's moves with the exact schedule of those paths
+    and what the MILP said, for every instance of `s` (the first `subset`; above `min_gap`)
+    with a plan not proven optimal, each on its own clock of `seconds`, `jobs` at a time:
+    candidates for `merge_schedules`. An instance whose paths depend on the schedule (the
+    relay energy changes a slot's cost) or whose model is too large is left out."""
+    import multiprocessing
+
+    entries = above_gap(list(s.entries if subset is None else s.entries[:subset]), min_gap)
+    entries = [e for e in entries if e.best is not None and not e.proven_optimal]
+    work = [(e.instance.to_dict(), e.best.moves.tolist(), e.best.schedule.tolist(), seconds)
+            for e in entries]
+    moves = {e.hash: e.best.moves for e in entries}
+    with multiprocessing.get_context("spawn").Pool(max(1, jobs)) as pool:
+        done = pool.map(_polish_job, work, chunksize=1)
+    return {h: (moves[h], np.asarray(sched, dtype=np.int64), info)
+            for h, sched, info in done if sched is not None}
+
+
+def merge_schedules(s: LibrarySet, found: dict[str, tuple[np.ndarray, np.ndarray, dict]],
+                    seconds: float) -> tuple[LibrarySet, list[Change]]:
+    """`s` with each best-known plan replaced by its candidate of `exact_schedules` where that
+    re-simulates strictly better (the paths' origin stays in the provenance: solver
+    `SOLVER+exact-schedule`, its options, budget and key, and `options.exact_schedule` says
+    what the MILP did). The best of each budget is left as that budget found it."""
+    from aoibench.problem import weighted_aoi_batch
+
+    changes: list[Change] = []
+    entries = []
+    for e in s.entries:
+        if e.hash not in found or e.best is None or e.proven_optimal:
+            entries.append(e)
+            continue
+        moves, sched, info = found[e.hash]
+        score = float(weighted_aoi_batch(e.instance, moves[None], sched[None])[0])
+        if not _better(score, e.best):
+            entries.append(e)
+            continue
+        old = e.best
+        solver = old.solver if old.solver.endswith(EXACT_SCHEDULE) else old.solver + EXACT_SCHEDULE
+        best = replace(old, weighted_aoi=score, moves=np.asarray(moves), schedule=sched,
+                       solver=solver, version=__version__, options={
+                           **old.options, "exact_schedule": {"time_limit_s": seconds, **info}})
+        changes.append(Change(e.name, "best", old.weighted_aoi, score, solver))
+        entries.append(replace(e, best=best))
+    return s.with_entries(entries), changes

@@ -1,11 +1,15 @@
 """`alns`: adaptive large-neighbourhood search over the UAVs' trajectories, every candidate
 scored by the batched simulator, the schedule by rule.
 
-A plan is its moves; the schedule is always the rule of `aoibench.problem.schedule` (each slot,
-each UAV serves the covered device of largest weighted age theta_d * A_d that no lower-numbered
-UAV serves), played in closed loop while the candidate is simulated, so a changed path re-plans
-every schedule after it. That is the plan shape of the greedy planners, `tour` and
-`ppo-general` alike.
+A plan is its moves; while searching, the schedule is the rule of `aoibench.problem.schedule`
+(each slot, each UAV serves the covered device of largest weighted age theta_d * A_d that no
+lower-numbered UAV serves), played in closed loop while the candidate is simulated, so a
+changed path re-plans every schedule after it. That is the plan shape of the greedy planners,
+`tour` and `ppo-general` alike. The end of the limit goes to the exact schedule of the best
+plan's paths (`aoibench.solvers.exactschedule`, a MILP on HiGHS warm-started from the rule's),
+kept where it re-simulates better. It gets what the start plan's model is expected to need
+(`exactschedule.expected_seconds`), when that fits in `exact_share` of the limit (default 0.1,
+and not under `EXACT_MIN_S`); otherwise the search keeps the whole limit.
 
 Start: the best of the greedy chasers of `aoibench.solvers.greedy` (max-age, max-weight and
 Whittle priorities and `start_copies` - 3 noisy ones, played as one batch, `greedy_starts`) and
@@ -39,7 +43,8 @@ The moves stored are the ones the simulator applied (a forced return becomes the
 The search stops a margin before the time limit (twice its slowest iteration); after
 `patience` iterations without a new best it restarts from the best plan (the annealing walk
 then leaves it another way), so it uses its whole limit; it stops early only after
-`max_iters` iterations when that option is set (then the plan depends only on the seed);
+`max_iters` iterations when that option is set (then the plan depends only on the seed, as
+long as the exact schedule's MILP ends within its share);
 status `feasible`; `meta` says what it did (start, iterations, improvements, accepted moves,
 operator weights and counts, seconds).
 """
@@ -52,7 +57,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from aoibench.problem import FLYING, LANDED, Instance, SimState, make_plan, step
+from aoibench.problem import FLYING, LANDED, Instance, Plan, SimState, make_plan, step
 from aoibench.problem.anytime import AnytimeTrace
 from aoibench.problem.geometry import cell_distance, cover_distance
 from aoibench.problem.simulator import initial_state
@@ -78,6 +83,8 @@ REWARDS = (5.0, 2.0, 0.5, 0.0)  # new best, better than current, accepted, rejec
 MIN_WEIGHT = 0.1
 TEMP0 = 0.002  # start temperature as a share of the start score
 MARGIN_S = 0.05  # kept free before the limit besides twice the slowest iteration
+EXACT_SHARE = 0.1  # of the time limit kept for the exact schedule of the best plan's paths
+EXACT_MIN_S = 0.5  # a share below this: the exact schedule is not tried
 
 
 class _States:
@@ -202,7 +209,9 @@ class Alns(Solver):
     `start_copies` (greedy chasers played as one batch, default 16), `patience` (iterations
     without a new best before a restart from the best plan, default 1000),
     `max_iters` (stop after this many iterations, 0: none, the default; with it and a seed
-    the plan is the same on any machine as long as the limit does not stop it first)."""
+    the plan is the same on any machine as long as the limit does not stop it first),
+    `exact_share` (share of the limit for the exact schedule at the end, default 0.1; 0:
+    off)."""
 
     name: ClassVar[str] = "alns"
     summary: ClassVar[str] = ("adaptive LNS over the UAVs' paths (detours, shifts, greedy "
@@ -212,7 +221,7 @@ class Alns(Solver):
     deterministic: ClassVar[bool] = False  # it searches until its time limit
     option_types: ClassVar[dict[str, type | tuple[type, ...]] | None] = {
         "batch": int, "window": int, "starts": str, "start_share": float, "max_iters": int,
-        "start_copies": int, "patience": int}
+        "start_copies": int, "patience": int, "exact_share": float}
 
     @classmethod
     def uses_solvers(cls, options: dict[str, Any]) -> list[str]:
@@ -222,9 +231,10 @@ class Alns(Solver):
 
     def __init__(self, batch: int = 48, window: int = 16, starts: str = ",".join(STARTS),
                  start_share: float = START_SHARE, max_iters: int = 0, start_copies: int = 16,
-                 patience: int = 1000) -> None:
+                 patience: int = 1000, exact_share: float = EXACT_SHARE) -> None:
         super().__init__(batch=batch, window=window, starts=starts, start_share=start_share,
-                         max_iters=max_iters, start_copies=start_copies, patience=patience)
+                         max_iters=max_iters, start_copies=start_copies, patience=patience,
+                         exact_share=exact_share)
         from aoibench.problem.errors import InputError
 
         for key, value, low in (("batch", batch, 1), ("window", window, 2),
@@ -235,16 +245,25 @@ class Alns(Solver):
         if not 0 < start_share < 1:
             raise InputError(f"must be in (0, 1), not {start_share}",
                              field="--option alns.start_share")
+        if not 0 <= exact_share < 1:
+            raise InputError(f"must be in [0, 1), not {exact_share}",
+                             field="--option alns.exact_share")
+        self.exact_share = float(exact_share)
         self.batch, self.window, self.max_iters = int(batch), int(window), int(max_iters)
         self.start_share = float(start_share)
         self.start_copies, self.patience = int(start_copies), int(patience)
         self.starts = tuple(s.strip() for s in starts.split(",") if s.strip())
 
     def warm_up(self) -> None:
-        """The start heuristics' warm-ups (`tour`'s OR-Tools routing modules)."""
+        """The start heuristics' warm-ups (`tour`'s OR-Tools routing modules) and, when the
+        exact schedule is on, highspy (its import and first model are setup, not search)."""
         from aoibench.solvers.common import warm_up_starts
 
         warm_up_starts(self.starts)
+        if self.exact_share > 0:
+            import highspy
+
+            highspy.Highs()
 
     # ------------------------------------------------------------------ the search
     def solve(self, inst: Instance, *, seed: int = 0, time_limit_s: float | None = None
@@ -288,6 +307,21 @@ class Alns(Solver):
         slowest = 0.0
         temp0 = TEMP0 * cur.total
         search_t0 = trace.elapsed()
+        # the exact schedule's time comes off the search's end: what the start plan's model
+        # needs (`exactschedule.COLUMNS_PER_S`), at most `exact_share` of the limit
+        exact_s, exact = 0.0, "off"
+        if self.exact_share > 0:
+            exact = f"not tried: under {EXACT_MIN_S} s"
+            if self.exact_share * limit >= EXACT_MIN_S:
+                from aoibench.solvers.exactschedule import expected_seconds, model_columns
+
+                cols = model_columns(inst, best_plan.moves)
+                need = expected_seconds(cols)
+                if need <= self.exact_share * limit:
+                    exact_s = need
+                else:  # it would not fit: the search keeps the whole limit
+                    exact = f"not tried: {cols} columns need {need:.1f} s, more than its share"
+        search_end = limit - exact_s
         ctx = _Context(inst)
         stopped = "time limit"
         while inst.n_devices and inst.n_uav:
@@ -295,7 +329,7 @@ class Alns(Solver):
                 stopped = "max_iters"
                 break
             now = trace.elapsed()
-            if now + 2 * slowest + MARGIN_S > limit:
+            if now + 2 * slowest + MARGIN_S > search_end:
                 break
             if empty >= self.patience:  # no operator finds anything to change (nothing flies)
                 stopped = "no neighbour"
@@ -320,7 +354,7 @@ class Alns(Solver):
             k = int(tot.argmin())
             total = float(cur.st.wsum[r0] + tot[k])
             delta = total - cur.total
-            frac = max(0.0, 1.0 - (now - search_t0) / max(1e-9, limit - search_t0))
+            frac = max(0.0, 1.0 - (now - search_t0) / max(1e-9, search_end - search_t0))
             temp = temp0 * frac
             reward = REWARDS[3]
             stale += 1
@@ -351,15 +385,41 @@ class Alns(Solver):
                 weights = np.maximum(weights, MIN_WEIGHT)
                 seg_reward[:], seg_count[:] = 0, 0
             slowest = max(slowest, trace.elapsed() - t_iter)
+        search_s = trace.elapsed() - search_t0
+        if exact_s and inst.n_devices and inst.n_uav:
+            best_plan, exact = _exact_schedule(inst, best_plan, best_total / horizon, trace,
+                                               limit - trace.elapsed() - MARGIN_S)
         meta: dict[str, Any] = {
             "start": start_name, "start_weighted_aoi": start_score, "iterations": iters,
             "improvements": improved, "accepted": accepted, "restarts": restarts,
-            "search_s": round(trace.elapsed() - search_t0, 3),
+            "search_s": round(search_s, 3), "exact_schedule": exact,
             "seconds": round(trace.elapsed(), 3), "time_limit_s": limit, "stopped": stopped,
             "operators": {name: {"used": int(used[i]), "new_best": int(wins[i]),
                                  "weight": round(float(weights[i]), 3)}
                           for i, name in enumerate(OPERATORS)}}
         return SolveResult(best_plan, status="feasible", meta=meta, anytime=trace.points())
+
+
+def _exact_schedule(inst: Instance, plan: Plan, score: float, trace: AnytimeTrace,
+                    seconds: float) -> tuple[Plan, str]:
+    """The best plan with the exact schedule of its paths (`solvers.exactschedule`, warm
+    started from its own, within `seconds`) where that re-simulates better; and what it did."""
+    from aoibench.problem import weighted_aoi_batch
+    from aoibench.solvers.exactschedule import NotExact, exact_schedule
+
+    if seconds < 0.1:
+        return plan, "not tried: no time left"
+    try:
+        r = exact_schedule(inst, plan.moves, plan.schedule, time_limit_s=seconds)
+    except NotExact as exc:
+        return plan, f"not applicable: {exc}"
+    moves = np.asarray(plan.moves, dtype=np.int64)
+    new = float(weighted_aoi_batch(inst, moves[None], r.schedule[None])[0])
+    if new < score - 1e-12:
+        trace.record_plan(moves, r.schedule, new)
+        return (make_plan(inst, plan.solver, moves, r.schedule),
+                f"{r.status()}: {score:.4f} -> {new:.4f} in {r.seconds:.2f} s")
+    return plan, f"{r.status()}: no better than the rule's ({r.seconds:.2f} s)"
 
 
 class _Context:
