@@ -31,6 +31,9 @@ TINY = sorted((ROOT / "instances" / "tiny").glob("*.yaml"))
        radius=st.sampled_from([0.0, 100.0, 150.0]), quanta=st.sampled_from([12, 20, 200]))
 def test_a_rounded_bound_never_passes_the_dp_optimum(n, horizon, uavs, devices, seed, radius,
                                                      quanta) -> None:
+    # two UAVs: at most 5 slots, where the DP stays under a second (at 9 slots, 3x3 cells and
+    # 200 quanta it stores 55M transitions and is refused after minutes)
+    horizon = min(horizon, 5) if uavs == 2 else horizon
     inst = _generated(n, horizon, uavs, devices, seed, radius, quanta, 5)  # integer weights
     assert integral_weights(inst)
     opt = DynamicProgramming().solve(inst).meta["objective"]

@@ -308,7 +308,7 @@ class Alns(Solver):
         temp0 = TEMP0 * cur.total
         search_t0 = trace.elapsed()
         # the exact schedule's time comes off the search's end: what the start plan's model
-        # needs (`exactschedule.COLUMNS_PER_S`), at most `exact_share` of the limit
+        # is expected to need (`exactschedule.expected_seconds`), if it fits in `exact_share`
         exact_s, exact = 0.0, "off"
         if self.exact_share > 0:
             exact = f"not tried: under {EXACT_MIN_S} s"
