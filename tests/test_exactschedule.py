@@ -78,6 +78,6 @@ def test_a_limit_before_any_dual_bound_says_so() -> None:
     from aoibench.solvers.exactschedule import ExactSchedule
 
     sched = np.zeros((2, 1), dtype=np.int64)
-    assert ExactSchedule(sched, 10.0, 0.0, False, 1.0, 5).status() == "feasible, no dual bound yet"
-    assert ExactSchedule(sched, 10.0, 8.0, False, 1.0, 5).status() == "feasible, gap 25.00%"
-    assert ExactSchedule(sched, 10.0, 10.0, True, 1.0, 5).status() == "optimal"
+    assert ExactSchedule(sched, 10.0, 0.0, False, 1.0).status() == "feasible, no dual bound yet"
+    assert ExactSchedule(sched, 10.0, 8.0, False, 1.0).status() == "feasible, gap 25.00%"
+    assert ExactSchedule(sched, 10.0, 10.0, True, 1.0).status() == "optimal"

@@ -293,9 +293,10 @@ def library_polish(
 
     cli = _cli()
     try:
-        if not time_limit > 0 or jobs < 1 or (subset is not None and subset < 1):
-            raise cli.InputError("--time-limit, --jobs and --subset must be positive",
-                                 field="--time-limit")
+        for field, value in (("--time-limit", time_limit), ("--jobs", jobs),
+                             ("--subset", 1 if subset is None else subset)):
+            if not value > 0:
+                raise cli.InputError(f"must be positive, not {value}", field=field)
         _check_min_gap(cli, min_gap)
         found = exact_schedules(load_set(set_name, library_dir), time_limit, jobs, subset,
                                 min_gap)

@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aoibench.problem import LANDED, Instance, simulate_batch
+from aoibench.problem.bounds import _segment_cost
 
 DEFAULT_TIME_LIMIT_S = 20.0
 MAX_FLOWS = 2_000_000  # pairs of delivery candidates; beyond that the model is refused
@@ -74,7 +75,6 @@ class ExactSchedule:
     dual_bound: float  # no schedule of these paths scores below this
     optimal: bool  # HiGHS proved it within MIP_REL_GAP
     seconds: float
-    variables: int
 
     @property
     def gap(self) -> float:
@@ -94,11 +94,6 @@ def relay_free(inst: Instance) -> bool:
     """Whether scheduling never changes what a slot costs, anywhere on the grid."""
     cost = inst.tables.cost
     return bool((cost[:, :, 0] == cost[:, :, 1]).all())
-
-
-def _age_sums(horizon: int, aoi_max: int) -> np.ndarray:
-    """G[n] = Σ_{j=1..n} min(A_max, j), n = 0..T + 1."""
-    return np.concatenate([[0.0], np.cumsum(np.minimum(np.arange(1, horizon + 2), aoi_max))])
 
 
 def _asks(inst: Instance, moves: np.ndarray
@@ -150,7 +145,7 @@ def exact_schedule(inst: Instance, moves: np.ndarray, hint: np.ndarray | None = 
     if expected_seconds(n_x + n_f) > time_limit_s:
         raise NotExact(f"{n_x + n_f} columns need about {expected_seconds(n_x + n_f):.1f} s, "
                        f"more than the limit of {time_limit_s:.2f} s")
-    g = _age_sums(horizon, inst.aoi_max)
+    g = _segment_cost(horizon, inst.aoi_max)  # G[n] for n = 0..T: the bounds' segment cost
     theta = tb.weights
 
     # --- variables: assign (first n_x columns), then the flows of each device
@@ -252,7 +247,7 @@ def exact_schedule(inst: Instance, moves: np.ndarray, hint: np.ndarray | None = 
     return ExactSchedule(sched, float(info.objective_function_value),
                          float(info.mip_dual_bound),
                          status == highspy.HighsModelStatus.kOptimal,
-                         time.perf_counter() - t0, n_col)
+                         time.perf_counter() - t0)
 
 
 def _csc(rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, n_col: int
